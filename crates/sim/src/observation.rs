@@ -1,0 +1,300 @@
+//! Observations of the world from the ego: highway-env's `OccupancyGrid` (the paper's
+//! 4 × 50 × 41 state) and, as an option, its `Kinematics` table. Computed only on request,
+//! so planners can step worlds without paying for them.
+
+use crate::math::{norm, sub};
+use crate::road::Geometry;
+use crate::world::World;
+use serde::{Deserialize, Serialize};
+
+/// Which observation to compute.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ObservationKind {
+    /// The paper's occupancy grid.
+    #[default]
+    Grid,
+    /// highway-env's `Kinematics` (stock roundabout-v0 observation).
+    Kinematics,
+    /// Nothing.
+    None,
+}
+
+/// An observation tensor, row-major with its shape.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Observation {
+    pub shape: Vec<usize>,
+    pub data: Vec<f32>,
+}
+
+impl Observation {
+    /// Computes the observation of a world.
+    pub fn of(kind: ObservationKind, world: &World) -> Self {
+        match kind {
+            ObservationKind::Grid => {
+                let g = OccupancyGrid::new(GridConfig::default());
+                Self {
+                    shape: g.shape().to_vec(),
+                    data: g.observe(world),
+                }
+            }
+            ObservationKind::Kinematics => {
+                let k = KinematicsConfig::default();
+                Self {
+                    shape: vec![k.vehicles_count, 5],
+                    data: k.observe(world),
+                }
+            }
+            ObservationKind::None => Self {
+                shape: vec![0],
+                data: Vec::new(),
+            },
+        }
+    }
+}
+
+/// Occupancy-grid settings. Defaults are the paper's (`paper_env.GRID_OBS`): features
+/// `[presence, vx, vy, on_road]`, x in [-50, 50), y in [-41, 41), 2 m cells, velocities
+/// mapped from [-80, 80] m/s to [-1, 1], clipped, world-axis aligned, relative to the ego.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GridConfig {
+    /// `[[x_min, x_max], [y_min, y_max]]` relative to the ego [m].
+    pub grid_size: [[f64; 2]; 2],
+    /// Cell size `[dx, dy]` [m].
+    pub grid_step: [f64; 2],
+    /// Range mapped to [-1, 1] for vx and vy [m/s].
+    pub velocity_range: [f64; 2],
+    /// Clip every value to [-1, 1].
+    pub clip: bool,
+    /// Lanes are painted ± this distance around the ego's projection [m].
+    pub lane_perception_distance: f64,
+}
+
+impl Default for GridConfig {
+    fn default() -> Self {
+        Self {
+            grid_size: [[-50.0, 50.0], [-41.0, 41.0]],
+            grid_step: [2.0, 2.0],
+            velocity_range: [-80.0, 80.0],
+            clip: true,
+            lane_perception_distance: 100.0,
+        }
+    }
+}
+
+/// The occupancy-grid observer: tensor `(4, nx, ny)`, axis 1 = world x, axis 2 = world y.
+#[derive(Clone, Debug)]
+pub struct OccupancyGrid {
+    pub config: GridConfig,
+    nx: usize,
+    ny: usize,
+}
+
+/// Number of feature layers: presence, vx, vy, on_road.
+pub const GRID_FEATURES: usize = 4;
+
+impl OccupancyGrid {
+    pub fn new(config: GridConfig) -> Self {
+        let nx = ((config.grid_size[0][1] - config.grid_size[0][0]) / config.grid_step[0]).floor()
+            as usize;
+        let ny = ((config.grid_size[1][1] - config.grid_size[1][0]) / config.grid_step[1]).floor()
+            as usize;
+        Self { config, nx, ny }
+    }
+
+    /// `[4, nx, ny]`.
+    pub fn shape(&self) -> [usize; 3] {
+        [GRID_FEATURES, self.nx, self.ny]
+    }
+
+    /// Number of values in one observation.
+    pub fn len(&self) -> usize {
+        GRID_FEATURES * self.nx * self.ny
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    #[inline]
+    fn cell(&self, rel: [f64; 2]) -> Option<usize> {
+        let c = &self.config;
+        let i = ((rel[0] - c.grid_size[0][0]) / c.grid_step[0]).floor();
+        let j = ((rel[1] - c.grid_size[1][0]) / c.grid_step[1]).floor();
+        if i >= 0.0 && j >= 0.0 && (i as usize) < self.nx && (j as usize) < self.ny {
+            Some(i as usize * self.ny + j as usize)
+        } else {
+            None
+        }
+    }
+
+    #[inline]
+    fn lmap_velocity(&self, v: f64) -> f64 {
+        let [lo, hi] = self.config.velocity_range;
+        -1.0 + (v - lo) * (1.0 - -1.0) / (hi - lo)
+    }
+
+    /// Computes the grid of a world.
+    pub fn observe(&self, world: &World) -> Vec<f32> {
+        let mut out = vec![0.0f32; self.len()];
+        self.observe_into(world, &mut out);
+        out
+    }
+
+    /// Computes the grid into `out` (length [`Self::len`]).
+    pub fn observe_into(&self, world: &World, out: &mut [f32]) {
+        assert_eq!(out.len(), self.len(), "occupancy grid buffer length");
+        let plane = self.nx * self.ny;
+        // NaN (= "no value") becomes 0 at the end; a cell is written at most by the
+        // lowest-index vehicle in it, so painting in reverse list order = first writer wins.
+        let mut grid = vec![f64::NAN; 3 * plane];
+        let ego = world.ego();
+        let ev = ego.velocity();
+        for v in world.vehicles.iter().rev() {
+            let rel = sub(v.position, ego.position);
+            if let Some(k) = self.cell(rel) {
+                let vel = v.velocity();
+                grid[k] = 1.0;
+                grid[plane + k] = self.lmap_velocity(vel[0] - ev[0]);
+                grid[2 * plane + k] = self.lmap_velocity(vel[1] - ev[1]);
+            }
+        }
+        for (o, g) in out[..3 * plane].iter_mut().zip(&grid) {
+            let x = if self.config.clip {
+                g.clamp(-1.0, 1.0)
+            } else {
+                *g
+            };
+            *o = if x.is_nan() { 0.0 } else { x as f32 };
+        }
+        let road = &mut out[3 * plane..];
+        road.fill(0.0);
+        self.paint_lanes(world, road);
+    }
+
+    /// The on_road layer: centre-line waypoints every `min(grid_step)` metres within
+    /// ± `lane_perception_distance` of the ego's projection on each lane.
+    fn paint_lanes(&self, world: &World, layer: &mut [f32]) {
+        let c = &self.config;
+        let ego = world.ego().position;
+        let spacing = c.grid_step[0].min(c.grid_step[1]);
+        let reach = c.grid_size[0][0]
+            .abs()
+            .max(c.grid_size[0][1].abs())
+            .hypot(c.grid_size[1][0].abs().max(c.grid_size[1][1].abs()));
+        for lane in &world.net.lanes {
+            if !lane_may_touch(lane, ego, reach) {
+                continue;
+            }
+            let (origin, _) = lane.local_coordinates(ego);
+            // numpy.arange(start, stop, step): n = ceil((stop - start) / step), values
+            // start + i * (start + step - start)
+            let start = origin - c.lane_perception_distance;
+            let stop = origin + c.lane_perception_distance;
+            let n = ((stop - start) / spacing).ceil().max(0.0) as usize;
+            let delta = (start + spacing) - start;
+            let mut last: Option<f64> = None;
+            for i in 0..n {
+                let w = match i {
+                    0 => start,
+                    1 => start + spacing,
+                    _ => start + i as f64 * delta,
+                };
+                let w = w.clamp(0.0, lane.length);
+                if last == Some(w) {
+                    continue; // clipped duplicates paint the same cell
+                }
+                last = Some(w);
+                let p = lane.position(w, 0.0);
+                if let Some(k) = self.cell(sub(p, ego)) {
+                    layer[k] = 1.0;
+                }
+            }
+        }
+    }
+}
+
+/// Can any point of the lane lie within `reach` of `p`? (Cheap bounding test.)
+fn lane_may_touch(lane: &crate::road::Lane, p: [f64; 2], reach: f64) -> bool {
+    match &lane.geometry {
+        Geometry::Circular { center, radius, .. } => {
+            let d = norm(sub(p, *center));
+            d - radius <= reach + 1.0
+        }
+        Geometry::Straight(l) | Geometry::Sine { line: l, .. } => {
+            // distance to the segment, padded by the sine amplitude
+            let amp = match &lane.geometry {
+                Geometry::Sine { amplitude, .. } => amplitude.abs(),
+                _ => 0.0,
+            };
+            let d = sub(p, l.start);
+            let s = (d[0] * l.direction[0] + d[1] * l.direction[1]).clamp(0.0, lane.length);
+            let q = [
+                l.start[0] + s * l.direction[0],
+                l.start[1] + s * l.direction[1],
+            ];
+            norm(sub(p, q)) <= reach + amp + 1.0
+        }
+    }
+}
+
+/// highway-env's `Kinematics` observation with stock roundabout-v0 settings: 5 rows
+/// (ego + 4 closest ahead by lane distance) of `[presence, x, y, vx, vy]`, absolute
+/// coordinates mapped from x, y ∈ [-100, 100] and vx, vy ∈ [-15, 15] to [-1, 1], clipped.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct KinematicsConfig {
+    pub vehicles_count: usize,
+    pub x_range: [f64; 2],
+    pub y_range: [f64; 2],
+    pub v_range: [f64; 2],
+    pub perception_distance: f64,
+}
+
+impl Default for KinematicsConfig {
+    fn default() -> Self {
+        Self {
+            vehicles_count: 5,
+            x_range: [-100.0, 100.0],
+            y_range: [-100.0, 100.0],
+            v_range: [-15.0, 15.0],
+            perception_distance: 5.0 * crate::vehicle::MAX_SPEED,
+        }
+    }
+}
+
+impl KinematicsConfig {
+    /// Computes the `(vehicles_count, 5)` table, row-major.
+    pub fn observe(&self, world: &World) -> Vec<f32> {
+        let net = &*world.net;
+        let ego = world.ego();
+        let lmap = |x: f64, r: [f64; 2]| (-1.0 + (x - r[0]) * 2.0 / (r[1] - r[0])).clamp(-1.0, 1.0);
+        let row = |v: &crate::vehicle::Vehicle| {
+            let vel = v.velocity();
+            [
+                1.0,
+                lmap(v.position[0], self.x_range),
+                lmap(v.position[1], self.y_range),
+                lmap(vel[0], self.v_range),
+                lmap(vel[1], self.v_range),
+            ]
+        };
+        let mut close: Vec<(f64, &crate::vehicle::Vehicle)> = world.vehicles[1..]
+            .iter()
+            .filter(|v| norm(sub(v.position, ego.position)) < self.perception_distance)
+            .map(|v| (ego.lane_distance_to(net, v), v))
+            .filter(|(d, _)| -2.0 * crate::collision::LENGTH < *d)
+            .collect();
+        close.sort_by(|a, b| a.0.abs().total_cmp(&b.0.abs()));
+        close.truncate(self.vehicles_count.saturating_sub(1));
+        let mut out = vec![0.0f32; self.vehicles_count * 5];
+        let rows = std::iter::once(row(ego)).chain(close.iter().map(|(_, v)| row(v)));
+        for (k, r) in rows.enumerate().take(self.vehicles_count) {
+            for (j, x) in r.iter().enumerate() {
+                out[k * 5 + j] = *x as f32;
+            }
+        }
+        out
+    }
+}

@@ -1,0 +1,511 @@
+//! The paper's traffic scenario (Sec. II): the ego on the south approach, circulating
+//! traffic from the west, interacting traffic on the ring upstream of the south entry and
+//! two exiting vehicles on the east approach — sampled from an explicit seed (ChaCha20).
+//! Every choice the paper leaves open is a field of [`ScenarioConfig`], defaults as in
+//! `shared/reference/SCENARIO_NOTES.md`.
+
+use crate::math::{floored_mod, norm, sub};
+use crate::road::{LaneIndex, RoadNetwork, RouteLane};
+use crate::state::ScenarioInfo;
+use crate::vehicle::{speed_to_index, Control, Driver, IdmParams, Role, Vehicle};
+use crate::world::{EnvConfig, World};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha20Rng;
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// Traffic density levels of the paper's evaluation (Sec. V-B), by interacting-vehicle count.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Density {
+    /// N_interact ∈ {0, 1, 2}.
+    Low,
+    /// N_interact = 3.
+    Medium,
+    /// N_interact = 4.
+    High,
+}
+
+impl Density {
+    pub const ALL: [Density; 3] = [Density::Low, Density::Medium, Density::High];
+
+    /// The density an interacting-vehicle count belongs to.
+    pub fn of_n_interact(n: usize) -> Density {
+        match n {
+            0..=2 => Density::Low,
+            3 => Density::Medium,
+            _ => Density::High,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Density::Low => "low",
+            Density::Medium => "medium",
+            Density::High => "high",
+        }
+    }
+
+    /// The interacting-vehicle counts of this level (drawn uniformly).
+    pub fn n_interact_choices(self) -> &'static [usize] {
+        match self {
+            Density::Low => &[0, 1, 2],
+            Density::Medium => &[3],
+            Density::High => &[4],
+        }
+    }
+}
+
+impl std::str::FromStr for Density {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "low" => Ok(Density::Low),
+            "medium" => Ok(Density::Medium),
+            "high" => Ok(Density::High),
+            other => Err(format!(
+                "unknown density {other:?}: expected low, medium or high"
+            )),
+        }
+    }
+}
+
+/// `[from, to, id]` lane as configured.
+pub type LaneSpec = (String, String, usize);
+
+/// Every parameter of the scenario. Defaults reproduce the paper (and `paper_env.py`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ScenarioConfig {
+    /// Environment timing and reward.
+    pub env: EnvConfig,
+    pub ego_lane: LaneSpec,
+    /// Ego start, metres along `ego_lane` (125 m: 2.5 m before the approach's sine part).
+    pub ego_longitudinal: f64,
+    pub ego_speed: f64,
+    pub ego_destination: String,
+    pub ego_target_speeds: Vec<f64>,
+    /// Background speed ~ N(mean, std²) [m/s].
+    pub bg_speed_mean: f64,
+    pub bg_speed_std: f64,
+    /// Gaussian noise on every background longitudinal position [m].
+    pub bg_longitudinal_std: f64,
+    /// Range of the IDM exponent DELTA drawn per vehicle.
+    pub idm_delta_range: [f64; 2],
+    /// N_circ ~ U{lo..=hi}.
+    pub n_circ_range: [usize; 2],
+    pub circ_lane: LaneSpec,
+    /// Nominal longitudinal of circulating slot k (cycled).
+    pub circ_longitudinals: Vec<f64>,
+    pub circ_destinations: Vec<String>,
+    /// N_interact ~ U{lo..=hi} (the mixed training distribution).
+    pub n_interact_range: [usize; 2],
+    /// Arc length upstream of the south entry, U[lo, hi] [m].
+    pub interact_upstream_range: [f64; 2],
+    pub interact_destinations: Vec<String>,
+    /// Ring nodes in driving order and the entry node the interacting traffic approaches.
+    pub ring_nodes: Vec<String>,
+    pub entry_node: String,
+    /// Minimum centre distance of a new interacting vehicle to those already placed [m].
+    pub spawn_min_distance: f64,
+    pub spawn_max_tries: usize,
+    pub exit_lane: LaneSpec,
+    pub exit_longitudinals: Vec<f64>,
+    pub exit_destination: String,
+    /// Fix N_circ instead of sampling it.
+    pub force_n_circ: Option<usize>,
+    /// Fix N_interact instead of sampling it.
+    pub force_n_interact: Option<usize>,
+}
+
+impl Default for ScenarioConfig {
+    fn default() -> Self {
+        let s = |x: &str| x.to_string();
+        let dests = vec![s("exr"), s("nxr"), s("wxr")];
+        Self {
+            env: EnvConfig::default(),
+            ego_lane: (s("ser"), s("ses"), 0),
+            ego_longitudinal: 125.0,
+            ego_speed: 8.0,
+            ego_destination: s("nxs"),
+            ego_target_speeds: vec![0.0, 8.0, 16.0],
+            bg_speed_mean: 16.0,
+            bg_speed_std: 0.1,
+            bg_longitudinal_std: 1.0,
+            idm_delta_range: [3.5, 4.5],
+            n_circ_range: [0, 2],
+            circ_lane: (s("wer"), s("wes"), 0),
+            circ_longitudinals: vec![115.0, 90.0],
+            circ_destinations: dests.clone(),
+            n_interact_range: [0, 4],
+            interact_upstream_range: [8.0, 48.0],
+            interact_destinations: dests,
+            ring_nodes: ["se", "ex", "ee", "nx", "ne", "wx", "we", "sx"]
+                .map(s)
+                .to_vec(),
+            entry_node: s("se"),
+            spawn_min_distance: 8.0,
+            spawn_max_tries: 100,
+            exit_lane: (s("eer"), s("ees"), 0),
+            exit_longitudinals: vec![50.0, 0.0],
+            exit_destination: s("exr"),
+            force_n_circ: None,
+            force_n_interact: None,
+        }
+    }
+}
+
+/// A problem with a scenario configuration, naming the field.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("scenario config field `{field}`: {message}")]
+pub struct ScenarioError {
+    pub field: String,
+    pub message: String,
+}
+
+fn bad(field: &str, message: impl Into<String>) -> ScenarioError {
+    ScenarioError {
+        field: field.to_string(),
+        message: message.into(),
+    }
+}
+
+/// A sampled episode start: the world and what was drawn.
+#[derive(Clone, Debug)]
+pub struct Scenario {
+    pub seed: u64,
+    pub world: World,
+    pub info: ScenarioInfo,
+}
+
+impl ScenarioConfig {
+    fn lane(
+        &self,
+        net: &RoadNetwork,
+        spec: &LaneSpec,
+        field: &str,
+    ) -> Result<LaneIndex, ScenarioError> {
+        net.lane_index(&spec.0, &spec.1, spec.2).ok_or_else(|| {
+            bad(
+                field,
+                format!(
+                    "no lane {:?} -> {:?} id {} in the network",
+                    spec.0, spec.1, spec.2
+                ),
+            )
+        })
+    }
+
+    fn node(&self, net: &RoadNetwork, name: &str, field: &str) -> Result<u8, ScenarioError> {
+        net.node(name)
+            .ok_or_else(|| bad(field, format!("no node {name:?} in the network")))
+    }
+
+    /// Checks every field against the network; the error names the first bad one.
+    pub fn validate(&self, net: &RoadNetwork) -> Result<(), ScenarioError> {
+        self.env.validate().map_err(|m| bad("env", m))?;
+        self.lane(net, &self.ego_lane, "ego_lane")?;
+        self.lane(net, &self.circ_lane, "circ_lane")?;
+        self.lane(net, &self.exit_lane, "exit_lane")?;
+        self.node(net, &self.ego_destination, "ego_destination")?;
+        self.node(net, &self.exit_destination, "exit_destination")?;
+        self.node(net, &self.entry_node, "entry_node")?;
+        for d in &self.circ_destinations {
+            self.node(net, d, "circ_destinations")?;
+        }
+        for d in &self.interact_destinations {
+            self.node(net, d, "interact_destinations")?;
+        }
+        for w in self.ring_nodes.windows(2) {
+            if net.road_by_names(&w[0], &w[1]).is_none() {
+                return Err(bad("ring_nodes", format!("no road {} -> {}", w[0], w[1])));
+            }
+        }
+        if !self.ring_nodes.contains(&self.entry_node) {
+            return Err(bad("entry_node", "must be one of ring_nodes"));
+        }
+        if self.circ_destinations.is_empty() {
+            return Err(bad("circ_destinations", "must not be empty"));
+        }
+        if self.interact_destinations.is_empty() {
+            return Err(bad("interact_destinations", "must not be empty"));
+        }
+        if self.circ_longitudinals.is_empty() {
+            return Err(bad("circ_longitudinals", "must not be empty"));
+        }
+        if self.n_circ_range[0] > self.n_circ_range[1] {
+            return Err(bad("n_circ_range", "expected [lo, hi] with lo <= hi"));
+        }
+        if self.n_interact_range[0] > self.n_interact_range[1] {
+            return Err(bad("n_interact_range", "expected [lo, hi] with lo <= hi"));
+        }
+        let [ulo, uhi] = self.interact_upstream_range;
+        if !(ulo.is_finite() && uhi.is_finite() && 0.0 <= ulo && ulo < uhi) {
+            return Err(bad(
+                "interact_upstream_range",
+                "expected [lo, hi] with 0 <= lo < hi",
+            ));
+        }
+        let [dlo, dhi] = self.idm_delta_range;
+        if !(dlo.is_finite() && dhi.is_finite() && dlo <= dhi) {
+            return Err(bad("idm_delta_range", "expected [lo, hi] with lo <= hi"));
+        }
+        for (name, x) in [
+            ("bg_speed_std", self.bg_speed_std),
+            ("bg_longitudinal_std", self.bg_longitudinal_std),
+            ("spawn_min_distance", self.spawn_min_distance),
+        ] {
+            if !(x.is_finite() && x >= 0.0) {
+                return Err(bad(name, format!("must be a finite number >= 0, got {x}")));
+            }
+        }
+        if self.ego_target_speeds.len() < 2
+            || self.ego_target_speeds.windows(2).any(|w| !(w[0] < w[1]))
+        {
+            return Err(bad(
+                "ego_target_speeds",
+                "needs at least two increasing speeds",
+            ));
+        }
+        if self.spawn_max_tries == 0 {
+            return Err(bad("spawn_max_tries", "must be at least 1"));
+        }
+        Ok(())
+    }
+
+    /// The lane and longitudinal `distance` metres upstream of the entry node along ring
+    /// lane `lane_id`.
+    fn ring_upstream(&self, net: &RoadNetwork, distance: f64, lane_id: u8) -> (LaneIndex, f64) {
+        let ring = &self.ring_nodes;
+        let n = ring.len();
+        let idx = ring
+            .iter()
+            .position(|x| *x == self.entry_node)
+            .expect("validated");
+        let mut rem = distance;
+        let mut last = None;
+        for k in 1..=n {
+            let a = &ring[(idx + n - k % n) % n];
+            let b = &ring[(idx + n - k % n + 1) % n];
+            let road = net.road_by_names(a, b).expect("validated ring");
+            let li = LaneIndex {
+                road,
+                id: lane_id.min(net.n_lanes(road) - 1),
+            };
+            let len = net.lane(li).length;
+            if rem <= len {
+                return (li, len - rem);
+            }
+            rem -= len;
+            last = Some(li);
+        }
+        (last.expect("non-empty ring"), 0.0)
+    }
+
+    /// Samples one episode start from `seed`. `density` restricts N_interact to that
+    /// level's counts (`force_n_interact`, when set, wins over both).
+    pub fn sample(
+        &self,
+        net: &Arc<RoadNetwork>,
+        seed: u64,
+        density: Option<Density>,
+    ) -> Result<Scenario, ScenarioError> {
+        self.validate(net)?;
+        let mut rng = ChaCha20Rng::seed_from_u64(seed);
+        let mut vehicles: Vec<Vehicle> = Vec::new();
+
+        // ego
+        let ego_lane = self.lane(net, &self.ego_lane, "ego_lane")?;
+        let lane = net.lane(ego_lane);
+        let position = lane.position(self.ego_longitudinal, 0.0);
+        let heading = lane.heading_at(140.0); // stock roundabout-v0 value (constant on a straight lane)
+        let ego_dest = self.node(net, &self.ego_destination, "ego_destination")?;
+        let speed_index = speed_to_index(&self.ego_target_speeds, self.ego_speed);
+        let mut ego = new_vehicle(
+            net,
+            Role::Ego,
+            position,
+            heading,
+            self.ego_speed,
+            Driver::Ego {
+                speed_index,
+                target_speeds: self.ego_target_speeds.clone(),
+            },
+        );
+        ego.target_speed = self.ego_target_speeds[speed_index];
+        ego.route = net.plan_route(ego.lane_index, ego_dest);
+        vehicles.push(ego);
+
+        // counts
+        let n_circ = self
+            .force_n_circ
+            .unwrap_or_else(|| rng.gen_range(self.n_circ_range[0]..=self.n_circ_range[1]));
+        let drawn_interact = match density {
+            Some(d) => {
+                let c = d.n_interact_choices();
+                c[rng.gen_range(0..c.len())]
+            }
+            None => rng.gen_range(self.n_interact_range[0]..=self.n_interact_range[1]),
+        };
+        let n_interact = self.force_n_interact.unwrap_or(drawn_interact);
+        let normal = |rng: &mut ChaCha20Rng| -> f64 { rng.sample(StandardNormal) };
+        let bg_speed = |rng: &mut ChaCha20Rng| self.bg_speed_mean + self.bg_speed_std * normal(rng);
+        let delta = |rng: &mut ChaCha20Rng| {
+            rng.gen_range(self.idm_delta_range[0]..=self.idm_delta_range[1])
+        };
+        let pick = |rng: &mut ChaCha20Rng, xs: &[String]| xs[rng.gen_range(0..xs.len())].clone();
+
+        // circulating: west approach, entering the ring; every ring road of the route gets
+        // the drawn ring lane id
+        let circ_lane = self.lane(net, &self.circ_lane, "circ_lane")?;
+        let ring_roads: Vec<u8> = self
+            .ring_nodes
+            .iter()
+            .zip(self.ring_nodes.iter().cycle().skip(1))
+            .filter_map(|(a, b)| net.road_by_names(a, b))
+            .collect();
+        let mut circ_ring_lanes = Vec::new();
+        for k in 0..n_circ {
+            let long = self.circ_longitudinals[k % self.circ_longitudinals.len()]
+                + self.bg_longitudinal_std * normal(&mut rng);
+            let speed = bg_speed(&mut rng);
+            let dest = pick(&mut rng, &self.circ_destinations);
+            let ring_lane: u8 = rng.gen_range(0..2);
+            let d = delta(&mut rng);
+            let mut v = idm_on_lane(net, Role::Circulating, circ_lane, long, speed, d);
+            v.route = net
+                .plan_route(v.lane_index, net.node(&dest).expect("validated"))
+                .into_iter()
+                .map(|r| {
+                    if ring_roads.contains(&r.road) {
+                        RouteLane {
+                            road: r.road,
+                            id: Some(ring_lane.min(net.n_lanes(r.road) - 1)),
+                        }
+                    } else {
+                        r
+                    }
+                })
+                .collect();
+            vehicles.push(v);
+            circ_ring_lanes.push(ring_lane);
+        }
+
+        // interacting: on the ring upstream of the entry, at least spawn_min_distance from
+        // every vehicle already placed
+        let mut spawned = 0;
+        for _ in 0..n_interact {
+            let mut placed = None;
+            for _ in 0..self.spawn_max_tries {
+                let ring_lane: u8 = rng.gen_range(0..2);
+                let d =
+                    rng.gen_range(self.interact_upstream_range[0]..self.interact_upstream_range[1]);
+                let (li, long) = self.ring_upstream(net, d, ring_lane);
+                let long = long + self.bg_longitudinal_std * normal(&mut rng);
+                let p = net.lane(li).position(long, 0.0);
+                if vehicles
+                    .iter()
+                    .all(|v| norm(sub(p, v.position)) >= self.spawn_min_distance)
+                {
+                    placed = Some((li, long));
+                    break;
+                }
+            }
+            let Some((li, long)) = placed else { continue };
+            let speed = bg_speed(&mut rng);
+            let dest = pick(&mut rng, &self.interact_destinations);
+            let d = delta(&mut rng);
+            let mut v = idm_on_lane(net, Role::Interacting, li, long, speed, d);
+            v.route = net.plan_route(v.lane_index, net.node(&dest).expect("validated"));
+            vehicles.push(v);
+            spawned += 1;
+        }
+
+        // exiting: east approach, to the east exit
+        let exit_lane = self.lane(net, &self.exit_lane, "exit_lane")?;
+        let exit_dest = self.node(net, &self.exit_destination, "exit_destination")?;
+        for &long0 in &self.exit_longitudinals {
+            let long = long0 + self.bg_longitudinal_std * normal(&mut rng);
+            let speed = bg_speed(&mut rng);
+            let d = delta(&mut rng);
+            let mut v = idm_on_lane(net, Role::Exiting, exit_lane, long, speed, d);
+            v.route = net.plan_route(v.lane_index, exit_dest);
+            vehicles.push(v);
+        }
+
+        let info = ScenarioInfo {
+            n_circ,
+            n_interact,
+            n_interact_spawned: spawned,
+            circ_ring_lanes,
+            n_vehicles: vehicles.len(),
+        };
+        let world =
+            World::new(Arc::clone(net), self.env.clone(), vehicles).map_err(|m| bad("env", m))?;
+        Ok(Scenario { seed, world, info })
+    }
+}
+
+fn new_vehicle(
+    net: &RoadNetwork,
+    role: Role,
+    position: [f64; 2],
+    heading: f64,
+    speed: f64,
+    driver: Driver,
+) -> Vehicle {
+    let lane_index = net.closest_lane_index(position, heading);
+    Vehicle {
+        role,
+        position,
+        heading,
+        speed,
+        control: Control::default(),
+        crashed: false,
+        impact: None,
+        lane_index,
+        target_lane_index: lane_index,
+        target_speed: speed,
+        route: vec![RouteLane {
+            road: lane_index.road,
+            id: Some(lane_index.id),
+        }],
+        driver,
+    }
+}
+
+/// An IDM vehicle at `longitudinal` on a lane (highway-env's `make_on_lane`), with the
+/// lane-change timer highway-env derives from its position.
+fn idm_on_lane(
+    net: &RoadNetwork,
+    role: Role,
+    li: LaneIndex,
+    longitudinal: f64,
+    speed: f64,
+    delta: f64,
+) -> Vehicle {
+    let lane = net.lane(li);
+    let position = lane.position(longitudinal, 0.0);
+    let heading = lane.heading_at(longitudinal);
+    let params = IdmParams {
+        delta,
+        ..IdmParams::default()
+    };
+    let timer = floored_mod(
+        (position[0] + position[1]) * std::f64::consts::PI,
+        params.lane_change_delay,
+    );
+    new_vehicle(
+        net,
+        role,
+        position,
+        heading,
+        speed,
+        Driver::Idm {
+            params,
+            timer,
+            enable_lane_change: true,
+        },
+    )
+}

@@ -1,0 +1,350 @@
+//! The environment: one episode's world state and highway-env's stepping order, reward,
+//! termination and info (`AbstractEnv.step`, `Road.act/step`, the paper's reward).
+
+use crate::collision::{polygon, polygons_intersecting, LENGTH, WIDTH};
+use crate::math::{norm, sub};
+use crate::road::{LaneIndex, RoadId, RoadNetwork};
+use crate::vehicle::{Driver, MetaAction, Others, Vehicle};
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// Timing and reward of the environment. Defaults reproduce the paper (and `paper_env.py`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EnvConfig {
+    /// Simulation frames per second [Hz].
+    pub simulation_frequency: u32,
+    /// Decisions per second [Hz]; frames per decision = `simulation_frequency / policy_frequency`.
+    pub policy_frequency: u32,
+    /// Episode length in `env.time` seconds (0.5 s per decision): 11 → 22 decisions.
+    pub duration: f64,
+    /// Weight of the collision indicator `c`.
+    pub collision_reward: f64,
+    /// Weight of the speed indicator `v` (`lo <= speed <= hi`).
+    pub high_speed_reward: f64,
+    /// Weight of the lane-change indicator `l` (action LANE_LEFT or LANE_RIGHT).
+    pub lane_change_reward: f64,
+    /// Inclusive speed range `[lo, hi]` of the speed indicator [m/s].
+    pub reward_speed_range: [f64; 2],
+    /// Map the raw reward linearly to `[0, 1]` (paper eq. 2).
+    pub normalize_reward: bool,
+    /// Multiply the reward by `on_road` (stock roundabout-v0 does; the paper does not).
+    pub reward_on_road_factor: bool,
+    /// Roads whose lanes count as "arrived at the exit" (`[from, to]` node names).
+    pub arrival_roads: Vec<[String; 2]>,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        Self {
+            simulation_frequency: 15,
+            policy_frequency: 2,
+            duration: 11.0,
+            collision_reward: -1.0,
+            high_speed_reward: 0.2,
+            lane_change_reward: -0.05,
+            reward_speed_range: [8.0, 16.0],
+            normalize_reward: true,
+            reward_on_road_factor: false,
+            arrival_roads: vec![["nx".into(), "nxs".into()], ["nxs".into(), "nxr".into()]],
+        }
+    }
+}
+
+impl EnvConfig {
+    /// Simulation frames per decision step.
+    pub fn frames_per_decision(&self) -> u32 {
+        self.simulation_frequency / self.policy_frequency
+    }
+
+    /// Number of decision steps before truncation.
+    pub fn max_decisions(&self) -> u32 {
+        let mut t = 0.0;
+        let mut n = 0;
+        while t < self.duration {
+            t += 1.0 / self.policy_frequency as f64;
+            n += 1;
+        }
+        n
+    }
+
+    /// Checks the values are usable; names the offending field.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.simulation_frequency == 0 || self.policy_frequency == 0 {
+            return Err("simulation_frequency and policy_frequency must be positive".into());
+        }
+        if self.policy_frequency > self.simulation_frequency {
+            return Err("policy_frequency must not exceed simulation_frequency".into());
+        }
+        if !(self.duration.is_finite() && self.duration > 0.0) {
+            return Err(format!(
+                "duration must be a positive number of seconds, got {}",
+                self.duration
+            ));
+        }
+        let (lo, hi) = self.reward_bounds();
+        if self.normalize_reward && !(hi > lo) {
+            return Err(
+                "normalize_reward needs high_speed_reward > collision_reward + lane_change_reward"
+                    .into(),
+            );
+        }
+        Ok(())
+    }
+
+    /// `(lo, hi)` of the raw reward used for normalisation: `(w_c + w_l, w_v)`.
+    pub fn reward_bounds(&self) -> (f64, f64) {
+        (
+            self.collision_reward + self.lane_change_reward,
+            self.high_speed_reward,
+        )
+    }
+}
+
+/// The 0/1 reward indicators of one step.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RewardTerms {
+    pub collision_reward: f64,
+    pub high_speed_reward: f64,
+    pub lane_change_reward: f64,
+    pub on_road_reward: f64,
+}
+
+/// What the environment reports after a step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Info {
+    pub crashed: bool,
+    /// Sticky: the ego has been on an arrival road at the end of some step.
+    pub arrived: bool,
+    /// The ego is on an arrival road now.
+    pub on_exit_lane: bool,
+    pub speed: f64,
+    pub lane_index: LaneIndex,
+    pub rewards: RewardTerms,
+}
+
+/// Result of one decision step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StepResult {
+    /// Normalised (or raw, per config) reward.
+    pub reward: f64,
+    /// `w_c c + w_v v + w_l l`.
+    pub raw_reward: f64,
+    /// The ego crashed.
+    pub terminated: bool,
+    /// The episode ran out of time.
+    pub truncated: bool,
+    pub info: Info,
+}
+
+impl StepResult {
+    pub fn done(&self) -> bool {
+        self.terminated || self.truncated
+    }
+}
+
+/// One episode's world: the road, every vehicle in simulation order (the ego first), time.
+#[derive(Clone, Debug)]
+pub struct World {
+    pub net: Arc<RoadNetwork>,
+    pub config: EnvConfig,
+    pub vehicles: Vec<Vehicle>,
+    /// `env.time`: 0.5 s per decision.
+    pub time: f64,
+    /// `env.steps`: simulation frames since reset.
+    pub steps: u64,
+    /// Sticky arrival flag.
+    pub arrived: bool,
+    arrival_roads: Vec<RoadId>,
+}
+
+/// Half the diagonal of a vehicle footprint, for the collision pre-check.
+fn diagonal() -> f64 {
+    (LENGTH * LENGTH + WIDTH * WIDTH).sqrt()
+}
+
+impl World {
+    /// A world from vehicles (the ego must be `vehicles[0]`). Errors name the problem.
+    pub fn new(
+        net: Arc<RoadNetwork>,
+        config: EnvConfig,
+        vehicles: Vec<Vehicle>,
+    ) -> Result<Self, String> {
+        config.validate()?;
+        match vehicles.first() {
+            Some(v) if v.is_ego() => {}
+            _ => return Err("the first vehicle must be the ego (an MDPVehicle)".into()),
+        }
+        if vehicles.iter().skip(1).any(|v| v.is_ego()) {
+            return Err("only the first vehicle may be the ego".into());
+        }
+        let mut arrival_roads = Vec::new();
+        for [from, to] in &config.arrival_roads {
+            let r = net
+                .road_by_names(from, to)
+                .ok_or_else(|| format!("arrival_roads: no road {from} -> {to} in the network"))?;
+            arrival_roads.push(r);
+        }
+        let mut w = Self {
+            net,
+            config,
+            vehicles,
+            time: 0.0,
+            steps: 0,
+            arrived: false,
+            arrival_roads,
+        };
+        w.arrived = w.on_exit_lane();
+        Ok(w)
+    }
+
+    /// The ego vehicle.
+    #[inline]
+    pub fn ego(&self) -> &Vehicle {
+        &self.vehicles[0]
+    }
+
+    /// Is the ego's current lane on an arrival road?
+    pub fn on_exit_lane(&self) -> bool {
+        self.arrival_roads.contains(&self.ego().lane_index.road)
+    }
+
+    /// Has the episode ended (crash or time)?
+    pub fn is_done(&self) -> bool {
+        self.ego().crashed || self.time >= self.config.duration
+    }
+
+    /// Info as returned by `reset()` (no action taken).
+    pub fn reset_info(&self) -> Info {
+        self.info(None)
+    }
+
+    fn info(&self, action: Option<MetaAction>) -> Info {
+        let ego = self.ego();
+        Info {
+            crashed: ego.crashed,
+            arrived: self.arrived,
+            on_exit_lane: self.on_exit_lane(),
+            speed: ego.speed,
+            lane_index: ego.lane_index,
+            rewards: self.reward_terms(action),
+        }
+    }
+
+    fn reward_terms(&self, action: Option<MetaAction>) -> RewardTerms {
+        let ego = self.ego();
+        let [lo, hi] = self.config.reward_speed_range;
+        RewardTerms {
+            collision_reward: ego.crashed as u8 as f64,
+            high_speed_reward: (lo <= ego.speed && ego.speed <= hi) as u8 as f64,
+            lane_change_reward: action.is_some_and(|a| a.is_lane_change()) as u8 as f64,
+            on_road_reward: ego.on_road(&self.net) as u8 as f64,
+        }
+    }
+
+    /// One decision step (7 frames by default) without any per-frame observer.
+    pub fn step(&mut self, action: MetaAction) -> StepResult {
+        self.step_observed(action, |_| {})
+    }
+
+    /// One decision step, calling `on_frame` after every simulation frame.
+    pub fn step_observed<F: FnMut(&World)>(
+        &mut self,
+        action: MetaAction,
+        mut on_frame: F,
+    ) -> StepResult {
+        self.time += 1.0 / self.config.policy_frequency as f64;
+        let frames = self.config.frames_per_decision() as u64;
+        let dt = 1.0 / self.config.simulation_frequency as f64;
+        for _ in 0..frames {
+            if self.steps % frames == 0 {
+                let net = Arc::clone(&self.net);
+                self.vehicles[0].act_ego(&net, Some(action));
+            }
+            self.act_all();
+            self.step_all(dt);
+            self.steps += 1;
+            on_frame(self);
+        }
+        let rewards = self.reward_terms(Some(action));
+        let c = &self.config;
+        let raw_reward = 0.0
+            + c.collision_reward * rewards.collision_reward
+            + c.high_speed_reward * rewards.high_speed_reward
+            + c.lane_change_reward * rewards.lane_change_reward;
+        let mut reward = raw_reward;
+        if c.normalize_reward {
+            let (lo, hi) = c.reward_bounds();
+            reward = (reward - lo) / (hi - lo);
+        }
+        if c.reward_on_road_factor {
+            reward *= rewards.on_road_reward;
+        }
+        let terminated = self.ego().crashed;
+        let truncated = self.time >= c.duration;
+        let on_exit = self.on_exit_lane();
+        self.arrived |= on_exit;
+        StepResult {
+            reward,
+            raw_reward,
+            terminated,
+            truncated,
+            info: Info {
+                crashed: terminated,
+                arrived: self.arrived,
+                on_exit_lane: on_exit,
+                speed: self.ego().speed,
+                lane_index: self.ego().lane_index,
+                rewards,
+            },
+        }
+    }
+
+    /// `Road.act()`: every vehicle decides, in list order (later ones see earlier decisions).
+    fn act_all(&mut self) {
+        let net = &*self.net;
+        for i in 0..self.vehicles.len() {
+            let (before, rest) = self.vehicles.split_at_mut(i);
+            let (me, after) = rest.split_first_mut().expect("index in range");
+            match me.driver {
+                Driver::Ego { .. } => me.act_ego(net, None),
+                Driver::Idm { .. } => me.act_idm(net, Others { before, after }),
+            }
+        }
+    }
+
+    /// `Road.step(dt)`: integrate every vehicle, then test all pairs `i < j` for collisions.
+    fn step_all(&mut self, dt: f64) {
+        let net = &*self.net;
+        for v in self.vehicles.iter_mut() {
+            v.step(net, dt);
+        }
+        let diag = diagonal();
+        let n = self.vehicles.len();
+        for i in 0..n {
+            for j in i + 1..n {
+                let (a, b) = (&self.vehicles[i], &self.vehicles[j]);
+                if norm(sub(b.position, a.position)) > (diag + diag) / 2.0 + a.speed * dt {
+                    continue;
+                }
+                let (va, vb) = (a.velocity(), b.velocity());
+                let contact = polygons_intersecting(
+                    &polygon(a.position, a.heading),
+                    &polygon(b.position, b.heading),
+                    [va[0] * dt, va[1] * dt],
+                    [vb[0] * dt, vb[1] * dt],
+                );
+                if contact.will_intersect {
+                    if let Some(t) = contact.translation {
+                        self.vehicles[i].impact = Some([t[0] / 2.0, t[1] / 2.0]);
+                        self.vehicles[j].impact = Some([-t[0] / 2.0, -t[1] / 2.0]);
+                    }
+                }
+                if contact.intersecting {
+                    self.vehicles[i].crashed = true;
+                    self.vehicles[j].crashed = true;
+                }
+            }
+        }
+    }
+}

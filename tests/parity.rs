@@ -1,0 +1,59 @@
+//! Parity with highway-env 1.12.1: replay every recorded trace (the shared golden traces
+//! and this repository's own fixtures) and compare every vehicle, frame, reward and grid.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use uwdt_sim::trace::{check_trace, Tolerance};
+use uwdt_sim::RoadNetwork;
+
+fn shared_dir() -> PathBuf {
+    std::env::var_os("UWDT_SHARED")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared"))
+}
+
+fn traces_in(dir: &Path) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", dir.display()))
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            let n = p.file_name().unwrap().to_string_lossy().to_string();
+            n.ends_with(".json")
+                && !["index.json", "network.json", "primitives.json"].contains(&n.as_str())
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+fn check_dir(dir: &Path, min_traces: usize) {
+    let net = Arc::new(RoadNetwork::roundabout());
+    let traces = traces_in(dir);
+    assert!(
+        traces.len() >= min_traces,
+        "expected at least {min_traces} traces in {}",
+        dir.display()
+    );
+    let mut failures = Vec::new();
+    for p in &traces {
+        let r = check_trace(p, &net, Tolerance::default()).unwrap_or_else(|e| panic!("{e}"));
+        eprintln!(
+            "{:<22} steps {:>2} frames {:>3} grids {} | max dev pos {:.1e} head {:.1e} speed {:.1e} grid {:.1e} (edge ties {})",
+            r.name, r.steps, r.frames, r.grids, r.max_position_dev, r.max_heading_dev, r.max_speed_dev, r.max_grid_dev, r.grid_edge_ties
+        );
+        if !r.ok() {
+            failures.push(format!("{}: {}", r.name, r.mismatches[0]));
+        }
+    }
+    assert!(
+        failures.is_empty(),
+        "{} trace(s) differ:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
+}
+
+#[test]
+fn golden_traces_match_highway_env() {
+    check_dir(&shared_dir().join("reference/golden"), 28);
+}
