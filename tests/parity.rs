@@ -57,3 +57,11 @@ fn check_dir(dir: &Path, min_traces: usize) {
 fn golden_traces_match_highway_env() {
     check_dir(&shared_dir().join("reference/golden"), 28);
 }
+
+#[test]
+fn fixture_traces_match_highway_env() {
+    check_dir(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/traces"),
+        80,
+    );
+}

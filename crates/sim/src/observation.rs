@@ -144,6 +144,12 @@ impl OccupancyGrid {
 
     /// Computes the grid into `out` (length [`Self::len`]).
     pub fn observe_into(&self, world: &World, out: &mut [f32]) {
+        self.observe_shifted(world, out, [0.0, 0.0]);
+    }
+
+    /// As [`Self::observe_into`], with every ego-relative position moved by `shift` before
+    /// it is binned (used to recognise points lying exactly on cell edges).
+    pub fn observe_shifted(&self, world: &World, out: &mut [f32], shift: [f64; 2]) {
         assert_eq!(out.len(), self.len(), "occupancy grid buffer length");
         let plane = self.nx * self.ny;
         // NaN (= "no value") becomes 0 at the end; a cell is written at most by the
@@ -153,7 +159,7 @@ impl OccupancyGrid {
         let ev = ego.velocity();
         for v in world.vehicles.iter().rev() {
             let rel = sub(v.position, ego.position);
-            if let Some(k) = self.cell(rel) {
+            if let Some(k) = self.cell([rel[0] + shift[0], rel[1] + shift[1]]) {
                 let vel = v.velocity();
                 grid[k] = 1.0;
                 grid[plane + k] = self.lmap_velocity(vel[0] - ev[0]);
@@ -170,12 +176,21 @@ impl OccupancyGrid {
         }
         let road = &mut out[3 * plane..];
         road.fill(0.0);
-        self.paint_lanes(world, road);
+        self.paint_lanes(world, road, shift);
     }
 
     /// The on_road layer: centre-line waypoints every `min(grid_step)` metres within
     /// ± `lane_perception_distance` of the ego's projection on each lane.
-    fn paint_lanes(&self, world: &World, layer: &mut [f32]) {
+    fn paint_lanes(&self, world: &World, layer: &mut [f32], shift: [f64; 2]) {
+        self.for_each_lane_point(world, |rel| {
+            if let Some(k) = self.cell([rel[0] + shift[0], rel[1] + shift[1]]) {
+                layer[k] = 1.0;
+            }
+        });
+    }
+
+    /// Calls `f` with the ego-relative position of every waypoint the on_road layer paints.
+    fn for_each_lane_point(&self, world: &World, mut f: impl FnMut([f64; 2])) {
         let c = &self.config;
         let ego = world.ego().position;
         let spacing = c.grid_step[0].min(c.grid_step[1]);
@@ -189,7 +204,7 @@ impl OccupancyGrid {
             }
             let (origin, _) = lane.local_coordinates(ego);
             // numpy.arange(start, stop, step): n = ceil((stop - start) / step), values
-            // start + i * (start + step - start)
+            // start, start + step, then start + i * ((start + step) - start)
             let start = origin - c.lane_perception_distance;
             let stop = origin + c.lane_perception_distance;
             let n = ((stop - start) / spacing).ceil().max(0.0) as usize;
@@ -206,12 +221,48 @@ impl OccupancyGrid {
                     continue; // clipped duplicates paint the same cell
                 }
                 last = Some(w);
-                let p = lane.position(w, 0.0);
-                if let Some(k) = self.cell(sub(p, ego)) {
-                    layer[k] = 1.0;
-                }
+                f(sub(lane.position(w, 0.0), ego));
             }
         }
+    }
+
+    /// For the on_road layer, the cells some waypoint certainly paints and the cells a
+    /// waypoint may paint when it lies within `eps` metres of a cell edge (where one unit in
+    /// the last place of a coordinate decides the side).
+    pub fn road_layer_ties(&self, world: &World, eps: f64) -> (Vec<bool>, Vec<bool>) {
+        let plane = self.nx * self.ny;
+        let (mut certain, mut possible) = (vec![false; plane], vec![false; plane]);
+        let c = &self.config;
+        self.for_each_lane_point(world, |rel| {
+            let cands = |x: f64, lo: f64, step: f64| {
+                let u = (x - lo) / step;
+                let b = u.floor();
+                let mut v = vec![b];
+                if u - b < eps / step {
+                    v.push(b - 1.0);
+                }
+                if (b + 1.0) - u < eps / step {
+                    v.push(b + 1.0);
+                }
+                v
+            };
+            let is = cands(rel[0], c.grid_size[0][0], c.grid_step[0]);
+            let js = cands(rel[1], c.grid_size[1][0], c.grid_step[1]);
+            let inside: Vec<usize> = is
+                .iter()
+                .flat_map(|&i| js.iter().map(move |&j| (i, j)))
+                .filter(|&(i, j)| {
+                    i >= 0.0 && j >= 0.0 && (i as usize) < self.nx && (j as usize) < self.ny
+                })
+                .map(|(i, j)| i as usize * self.ny + j as usize)
+                .collect();
+            let sure = is.len() == 1 && js.len() == 1;
+            for k in inside {
+                possible[k] = true;
+                certain[k] |= sure;
+            }
+        });
+        (certain, possible)
     }
 }
 

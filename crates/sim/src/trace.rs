@@ -276,16 +276,15 @@ pub fn initial_world(
         })
 }
 
-/// Grids observed with the ego displaced by ±1e-9 m along each axis.
+/// Grids with every ego-relative position moved by ±1e-9 m along each axis before binning.
 fn edge_variants(grid: &OccupancyGrid, world: &World) -> Vec<Vec<f32>> {
     const EPS: f64 = 1e-9;
     [[EPS, 0.0], [-EPS, 0.0], [0.0, EPS], [0.0, -EPS]]
         .iter()
-        .map(|d| {
-            let mut w = world.clone();
-            w.vehicles[0].position[0] += d[0];
-            w.vehicles[0].position[1] += d[1];
-            grid.observe(&w)
+        .map(|&d| {
+            let mut out = vec![0.0; grid.len()];
+            grid.observe_shifted(world, &mut out, d);
+            out
         })
         .collect()
 }
@@ -342,17 +341,30 @@ pub fn check_trace(
                 let [_, nx, ny] = grid.shape();
                 // Cell assignment is a floor of a position: a difference of one unit in the
                 // last place of a coordinate can move a point lying on a cell edge. Such
-                // ties are recognised by re-observing with the ego moved by ±1e-9 m.
+                // ties are recognised by re-binning every point moved by ±1e-9 m.
                 let mut variants: Option<Vec<Vec<f32>>> = None;
+                let mut road_ties: Option<(Vec<bool>, Vec<bool>)> = None;
+                let plane = nx * ny;
                 let mut first: Option<String> = None;
                 for (idx, (o, e)) in ours.iter().zip(theirs).enumerate() {
                     let mut d = (o - e).abs() as f64;
                     if !(d <= ck.tol.grid) {
-                        let vs = variants.get_or_insert_with(|| edge_variants(&grid, world));
-                        if vs
-                            .iter()
-                            .any(|v| ((v[idx] - e).abs() as f64) <= ck.tol.grid)
-                        {
+                        let tie = if idx >= 3 * plane {
+                            // on_road: each waypoint independently on either side of an edge
+                            let (certain, possible) =
+                                road_ties.get_or_insert_with(|| grid.road_layer_ties(world, 1e-9));
+                            let k = idx - 3 * plane;
+                            if *e == 1.0 {
+                                possible[k]
+                            } else {
+                                *e == 0.0 && !certain[k]
+                            }
+                        } else {
+                            let vs = variants.get_or_insert_with(|| edge_variants(&grid, world));
+                            vs.iter()
+                                .any(|v| ((v[idx] - e).abs() as f64) <= ck.tol.grid)
+                        };
+                        if tie {
                             ck.report.grid_edge_ties += 1;
                             d = 0.0;
                         }
