@@ -256,6 +256,7 @@ fn idm_accelerations_match() {
             timer: 0.0,
             enable_lane_change: true,
         },
+        point: net.point(lane.position(s, 0.0)),
     };
     let g = golden("primitives.json");
     for (k, c) in g["idm"].as_array().unwrap().iter().enumerate() {

@@ -9,6 +9,9 @@
 //!
 //! Knows nothing of policies, datasets or learning: those crates build on this one.
 
+// `!(x <= tol)` on purpose throughout: a NaN must count as a failure, not a pass.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod collision;
 pub mod math;
 pub mod npy;

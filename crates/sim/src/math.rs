@@ -14,7 +14,8 @@ pub fn wrap_to_pi(x: f64) -> f64 {
 /// Python's `a % b` for floats (the result takes the sign of `b`).
 #[inline]
 pub fn floored_mod(a: f64, b: f64) -> f64 {
-    let m = a % b;
+    // fmod(a, b) is exactly a when |a| < |b|: skip the (software) fmod in the common case
+    let m = if a.abs() < b.abs() { a } else { a % b };
     if m != 0.0 && ((m < 0.0) != (b < 0.0)) {
         m + b
     } else {

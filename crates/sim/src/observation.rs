@@ -152,30 +152,30 @@ impl OccupancyGrid {
     pub fn observe_shifted(&self, world: &World, out: &mut [f32], shift: [f64; 2]) {
         assert_eq!(out.len(), self.len(), "occupancy grid buffer length");
         let plane = self.nx * self.ny;
-        // NaN (= "no value") becomes 0 at the end; a cell is written at most by the
-        // lowest-index vehicle in it, so painting in reverse list order = first writer wins.
-        let mut grid = vec![f64::NAN; 3 * plane];
+        out.fill(0.0);
+        // Painted in reverse list order as highway-env does: the lowest-index vehicle in
+        // a cell wins; cells no vehicle touches stay 0 (highway-env's NaN → 0).
         let ego = world.ego();
         let ev = ego.velocity();
+        let value = |x: f64| -> f32 {
+            let x = if self.config.clip {
+                x.clamp(-1.0, 1.0)
+            } else {
+                x
+            };
+            x as f32
+        };
         for v in world.vehicles.iter().rev() {
             let rel = sub(v.position, ego.position);
-            if let Some(k) = self.cell([rel[0] + shift[0], rel[1] + shift[1]]) {
-                let vel = v.velocity();
-                grid[k] = 1.0;
-                grid[plane + k] = self.lmap_velocity(vel[0] - ev[0]);
-                grid[2 * plane + k] = self.lmap_velocity(vel[1] - ev[1]);
-            }
-        }
-        for (o, g) in out[..3 * plane].iter_mut().zip(&grid) {
-            let x = if self.config.clip {
-                g.clamp(-1.0, 1.0)
-            } else {
-                *g
+            let Some(k) = self.cell([rel[0] + shift[0], rel[1] + shift[1]]) else {
+                continue;
             };
-            *o = if x.is_nan() { 0.0 } else { x as f32 };
+            let vel = v.velocity();
+            out[k] = value(1.0);
+            out[plane + k] = value(self.lmap_velocity(vel[0] - ev[0]));
+            out[2 * plane + k] = value(self.lmap_velocity(vel[1] - ev[1]));
         }
         let road = &mut out[3 * plane..];
-        road.fill(0.0);
         self.paint_lanes(world, road, shift);
     }
 
@@ -193,6 +193,7 @@ impl OccupancyGrid {
     fn for_each_lane_point(&self, world: &World, mut f: impl FnMut([f64; 2])) {
         let c = &self.config;
         let ego = world.ego().position;
+        let q = world.ego().here(&world.net);
         let spacing = c.grid_step[0].min(c.grid_step[1]);
         let reach = c.grid_size[0][0]
             .abs()
@@ -202,26 +203,36 @@ impl OccupancyGrid {
             if !lane_may_touch(lane, ego, reach) {
                 continue;
             }
-            let (origin, _) = lane.local_coordinates(ego);
+            let (origin, _) = lane.local_at(&q);
             // numpy.arange(start, stop, step): n = ceil((stop - start) / step), values
             // start, start + step, then start + i * ((start + step) - start)
             let start = origin - c.lane_perception_distance;
             let stop = origin + c.lane_perception_distance;
             let n = ((stop - start) / spacing).ceil().max(0.0) as usize;
             let delta = (start + spacing) - start;
-            let mut last: Option<f64> = None;
-            for i in 0..n {
-                let w = match i {
-                    0 => start,
-                    1 => start + spacing,
-                    _ => start + i as f64 * delta,
-                };
-                let w = w.clamp(0.0, lane.length);
-                if last == Some(w) {
-                    continue; // clipped duplicates paint the same cell
+            if n == 0 {
+                continue;
+            }
+            let w_at = |i: usize| match i {
+                0 => start,
+                1 => start + spacing,
+                _ => start + i as f64 * delta,
+            };
+            // The clipped waypoints are 0 (if any is <= 0), L (if any is >= L) and those
+            // strictly inside; only the inside ones need visiting one by one.
+            if w_at(0) <= 0.0 {
+                f(sub(lane.position(0.0, 0.0), ego));
+            }
+            let lo = ((-start / delta).floor() - 1.0).max(0.0) as usize;
+            let hi = (((lane.length - start) / delta).ceil() + 2.0).clamp(0.0, n as f64) as usize;
+            for i in lo..hi {
+                let w = w_at(i);
+                if 0.0 < w && w < lane.length {
+                    f(sub(lane.position(w, 0.0), ego));
                 }
-                last = Some(w);
-                f(sub(lane.position(w, 0.0), ego));
+            }
+            if w_at(n - 1) >= lane.length {
+                f(sub(lane.position(lane.length, 0.0), ego));
             }
         }
     }

@@ -472,6 +472,7 @@ fn new_vehicle(
             id: Some(lane_index.id),
         }],
         driver,
+        point: net.point(position),
     }
 }
 

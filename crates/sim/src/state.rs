@@ -331,6 +331,7 @@ pub fn vehicle_from_json(
         target_speed: v.target_speed,
         route,
         driver,
+        point: net.point(v.position),
     })
 }
 

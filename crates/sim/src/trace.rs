@@ -14,6 +14,9 @@ use serde::Deserialize;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+/// A vehicle's state after one frame, as simulated here.
+type FrameState = (f64, f64, f64, f64, bool, LaneJson);
+
 /// One frame row: `[x, y, heading, speed, crashed, lane_from, lane_to, lane_id]`.
 #[derive(Clone, Debug, Deserialize)]
 pub struct FrameRow(
@@ -360,7 +363,7 @@ pub fn check_trace(
                                 *e == 0.0 && !certain[k]
                             }
                         } else {
-                            let vs = variants.get_or_insert_with(|| edge_variants(&grid, world));
+                            let vs = variants.get_or_insert_with(|| edge_variants(grid, world));
                             vs.iter()
                                 .any(|v| ((v[idx] - e).abs() as f64) <= ck.tol.grid)
                         };
@@ -395,7 +398,7 @@ pub fn check_trace(
         .collect();
     for (k, s) in t.steps.iter().enumerate() {
         let action = MetaAction::from_id(s.action).expect("validated");
-        let mut frames: Vec<Vec<(f64, f64, f64, f64, bool, LaneJson)>> = Vec::new();
+        let mut frames: Vec<Vec<FrameState>> = Vec::new();
         let r = world.step_observed(action, |w| {
             frames.push(
                 w.vehicles

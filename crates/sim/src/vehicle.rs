@@ -3,6 +3,7 @@
 
 use crate::collision::LENGTH;
 use crate::math::{clip, not_zero, wrap_to_pi, Vec2};
+use crate::road::lane::Point;
 use crate::road::{LaneIndex, RoadNetwork, RouteLane};
 use std::f64::consts::{FRAC_PI_3, FRAC_PI_4};
 
@@ -163,6 +164,9 @@ pub struct Vehicle {
     pub target_speed: f64,
     pub route: Vec<RouteLane>,
     pub driver: Driver,
+    /// `position` with its polar coordinates about the ring centre, refreshed by
+    /// [`Vehicle::step`]; ignored (recomputed) whenever it does not match `position`.
+    pub point: Point,
 }
 
 /// Half-to-even index of the closest discrete target speed (numpy's `round`).
@@ -192,11 +196,21 @@ impl Vehicle {
         matches!(self.driver, Driver::Ego { .. })
     }
 
+    /// The position as a [`Point`] (cached polar form when fresh).
+    #[inline]
+    pub fn here(&self, net: &RoadNetwork) -> Point {
+        if self.point.p == self.position {
+            self.point
+        } else {
+            net.point(self.position)
+        }
+    }
+
     /// Signed distance along this vehicle's current lane from it to `other`.
     #[inline]
     pub fn lane_distance_to(&self, net: &RoadNetwork, other: &Vehicle) -> f64 {
         let lane = net.lane(self.lane_index);
-        lane.local_coordinates(other.position).0 - lane.local_coordinates(self.position).0
+        lane.local_at(&other.here(net)).0 - lane.local_at(&self.here(net)).0
     }
 
     /// Is the vehicle on its current lane (no margin)?
@@ -206,7 +220,9 @@ impl Vehicle {
 
     /// Switch to the next lane of the route when the target lane ends.
     pub fn follow_road(&mut self, net: &RoadNetwork) {
-        if net.lane(self.target_lane_index).after_end(self.position) {
+        let lane = net.lane(self.target_lane_index);
+        if lane.local_at(&self.here(net)).0 > lane.length - crate::road::lane::VEHICLE_LENGTH / 2.0
+        {
             self.target_lane_index =
                 net.next_lane(self.target_lane_index, &mut self.route, self.position);
         }
@@ -215,7 +231,7 @@ impl Vehicle {
     /// Steering command that tracks the centre of a lane (lateral → heading → steering cascade).
     pub fn steering_control(&self, net: &RoadNetwork, target: LaneIndex) -> f64 {
         let lane = net.lane(target);
-        let (s, r) = lane.local_coordinates(self.position);
+        let (s, r) = lane.local_at(&self.here(net));
         let s_next = s + self.speed * TAU_PURSUIT;
         let future_heading = lane.heading_at(s_next);
         let lateral_speed_command = -KP_LATERAL * r;
@@ -299,7 +315,7 @@ impl Vehicle {
         // clip_actions
         if self.crashed {
             self.control.steering = 0.0;
-            self.control.acceleration = -1.0 * self.speed;
+            self.control.acceleration = -self.speed;
         }
         if self.speed > MAX_SPEED {
             self.control.acceleration = self
@@ -324,7 +340,8 @@ impl Vehicle {
         }
         self.heading += self.speed * beta.sin() / (LENGTH / 2.0) * dt;
         self.speed += self.control.acceleration * dt;
-        self.lane_index = net.closest_lane_index(self.position, self.heading);
+        self.point = net.point(self.position);
+        self.lane_index = net.closest_lane_at(&self.point, self.heading, Some(self.lane_index));
     }
 }
 
@@ -349,11 +366,11 @@ fn neighbours<'a>(
     lane_index: LaneIndex,
 ) -> (Option<&'a Vehicle>, Option<&'a Vehicle>) {
     let lane = net.lane(lane_index);
-    let s = lane.local_coordinates(me.position).0;
+    let s = lane.local_at(&me.here(net)).0;
     let mut front: Option<(f64, &Vehicle)> = None;
     let mut rear: Option<(f64, &Vehicle)> = None;
     for v in others.iter() {
-        let (s_v, r_v) = lane.local_coordinates(v.position);
+        let (s_v, r_v) = lane.local_at(&v.here(net));
         if !lane.on_lane_local(s_v, r_v, 1.0) {
             continue;
         }

@@ -257,7 +257,7 @@ impl World {
         let frames = self.config.frames_per_decision() as u64;
         let dt = 1.0 / self.config.simulation_frequency as f64;
         for _ in 0..frames {
-            if self.steps % frames == 0 {
+            if self.steps.is_multiple_of(frames) {
                 let net = Arc::clone(&self.net);
                 self.vehicles[0].act_ego(&net, Some(action));
             }

@@ -68,6 +68,28 @@ impl Straight {
     }
 }
 
+/// A query position with its polar coordinates about a centre, computed once and shared
+/// by every circular lane around that centre (an `atan2` and a `sqrt` saved per lane).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Point {
+    pub p: Vec2,
+    pub center: Vec2,
+    pub angle: f64,
+    pub dist: f64,
+}
+
+impl Point {
+    pub fn new(p: Vec2, center: Vec2) -> Self {
+        let d = sub(p, center);
+        Self {
+            p,
+            center,
+            angle: d[1].atan2(d[0]),
+            dist: norm(d),
+        }
+    }
+}
+
 /// The geometry of a lane's centre line.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Geometry {
@@ -223,6 +245,18 @@ impl Lane {
                 let d = sub(p, *center);
                 self.circular_local(d[1].atan2(d[0]), norm(d))
             }
+        }
+    }
+
+    /// Local coordinates of a [`Point`] (uses its polar form on circular lanes about the
+    /// same centre; identical results to [`Self::local_coordinates`]).
+    #[inline]
+    pub fn local_at(&self, q: &Point) -> (f64, f64) {
+        match &self.geometry {
+            Geometry::Circular { center, .. } if *center == q.center => {
+                self.circular_local(q.angle, q.dist)
+            }
+            _ => self.local_coordinates(q.p),
         }
     }
 

@@ -1,8 +1,8 @@
 //! The road network: nodes, roads (directed node pairs), their lanes in graph order, lane
 //! assignment, routing and the next-lane rule.
 
-use super::lane::{Geometry, Lane, LineType};
-use crate::math::{norm, Vec2};
+use super::lane::{Geometry, Lane, LineType, Point};
+use crate::math::Vec2;
 use std::collections::VecDeque;
 
 /// Index of a node in [`RoadNetwork::nodes`].
@@ -43,6 +43,7 @@ pub struct RoadNetwork {
     pub lanes: Vec<Lane>,
     /// For each node, its outgoing roads in insertion order.
     outgoing: Vec<Vec<RoadId>>,
+    ring_center: Vec2,
 }
 
 impl RoadNetwork {
@@ -53,6 +54,7 @@ impl RoadNetwork {
             roads: Vec::new(),
             lanes: Vec::new(),
             outgoing: Vec::new(),
+            ring_center: [0.0, 0.0],
         }
     }
 
@@ -106,6 +108,7 @@ impl RoadNetwork {
         for (i, r) in self.roads.iter().enumerate() {
             self.outgoing[r.from as usize].push(i as RoadId);
         }
+        self.ring_center = self.ring_center();
     }
 
     /// Node id of a name.
@@ -180,35 +183,80 @@ impl RoadNetwork {
         })
     }
 
+    /// Centre shared by the circular lanes (the ring), for [`Point`]s.
+    pub fn ring_center(&self) -> Vec2 {
+        self.lanes
+            .iter()
+            .find_map(|l| match &l.geometry {
+                Geometry::Circular { center, .. } => Some(*center),
+                _ => None,
+            })
+            .unwrap_or([0.0, 0.0])
+    }
+
+    /// A query point with its polar coordinates about the ring centre.
+    #[inline]
+    pub fn point(&self, p: Vec2) -> Point {
+        Point::new(p, self.ring_center)
+    }
+
     /// The lane closest to a pose: argmin over all lanes in graph order of
     /// `distance + |heading difference|`, first minimum wins.
     pub fn closest_lane_index(&self, p: Vec2, heading: f64) -> LaneIndex {
+        self.closest_lane_at(&self.point(p), heading, None)
+    }
+
+    /// [`Self::closest_lane_index`] for a [`Point`], optionally trying `hint` (usually the
+    /// previous lane) first so that most lanes are rejected by a cheap lower bound. The
+    /// result is the same with or without a hint: ties still go to the first lane in graph
+    /// order.
+    pub fn closest_lane_at(&self, q: &Point, heading: f64, hint: Option<LaneIndex>) -> LaneIndex {
         let mut best = f64::INFINITY;
-        let mut best_flat = 0usize;
-        // Concentric circular lanes share one atan2/norm per distinct centre.
-        let mut polar_cache: Option<(Vec2, f64, f64)> = None;
+        let mut best_flat = usize::MAX;
+        if let Some(h) = hint {
+            let k = self.flat(h);
+            let (s, r) = self.lanes[k].local_at(q);
+            best = self.lanes[k].distance_with_heading_local(s, r, heading);
+            best_flat = k;
+        }
         for (k, lane) in self.lanes.iter().enumerate() {
+            if k == best_flat {
+                continue;
+            }
+            // beaten, or tied by an earlier lane
+            let loses = |lb: f64| lb > best || (lb == best && k > best_flat);
+            // cheap lower bound of the distance for sine lanes (skips a sin)
             let (s, r) = match &lane.geometry {
-                Geometry::Circular { center, .. } => {
-                    let (polar, dist) = match polar_cache {
-                        Some((c, a, d)) if c == *center => (a, d),
-                        _ => {
-                            let d = [p[0] - center[0], p[1] - center[1]];
-                            let v = (d[1].atan2(d[0]), norm(d));
-                            polar_cache = Some((*center, v.0, v.1));
-                            v
-                        }
-                    };
-                    lane.circular_local(polar, dist)
+                Geometry::Sine {
+                    line, amplitude, ..
+                } => {
+                    let d = [q.p[0] - line.start[0], q.p[1] - line.start[1]];
+                    let s_line = d[0] * line.direction[0] + d[1] * line.direction[1];
+                    let r_line =
+                        d[0] * line.direction_lateral[0] + d[1] * line.direction_lateral[1];
+                    let lb = (r_line.abs() - amplitude.abs()).max(0.0)
+                        + (s_line - lane.length).max(0.0)
+                        + (-s_line).max(0.0);
+                    if loses(lb) {
+                        continue;
+                    }
+                    lane.local_at(q)
                 }
-                _ => lane.local_coordinates(p),
+                Geometry::Circular { center, radius, .. } if *center == q.center => {
+                    // |r| = |R - dist| needs no angle
+                    if loses((radius - q.dist).abs()) {
+                        continue;
+                    }
+                    lane.local_at(q)
+                }
+                _ => lane.local_at(q),
             };
-            // |r| alone is a lower bound of the distance: skip lanes that cannot win.
-            if r.abs() >= best {
+            // |r| + the longitudinal excess is a lower bound of the distance
+            if loses(lane.distance_from_local(s, r)) {
                 continue;
             }
             let d = lane.distance_with_heading_local(s, r, heading);
-            if d < best {
+            if d < best || (d == best && k < best_flat) {
                 best = d;
                 best_flat = k;
             }

@@ -1,0 +1,186 @@
+//! Running episodes: one roll-out of a policy in a sampled scenario, and many in parallel.
+
+use crate::policy::{Policy, PolicyFactory};
+use rayon::prelude::*;
+use std::sync::Arc;
+use uwdt_sim::scenario::{Density, ScenarioConfig, ScenarioError};
+use uwdt_sim::{Observation, ObservationKind, RoadNetwork};
+
+/// What happened at one decision step (state after the step).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct StepRecord {
+    pub action: usize,
+    pub reward: f64,
+    pub raw_reward: f64,
+    pub speed: f64,
+    pub crashed: bool,
+    pub arrived: bool,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub entropy: Option<f64>,
+}
+
+/// One finished episode.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct EpisodeRecord {
+    /// Position in the run (episode `index` of seed `S` has seed `episode_seed(S, index)`).
+    pub index: usize,
+    pub seed: u64,
+    pub n_circ: usize,
+    pub n_interact: usize,
+    pub density: Density,
+    pub steps: Vec<StepRecord>,
+    pub crashed: bool,
+    pub arrived: bool,
+    /// First decision step (1-based) after which the ego was on the exit road.
+    pub arrival_step: Option<usize>,
+    /// Path length of the ego, summed frame by frame [m].
+    pub travel_distance_m: f64,
+    /// Simulated time with the ego slower than 1 m/s, frame by frame [s].
+    pub halt_duration_s: f64,
+    /// Simulated duration of one decision step [s] (7 / 15).
+    pub decision_s: f64,
+    /// Decision steps of a full-length episode (22).
+    pub max_steps: usize,
+}
+
+impl EpisodeRecord {
+    pub fn length(&self) -> usize {
+        self.steps.len()
+    }
+
+    /// Sum of the (normalised) rewards.
+    pub fn episode_return(&self) -> f64 {
+        self.steps.iter().map(|s| s.reward).sum()
+    }
+
+    /// Mean ego speed over the decision steps taken [m/s].
+    pub fn mean_speed(&self) -> f64 {
+        if self.steps.is_empty() {
+            return 0.0;
+        }
+        self.steps.iter().map(|s| s.speed).sum::<f64>() / self.steps.len() as f64
+    }
+
+    /// Simulated time to the exit; a full episode's duration if the exit was never reached.
+    pub fn time_to_exit_s(&self) -> f64 {
+        self.arrival_step.unwrap_or(self.max_steps) as f64 * self.decision_s
+    }
+
+    pub fn success(&self) -> bool {
+        self.arrived && !self.crashed
+    }
+}
+
+/// Derives episode `index`'s scenario seed from a run seed (SplitMix64).
+pub fn episode_seed(run_seed: u64, index: usize) -> u64 {
+    let mut z = run_seed.wrapping_add(
+        (index as u64)
+            .wrapping_add(1)
+            .wrapping_mul(0x9E37_79B9_7F4A_7C15),
+    );
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Plays one episode of `policy` from scenario seed `seed`.
+pub fn run_episode(
+    config: &ScenarioConfig,
+    net: &Arc<RoadNetwork>,
+    policy: &mut dyn Policy,
+    index: usize,
+    seed: u64,
+    density: Option<Density>,
+) -> Result<EpisodeRecord, ScenarioError> {
+    let scenario = config.sample(net, seed, density)?;
+    let mut world = scenario.world;
+    policy.begin_episode(seed);
+    let kind = policy.observation();
+    let dt = 1.0 / world.config.simulation_frequency as f64;
+    let decision_s = world.config.frames_per_decision() as f64 * dt;
+    let max_steps = world.config.max_decisions() as usize;
+    let mut steps = Vec::with_capacity(max_steps);
+    let (mut travel, mut halt) = (0.0, 0.0);
+    let mut arrival_step = None;
+    loop {
+        let obs = (kind != ObservationKind::None).then(|| Observation::of(kind, &world));
+        let decision = policy.decide(&world, obs.as_ref());
+        let mut last = world.ego().position;
+        let r = world.step_observed(decision.action, |w| {
+            let e = w.ego();
+            travel +=
+                ((e.position[0] - last[0]).powi(2) + (e.position[1] - last[1]).powi(2)).sqrt();
+            last = e.position;
+            if e.speed.abs() < 1.0 {
+                halt += dt;
+            }
+        });
+        steps.push(StepRecord {
+            action: decision.action.id(),
+            reward: r.reward,
+            raw_reward: r.raw_reward,
+            speed: r.info.speed,
+            crashed: r.info.crashed,
+            arrived: r.info.arrived,
+            entropy: decision.entropy,
+        });
+        if r.info.arrived && arrival_step.is_none() {
+            arrival_step = Some(steps.len());
+        }
+        if r.done() {
+            return Ok(EpisodeRecord {
+                index,
+                seed,
+                n_circ: scenario.info.n_circ,
+                n_interact: scenario.info.n_interact,
+                density: Density::of_n_interact(scenario.info.n_interact),
+                crashed: r.info.crashed,
+                arrived: r.info.arrived,
+                arrival_step,
+                steps,
+                travel_distance_m: travel,
+                halt_duration_s: halt,
+                decision_s,
+                max_steps,
+            });
+        }
+    }
+}
+
+/// What to evaluate.
+#[derive(Clone, Debug)]
+pub struct EvalOptions {
+    pub episodes: usize,
+    pub seed: u64,
+    pub density: Option<Density>,
+    pub scenario: ScenarioConfig,
+}
+
+/// Runs `episodes` episodes in parallel (rayon); the records come back in episode order
+/// and do not depend on the number of threads. `on_done` is called after each episode.
+pub fn evaluate(
+    opts: &EvalOptions,
+    net: &Arc<RoadNetwork>,
+    factory: &dyn PolicyFactory,
+    on_done: &(dyn Fn(&EpisodeRecord) + Sync),
+) -> Result<Vec<EpisodeRecord>, ScenarioError> {
+    opts.scenario.validate(net)?;
+    (0..opts.episodes)
+        .into_par_iter()
+        .map_init(
+            || factory.build(),
+            |policy, i| {
+                let r = run_episode(
+                    &opts.scenario,
+                    net,
+                    policy.as_mut(),
+                    i,
+                    episode_seed(opts.seed, i),
+                    opts.density,
+                )?;
+                on_done(&r);
+                Ok(r)
+            },
+        )
+        .collect()
+}

@@ -1,0 +1,196 @@
+//! `uwdt bench sim`: decision steps per second of the simulator, with and without the
+//! occupancy grid, on one thread and on all threads — optionally side by side with
+//! highway-env (`shared/reference/speed.py`) in the same run.
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha20Rng;
+use rayon::prelude::*;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Instant;
+use uwdt_sim::observation::{GridConfig, OccupancyGrid};
+use uwdt_sim::scenario::ScenarioConfig;
+use uwdt_sim::{MetaAction, RoadNetwork};
+
+#[derive(Subcommand)]
+pub enum BenchCommand {
+    /// Simulator throughput in decision steps per second.
+    Sim(SimArgs),
+}
+
+#[derive(Args)]
+pub struct SimArgs {
+    /// Decision steps per run and configuration.
+    #[arg(long, default_value_t = 20_000)]
+    steps: usize,
+    /// Runs per configuration (the median is reported).
+    #[arg(long, default_value_t = 5)]
+    runs: usize,
+    /// Print the result as JSON on stdout.
+    #[arg(long)]
+    json: bool,
+    /// Also time highway-env with this Python (a venv with highway-env 1.12.1).
+    #[arg(long)]
+    reference_python: Option<PathBuf>,
+    /// Folder holding `speed.py` and `paper_env.py`.
+    #[arg(long, default_value = "../shared/reference")]
+    reference_dir: PathBuf,
+}
+
+pub fn run(cmd: BenchCommand) -> Result<()> {
+    match cmd {
+        BenchCommand::Sim(a) => sim(a),
+    }
+}
+
+/// One stream of `steps` random-action decision steps, resetting (untimed) when an
+/// episode ends, as `speed.py` does. Returns the timed steps per second.
+fn stream(
+    net: &Arc<RoadNetwork>,
+    cfg: &ScenarioConfig,
+    steps: usize,
+    seed: u64,
+    grid: bool,
+) -> f64 {
+    let obs = OccupancyGrid::new(GridConfig::default());
+    let mut buf = vec![0.0f32; obs.len()];
+    let mut rng = ChaCha20Rng::seed_from_u64(seed);
+    let mut ep = seed.wrapping_mul(1_000_003);
+    let mut world = cfg.sample(net, ep, None).expect("default scenario").world;
+    let mut timed = 0.0;
+    for _ in 0..steps {
+        let a = MetaAction::from_id(rng.gen_range(0..5)).expect("0..5");
+        let t0 = Instant::now();
+        let r = world.step(a);
+        if grid {
+            obs.observe_into(&world, &mut buf);
+        }
+        timed += t0.elapsed().as_secs_f64();
+        std::hint::black_box(&buf);
+        if r.done() {
+            ep += 1;
+            world = cfg.sample(net, ep, None).expect("default scenario").world;
+        }
+    }
+    steps as f64 / timed
+}
+
+fn median(mut xs: Vec<f64>) -> f64 {
+    xs.sort_by(f64::total_cmp);
+    let n = xs.len();
+    if n % 2 == 1 {
+        xs[n / 2]
+    } else {
+        0.5 * (xs[n / 2 - 1] + xs[n / 2])
+    }
+}
+
+/// Aggregate steps/s of one stream per thread, by wall time (resets included).
+fn parallel(
+    net: &Arc<RoadNetwork>,
+    cfg: &ScenarioConfig,
+    steps: usize,
+    run: u64,
+    grid: bool,
+) -> f64 {
+    let threads = rayon::current_num_threads();
+    let per = steps.div_ceil(threads);
+    let t0 = Instant::now();
+    (0..threads).into_par_iter().for_each(|k| {
+        stream(net, cfg, per, run * 1000 + k as u64, grid);
+    });
+    (per * threads) as f64 / t0.elapsed().as_secs_f64()
+}
+
+fn sim(a: SimArgs) -> Result<()> {
+    if a.steps == 0 || a.runs == 0 {
+        bail!("--steps and --runs must be at least 1");
+    }
+    let net = Arc::new(RoadNetwork::roundabout());
+    let cfg = ScenarioConfig::default();
+    let threads = rayon::current_num_threads();
+    let mut res = serde_json::Map::new();
+    let mut runs_json = serde_json::Map::new();
+    for (grid, name) in [(true, "grid"), (false, "noobs")] {
+        let one: Vec<f64> = (0..a.runs)
+            .map(|r| stream(&net, &cfg, a.steps, 7 + r as u64, grid))
+            .collect();
+        let all: Vec<f64> = (0..a.runs)
+            .map(|r| parallel(&net, &cfg, a.steps, 7 + r as u64, grid))
+            .collect();
+        res.insert(
+            format!("{name}_1thread_steps_per_s"),
+            median(one.clone()).into(),
+        );
+        res.insert(
+            format!("{name}_all_threads_steps_per_s"),
+            median(all.clone()).into(),
+        );
+        runs_json.insert(format!("{name}_1thread"), serde_json::json!(one));
+        runs_json.insert(format!("{name}_all_threads"), serde_json::json!(all));
+    }
+    res.insert("threads".into(), threads.into());
+    res.insert("steps_per_run".into(), a.steps.into());
+    res.insert("runs".into(), a.runs.into());
+    res.insert("runs_steps_per_s".into(), runs_json.into());
+    if let Some(py) = &a.reference_python {
+        let out =
+            std::env::temp_dir().join(format!("uwdt-hwenv-speed-{}.json", std::process::id()));
+        let status = std::process::Command::new(py)
+            .arg(a.reference_dir.join("speed.py"))
+            .args(["--steps", "200", "--runs", "3", "--out"])
+            .arg(&out)
+            .stdout(std::process::Stdio::null())
+            .status()
+            .with_context(|| format!("cannot run {}", py.display()))?;
+        if !status.success() {
+            bail!("highway-env speed.py failed ({status})");
+        }
+        let text = std::fs::read_to_string(&out)
+            .with_context(|| format!("cannot read {}", out.display()))?;
+        let _ = std::fs::remove_file(&out);
+        let v: serde_json::Value =
+            serde_json::from_str(&text).context("speed.py output is not JSON")?;
+        let hw_grid = v["obs"]["grid"]["median_steps_per_s"]
+            .as_f64()
+            .context("speed.py JSON lacks obs.grid")?;
+        let hw_none = v["obs"]["none"]["median_steps_per_s"]
+            .as_f64()
+            .context("speed.py JSON lacks obs.none")?;
+        res.insert("highway_env_grid_steps_per_s".into(), hw_grid.into());
+        res.insert("highway_env_noobs_steps_per_s".into(), hw_none.into());
+        let g1 = res["grid_1thread_steps_per_s"].as_f64().unwrap_or(0.0);
+        let n1 = res["noobs_1thread_steps_per_s"].as_f64().unwrap_or(0.0);
+        res.insert("ratio_grid_1thread".into(), (g1 / hw_grid).into());
+        res.insert("ratio_noobs_1thread".into(), (n1 / hw_none).into());
+    }
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&res)?);
+    } else {
+        println!(
+            "uwdt bench sim: median of {} runs x {} decision steps ({} threads available)",
+            a.runs, a.steps, threads
+        );
+        for k in [
+            "grid_1thread_steps_per_s",
+            "noobs_1thread_steps_per_s",
+            "grid_all_threads_steps_per_s",
+            "noobs_all_threads_steps_per_s",
+        ] {
+            println!("  {:<34} {:>12.0}", k, res[k].as_f64().unwrap_or(0.0));
+        }
+        if res.contains_key("highway_env_grid_steps_per_s") {
+            for k in [
+                "highway_env_grid_steps_per_s",
+                "highway_env_noobs_steps_per_s",
+                "ratio_grid_1thread",
+                "ratio_noobs_1thread",
+            ] {
+                println!("  {:<34} {:>12.1}", k, res[k].as_f64().unwrap_or(0.0));
+            }
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,56 @@
+//! Output files: early writability checks and atomic writes (temp file + rename).
+
+use anyhow::{Context, Result};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+fn parent_of(p: &Path) -> PathBuf {
+    match p.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    }
+}
+
+/// Fails now, before any long computation, if `p` cannot be written.
+pub fn check_writable(p: &Path) -> Result<()> {
+    let dir = parent_of(p);
+    if !dir.is_dir() {
+        anyhow::bail!(
+            "cannot write {}: folder {} does not exist",
+            p.display(),
+            dir.display()
+        );
+    }
+    if p.is_dir() {
+        anyhow::bail!("cannot write {}: it is a folder", p.display());
+    }
+    let probe = dir.join(format!(".uwdt-write-test-{}", std::process::id()));
+    std::fs::File::create(&probe).with_context(|| {
+        format!(
+            "cannot write {}: folder {} is not writable",
+            p.display(),
+            dir.display()
+        )
+    })?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}
+
+/// Writes `bytes` to `p` atomically: a temporary file in the same folder, then a rename.
+pub fn write_atomic(p: &Path, bytes: &[u8]) -> Result<()> {
+    let dir = parent_of(p);
+    let name = p
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "out".into());
+    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
+    let mut f =
+        std::fs::File::create(&tmp).with_context(|| format!("cannot write {}", tmp.display()))?;
+    f.write_all(bytes)
+        .with_context(|| format!("cannot write {}", tmp.display()))?;
+    f.sync_all().ok();
+    drop(f);
+    std::fs::rename(&tmp, p)
+        .with_context(|| format!("cannot move {} to {}", tmp.display(), p.display()))?;
+    Ok(())
+}
