@@ -5,7 +5,8 @@ reference (highway-env 1.12.1 + /work/shared/reference/paper_env.py).
 
     $HOME/.cache/hwenv/bin/python tools/reference/outcome_rates.py --seeds 1000
 
-For every policy and every seed 0..N-1 it runs one episode of `make_env("none")`
+For every policy (--policies, default all four) and every seed K..K+N-1 (--seed-start K,
+default 0; --seeds N, default 1000) it runs one episode of `make_env("none")`
 (no observation is computed; the dynamics are identical to the grid env) from
 `env.reset(seed=seed)` until `terminated or truncated` (at most 22 decision steps).
 
@@ -19,7 +20,7 @@ Policies (action ids: 0 LANE_LEFT, 1 IDLE, 2 LANE_RIGHT, 3 FASTER, 4 SLOWER):
           a different stream (default_rng(10000 + seed)), so they are not comparable
           one-to-one with this file's "random" episodes.
 
-Per episode (reference_episodes.json):
+Per episode (reference_episodes.json; episodes[policy][i] has seed K + i):
   seed, n_circ, n_interact, n_interact_spawned   from env.scenario (== the info keys)
   crashed      info["crashed"] after the last step taken
   arrived      info["arrived"] after the last step taken (sticky flag of paper_env)
@@ -38,7 +39,12 @@ mean_speed_sem, mean_return (+ std), mean_steps, mean_path_length (+ std),
 binomial standard errors of the three rates (sqrt(p(1-p)/n)), and a by_n_interact
 breakdown (keys "0".."4", keyed on the sampled n_interact).
 
-Single process, sequential; progress on stderr.
+Single process, sequential; progress on stderr.  --out / --episodes-out choose the two
+output files (defaults: tests/fixtures/reference_rates.json, reference_episodes.json).  A
+partial sample, e.g. more seeds of one policy, goes to other files:
+
+    $HOME/.cache/hwenv/bin/python tools/reference/outcome_rates.py --policies random \
+        --seed-start 1000 --seeds 2000 --out /tmp/rates.json --episodes-out /tmp/episodes.json
 """
 from __future__ import annotations
 
@@ -183,14 +189,23 @@ def summarize(eps: list[dict]) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seeds", type=int, default=1000, help="run seeds 0..N-1 (default 1000)")
+    ap.add_argument("--seeds", type=int, default=1000,
+                    help="number of seeds N: run seeds K..K+N-1 (default 1000)")
+    ap.add_argument("--seed-start", type=int, default=0, metavar="K",
+                    help="first seed K (default 0)")
     ap.add_argument("--reference", default=DEFAULT_REFERENCE,
                     help="folder holding paper_env.py (default: ../shared/reference relative to the repo root)")
-    ap.add_argument("--policies", nargs="*", default=POLICIES, choices=POLICIES)
-    ap.add_argument("--out", default=DEFAULT_OUT_RATES, help="aggregate JSON")
-    ap.add_argument("--episodes-out", default=DEFAULT_OUT_EPISODES, help="per-episode JSON")
+    ap.add_argument("--policies", nargs="*", default=POLICIES, choices=POLICIES,
+                    help="policies to run, in this order (default: all four)")
+    ap.add_argument("--out", default=DEFAULT_OUT_RATES,
+                    help="aggregate JSON (default tests/fixtures/reference_rates.json)")
+    ap.add_argument("--episodes-out", default=DEFAULT_OUT_EPISODES,
+                    help="per-episode JSON (default tests/fixtures/reference_episodes.json)")
     ap.add_argument("--progress-every", type=int, default=50)
     args = ap.parse_args()
+    if args.seeds < 1 or args.seed_start < 0:
+        ap.error("--seeds must be >= 1 and --seed-start >= 0")
+    seeds = range(args.seed_start, args.seed_start + args.seeds)
 
     ref = os.path.abspath(args.reference)
     sys.path.insert(0, ref)
@@ -210,13 +225,15 @@ def main() -> None:
         eps = []
         t0 = time.perf_counter()
         n_steps = 0
-        for seed in range(args.seeds):
+        for seed in seeds:
             e = run_episode(env, np, policy, seed)
             eps.append(e)
             n_steps += e["steps"]
-            if args.progress_every and ((seed + 1) % args.progress_every == 0 or seed + 1 == args.seeds):
+            done = len(eps)
+            if args.progress_every and (done % args.progress_every == 0 or done == args.seeds):
                 dt = time.perf_counter() - t0
-                print(f"[{policy:<6}] {seed + 1:>5}/{args.seeds}  coll={_rate([x['crashed'] for x in eps]):.3f} "
+                print(f"[{policy:<6}] {done:>5}/{args.seeds} (seed {seed})  "
+                      f"coll={_rate([x['crashed'] for x in eps]):.3f} "
                       f"exit={_rate([x['arrived'] for x in eps]):.3f}  {n_steps / dt:6.1f} steps/s  {dt:6.1f} s",
                       file=sys.stderr, flush=True)
         dt = time.perf_counter() - t0
@@ -236,7 +253,8 @@ def main() -> None:
         "python_version": platform.python_version(),
         "reference_dir": ref,
         "env": 'paper_env.make_env("none") (defaults of PaperRoundaboutEnv, no observation)',
-        "seeds": f"0..{args.seeds - 1}",
+        "seeds": f"{seeds[0]}..{seeds[-1]}",
+        "seed_start": args.seed_start,
         "n_seeds": args.seeds,
         "policies": {p: POLICY_DOC[p] for p in args.policies},
         "max_decision_steps": N_STEPS,
@@ -264,8 +282,8 @@ def main() -> None:
         json.dump({"meta": meta, **rates}, f, indent=1)
         f.write("\n")
     with open(args.episodes_out, "w") as f:
-        json.dump({"meta": {k: meta[k] for k in ["highway_env_version", "numpy_version", "seeds", "policies",
-                                                  "command", "started_utc"]},
+        json.dump({"meta": {k: meta[k] for k in ["highway_env_version", "numpy_version", "seeds", "seed_start",
+                                                  "policies", "command", "started_utc"]},
                    "fields": ["seed", "n_circ", "n_interact", "crashed", "arrived", "steps", "mean_speed",
                               "return", "path_length"],
                    "episodes": episodes}, f, separators=(",", ":"))

@@ -128,7 +128,7 @@ mod tests {
     fn round_trip() {
         let mut buf = Vec::new();
         super::write(&mut buf, &[2, 3], &[1.0, 2.0, 3.0, 4.0, 5.0, -6.5]).unwrap();
-        assert_eq!(buf.len() % 16, 0);
+        assert_eq!((buf.len() - 6 * 4) % 64, 0, "header padded to 64 bytes");
         let a = super::parse(&buf).unwrap();
         assert_eq!(a.shape, vec![2, 3]);
         assert_eq!(a.data[5], -6.5);

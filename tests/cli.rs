@@ -1,0 +1,252 @@
+//! The command line as a user meets it: bad input is a clear error with exit code 2 (never a
+//! panic), a failed check exits 1, and results do not depend on the thread count.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn uwdt(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_uwdt"))
+        .args(args)
+        .output()
+        .expect("run uwdt")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("uwdt-cli-test-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
+
+fn assert_bad_input(o: &Output, needle: &str) {
+    let e = stderr(o);
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "expected exit 2, got {:?}; stderr: {e}",
+        o.status
+    );
+    assert!(e.contains(needle), "stderr should mention {needle:?}: {e}");
+    assert!(!e.contains("panicked"), "must not panic: {e}");
+}
+
+#[test]
+fn unknown_policy_is_a_clear_error() {
+    assert_bad_input(
+        &uwdt(&["eval", "--policy", "teleport", "--episodes", "2"]),
+        "unknown policy \"teleport\"",
+    );
+}
+
+#[test]
+fn density_out_of_range_is_a_clear_error() {
+    assert_bad_input(
+        &uwdt(&["eval", "--policy", "idle", "--density", "extreme"]),
+        "unknown density \"extreme\"",
+    );
+}
+
+#[test]
+fn unwritable_output_is_reported_before_running() {
+    let o = uwdt(&[
+        "eval",
+        "--policy",
+        "idle",
+        "--episodes",
+        "2",
+        "--json",
+        "/nonexistent-dir/x.json",
+    ]);
+    assert_bad_input(&o, "/nonexistent-dir");
+}
+
+#[test]
+fn bad_config_names_the_file_and_field() {
+    let p = tmp("bad.toml");
+    std::fs::write(&p, "ego_speed = 8.0\nbogus_key = 3\n").unwrap();
+    let o = uwdt(&[
+        "eval",
+        "--policy",
+        "idle",
+        "--episodes",
+        "2",
+        "--config",
+        p.to_str().unwrap(),
+    ]);
+    assert_bad_input(&o, "bogus_key");
+    assert!(stderr(&o).contains("bad.toml"));
+    std::fs::write(&p, "circ_lane = [\"wer\", \"nowhere\", 0]\n").unwrap();
+    let o = uwdt(&[
+        "eval",
+        "--policy",
+        "idle",
+        "--episodes",
+        "2",
+        "--config",
+        p.to_str().unwrap(),
+    ]);
+    assert_bad_input(&o, "circ_lane");
+}
+
+#[test]
+fn malformed_traces_are_clear_errors() {
+    let d = tmp("traces");
+    std::fs::create_dir_all(&d).unwrap();
+    let p = d.join("broken.json");
+    std::fs::write(&p, "{\"schema_version\": 1, \"name\": ").unwrap();
+    let o = uwdt(&["parity", "--fixtures", d.to_str().unwrap()]);
+    assert_bad_input(&o, "broken.json");
+    // a structurally valid trace with an impossible lane
+    let golden = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/traces/seed100_idle.json"
+    ))
+    .unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&golden).unwrap();
+    v["initial_state"]["vehicles"][1]["lane_index"] = serde_json::json!(["wer", "moon", 0]);
+    std::fs::write(&p, serde_json::to_string(&v).unwrap()).unwrap();
+    let o = uwdt(&["parity", "--fixtures", d.to_str().unwrap()]);
+    assert_bad_input(&o, "vehicles[1].lane_index");
+}
+
+#[test]
+fn a_tampered_trace_is_a_mismatch_with_exit_1() {
+    let d = tmp("tampered");
+    std::fs::create_dir_all(&d).unwrap();
+    let src = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/traces/");
+    let mut v: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(format!("{src}seed101_faster.json")).unwrap(),
+    )
+    .unwrap();
+    let x = v["steps"][3]["vehicles"][0]["position"][0]
+        .as_f64()
+        .unwrap();
+    v["steps"][3]["vehicles"][0]["position"][0] = (x + 1e-4).into();
+    std::fs::write(
+        d.join("seed101_faster.json"),
+        serde_json::to_string(&v).unwrap(),
+    )
+    .unwrap();
+    std::fs::copy(
+        format!("{src}seed101_faster_grid.npy"),
+        d.join("seed101_faster_grid.npy"),
+    )
+    .unwrap();
+    let o = uwdt(&["parity", "--fixtures", d.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        out.contains("step 4 (FASTER), vehicle 0 (ego): position differs by 1.000e-4"),
+        "{out}"
+    );
+}
+
+#[test]
+fn eval_json_does_not_depend_on_thread_count() {
+    let (a, b) = (tmp("t1.json"), tmp("t2.json"));
+    for (p, t) in [(&a, "1"), (&b, "2")] {
+        let o = uwdt(&[
+            "eval",
+            "--policy",
+            "random",
+            "--episodes",
+            "40",
+            "--seed",
+            "9",
+            "--threads",
+            t,
+            "--json",
+            p.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let (ja, jb) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    assert_eq!(
+        ja, jb,
+        "same seed, different thread count must give the same bytes"
+    );
+    let v: serde_json::Value = serde_json::from_slice(&ja).unwrap();
+    for k in ["low", "medium", "high"] {
+        assert!(v["by_density"][k]["episodes"].is_u64(), "by_density.{k}");
+    }
+    for m in [
+        "collision_rate",
+        "exit_rate",
+        "success_rate",
+        "mean_speed",
+        "episode_length_steps",
+        "return",
+        "travel_distance_m",
+        "time_to_exit_s",
+        "halt_duration_s",
+    ] {
+        let s = &v["overall"][m];
+        assert!(
+            s["mean"].is_f64() && s["std"].is_f64() && s["ci95"][1].is_f64(),
+            "overall.{m}: {s}"
+        );
+    }
+}
+
+#[test]
+fn density_restricts_interacting_traffic() {
+    let p = tmp("high.json");
+    let o = uwdt(&[
+        "eval",
+        "--policy",
+        "idle",
+        "--episodes",
+        "30",
+        "--density",
+        "high",
+        "--json",
+        p.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
+    assert_eq!(v["by_density"]["high"]["episodes"], 30);
+    assert_eq!(v["by_density"]["low"]["episodes"], 0);
+}
+
+#[test]
+fn render_writes_an_animated_gif() {
+    let p = tmp("ep.gif");
+    let o = uwdt(&[
+        "render",
+        "--seed",
+        "4",
+        "--policy",
+        "faster",
+        "--out",
+        p.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let bytes = std::fs::read(&p).unwrap();
+    assert_eq!(&bytes[..6], b"GIF89a");
+    assert!(bytes.len() > 10_000);
+}
+
+#[test]
+fn scenario_state_round_trips_through_json() {
+    let p = tmp("state.json");
+    let o = uwdt(&[
+        "scenario",
+        "--seed",
+        "5",
+        "--density",
+        "medium",
+        "--out",
+        p.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
+    assert_eq!(v["scenario"]["n_interact"], 3);
+    assert_eq!(v["roles"][0], "ego");
+    assert_eq!(
+        v["vehicles"][0]["class"],
+        "highway_env.vehicle.controller.MDPVehicle"
+    );
+}
