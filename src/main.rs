@@ -306,8 +306,10 @@ fn print_summary(s: &EvalSummary) {
         );
     };
     row("overall", &s.overall);
-    for (k, g) in &s.by_density {
-        row(k, g);
+    for d in uwdt_sim::Density::ALL {
+        if let Some(g) = s.by_density.get(d.name()) {
+            row(d.name(), g);
+        }
     }
 }
 

@@ -114,7 +114,7 @@ fn scripted_outcome_rates_match_highway_env() {
                 b,
                 z
             );
-            if !(z.abs() < Z_MAX) {
+            if z.is_nan() || z.abs() >= Z_MAX {
                 failures.push(format!(
                     "{} {what}: uwdt {a:.4} vs highway-env {b:.4} (z = {z:.2})",
                     kind.name()

@@ -100,18 +100,13 @@ pub fn run_episode(
     let decision_s = world.config.frames_per_decision() as f64 * dt;
     let max_steps = world.config.max_decisions() as usize;
     let mut steps = Vec::with_capacity(max_steps);
-    let (mut travel, mut halt) = (0.0, 0.0);
+    let mut halt = 0.0;
     let mut arrival_step = None;
     loop {
         let obs = (kind != ObservationKind::None).then(|| Observation::of(kind, &world));
         let decision = policy.decide(&world, obs.as_ref());
-        let mut last = world.ego().position;
         let r = world.step_observed(decision.action, |w| {
-            let e = w.ego();
-            travel +=
-                ((e.position[0] - last[0]).powi(2) + (e.position[1] - last[1]).powi(2)).sqrt();
-            last = e.position;
-            if e.speed.abs() < 1.0 {
+            if w.ego().speed.abs() < 1.0 {
                 halt += dt;
             }
         });
@@ -138,7 +133,7 @@ pub fn run_episode(
                 arrived: r.info.arrived,
                 arrival_step,
                 steps,
-                travel_distance_m: travel,
+                travel_distance_m: r.info.distance_travelled,
                 halt_duration_s: halt,
                 decision_s,
                 max_steps,

@@ -121,6 +121,8 @@ pub struct Info {
     pub speed: f64,
     pub lane_index: LaneIndex,
     pub rewards: RewardTerms,
+    /// Path length of the ego since the start of the episode, frame by frame [m].
+    pub distance_travelled: f64,
 }
 
 /// Result of one decision step.
@@ -155,6 +157,8 @@ pub struct World {
     pub steps: u64,
     /// Sticky arrival flag.
     pub arrived: bool,
+    /// Path length of the ego so far, summed frame by frame [m].
+    pub distance_travelled: f64,
     arrival_roads: Vec<RoadId>,
 }
 
@@ -192,6 +196,7 @@ impl World {
             time: 0.0,
             steps: 0,
             arrived: false,
+            distance_travelled: 0.0,
             arrival_roads,
         };
         w.arrived = w.on_exit_lane();
@@ -228,6 +233,7 @@ impl World {
             speed: ego.speed,
             lane_index: ego.lane_index,
             rewards: self.reward_terms(action),
+            distance_travelled: self.distance_travelled,
         }
     }
 
@@ -262,7 +268,9 @@ impl World {
                 self.vehicles[0].act_ego(&net, Some(action));
             }
             self.act_all();
+            let before = self.ego().position;
             self.step_all(dt);
+            self.distance_travelled += norm(sub(self.ego().position, before));
             self.steps += 1;
             on_frame(self);
         }
@@ -296,6 +304,7 @@ impl World {
                 speed: self.ego().speed,
                 lane_index: self.ego().lane_index,
                 rewards,
+                distance_travelled: self.distance_travelled,
             },
         }
     }
