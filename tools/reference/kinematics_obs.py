@@ -26,8 +26,9 @@ truncated must equal the trace's.  Mismatches are reported (stderr and index.jso
 the exit status 1; the files are still written.
 
 tests/fixtures/kinematics/index.json gets, besides one entry per trace (name, file, seed,
-policy, n_obs, n_steps, terminated, truncated, ego_position_match, first_mismatch_step), the
-exact observation config: env.config["observation"] as highway-env saw it, and the attributes
+policy, n_obs = n_steps + 1, n_steps, terminated, truncated, ego_position_match_last_step,
+ego_position_match_all_steps, mismatches), the versions used and the exact observation
+config: env.config["observation"] as highway-env saw it, and the attributes
 of env.observation_type after the first observe() (features, vehicles_count, absolute, order,
 normalize, clip, see_behind, observe_intentions, include_obstacles, features_range), plus
 env.PERCEPTION_DISTANCE (the radius of road.close_objects_to).  The file holds no timestamps,
