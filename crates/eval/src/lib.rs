@@ -1,20 +1,59 @@
-//! # uwdt-eval — policies in the simulator, and what they score
+//! # uwdt-eval — what policies score
 //!
-//! Owns the [`Policy`] interface every controller implements (scripted policies here; the
-//! expert and learned policies in later crates), the roll-out of one episode
-//! ([`rollout`]), parallel evaluation over seeds ([`evaluate`]), the paper's Table I metrics
-//! ([`metrics`]) and their statistics with confidence intervals ([`stats`]).
-//!
-//! Determinism: episode `i` of a run with seed `S` always starts from scenario seed
-//! [`episode_seed`]`(S, i)` and its policy is re-seeded from that seed, so results do not
+//! Parallel evaluation of any policy over seeds ([`evaluate`]), the paper's Table I metrics
+//! ([`metrics`]) and their statistics with confidence intervals ([`stats`]). Episode `i` of
+//! a run with seed `S` always uses scenario seed `episode_seed(S, i)`, so results do not
 //! depend on the thread count.
 
 pub mod metrics;
-pub mod policy;
-pub mod rollout;
 pub mod stats;
 
 pub use metrics::{EvalSummary, GroupSummary};
-pub use policy::{Decision, Policy, PolicyFactory, ScriptedKind, ScriptedPolicy};
-pub use rollout::{episode_seed, evaluate, run_episode, EpisodeRecord, EvalOptions, StepRecord};
 pub use stats::{Stat, Wilson};
+pub use uwdt_policy::{
+    episode_seed, run_episode, Decision, EpisodeRecord, Policy, PolicyFactory, ScriptedKind,
+    ScriptedPolicy, StepRecord,
+};
+
+use rayon::prelude::*;
+use std::sync::Arc;
+use uwdt_sim::scenario::{Density, ScenarioConfig, ScenarioError};
+use uwdt_sim::RoadNetwork;
+
+/// What to evaluate.
+#[derive(Clone, Debug)]
+pub struct EvalOptions {
+    pub episodes: usize,
+    pub seed: u64,
+    pub density: Option<Density>,
+    pub scenario: ScenarioConfig,
+}
+
+/// Runs `episodes` episodes in parallel (rayon); the records come back in episode order
+/// and do not depend on the number of threads. `on_done` is called after each episode.
+pub fn evaluate(
+    opts: &EvalOptions,
+    net: &Arc<RoadNetwork>,
+    factory: &dyn PolicyFactory,
+    on_done: &(dyn Fn(&EpisodeRecord) + Sync),
+) -> Result<Vec<EpisodeRecord>, ScenarioError> {
+    opts.scenario.validate(net)?;
+    (0..opts.episodes)
+        .into_par_iter()
+        .map_init(
+            || factory.build(),
+            |policy, i| {
+                let r = run_episode(
+                    &opts.scenario,
+                    net,
+                    policy.as_mut(),
+                    i,
+                    episode_seed(opts.seed, i),
+                    opts.density,
+                )?;
+                on_done(&r);
+                Ok(r)
+            },
+        )
+        .collect()
+}

@@ -1,9 +1,9 @@
 //! The paper's Table I metrics over a set of episodes, overall and by density.
 
-use crate::rollout::EpisodeRecord;
 use crate::stats::{Stat, Wilson};
 use serde::Serialize;
 use std::collections::BTreeMap;
+use uwdt_policy::EpisodeRecord;
 use uwdt_sim::scenario::Density;
 
 /// Min / max / mean / std of the per-step action entropy (Table II).

@@ -8,7 +8,7 @@ mod raster;
 
 use raster::{Canvas, Color};
 use std::sync::Arc;
-use uwdt_eval::Policy;
+use uwdt_policy::Policy;
 use uwdt_sim::road::LineType;
 use uwdt_sim::scenario::{Density, ScenarioConfig, ScenarioError};
 use uwdt_sim::vehicle::Role;

@@ -1,7 +1,6 @@
-//! Running episodes: one roll-out of a policy in a sampled scenario, and many in parallel.
+//! One roll-out of a policy in a sampled scenario.
 
-use crate::policy::{Policy, PolicyFactory};
-use rayon::prelude::*;
+use crate::Policy;
 use std::sync::Arc;
 use uwdt_sim::scenario::{Density, ScenarioConfig, ScenarioError};
 use uwdt_sim::{Observation, ObservationKind, RoadNetwork};
@@ -140,42 +139,4 @@ pub fn run_episode(
             });
         }
     }
-}
-
-/// What to evaluate.
-#[derive(Clone, Debug)]
-pub struct EvalOptions {
-    pub episodes: usize,
-    pub seed: u64,
-    pub density: Option<Density>,
-    pub scenario: ScenarioConfig,
-}
-
-/// Runs `episodes` episodes in parallel (rayon); the records come back in episode order
-/// and do not depend on the number of threads. `on_done` is called after each episode.
-pub fn evaluate(
-    opts: &EvalOptions,
-    net: &Arc<RoadNetwork>,
-    factory: &dyn PolicyFactory,
-    on_done: &(dyn Fn(&EpisodeRecord) + Sync),
-) -> Result<Vec<EpisodeRecord>, ScenarioError> {
-    opts.scenario.validate(net)?;
-    (0..opts.episodes)
-        .into_par_iter()
-        .map_init(
-            || factory.build(),
-            |policy, i| {
-                let r = run_episode(
-                    &opts.scenario,
-                    net,
-                    policy.as_mut(),
-                    i,
-                    episode_seed(opts.seed, i),
-                    opts.density,
-                )?;
-                on_done(&r);
-                Ok(r)
-            },
-        )
-        .collect()
 }

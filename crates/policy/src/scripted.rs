@@ -1,44 +1,9 @@
-//! The policy interface and the scripted policies (idle, faster, slower, random).
+//! The scripted policies: idle, faster, slower, random.
 
+use crate::{Decision, Policy, PolicyFactory};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha20Rng;
-use uwdt_sim::{MetaAction, Observation, ObservationKind, World};
-
-/// One decision: the action and, for stochastic models, the entropy of the distribution
-/// it was chosen from (nats).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Decision {
-    pub action: MetaAction,
-    pub entropy: Option<f64>,
-}
-
-impl From<MetaAction> for Decision {
-    fn from(action: MetaAction) -> Self {
-        Self {
-            action,
-            entropy: None,
-        }
-    }
-}
-
-/// A controller of the ego vehicle.
-pub trait Policy: Send {
-    /// Called before each episode with the episode's seed (for any randomness of its own).
-    fn begin_episode(&mut self, seed: u64);
-    /// Which observation [`Policy::decide`] needs (computed only if not `None`).
-    fn observation(&self) -> ObservationKind {
-        ObservationKind::None
-    }
-    /// Chooses the next meta-action.
-    fn decide(&mut self, world: &World, observation: Option<&Observation>) -> Decision;
-}
-
-/// Builds fresh policies, one per worker thread.
-pub trait PolicyFactory: Sync {
-    /// A short name for tables and file names.
-    fn name(&self) -> String;
-    fn build(&self) -> Box<dyn Policy>;
-}
+use uwdt_sim::{MetaAction, Observation, World};
 
 /// The scripted policies.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
