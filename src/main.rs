@@ -2,6 +2,7 @@
 //! flow (scenario → simulator → policy → evaluation); see ARCHITECTURE.md.
 
 mod bench;
+mod dataset_cmd;
 mod files;
 mod policies;
 
@@ -30,6 +31,11 @@ struct Cli {
 enum Command {
     /// Evaluate a policy over many episodes of the paper's scenario (Table I metrics).
     Eval(EvalArgs),
+    /// Generate the expert (MCTS) dataset in parallel, resumable shards.
+    Generate(dataset_cmd::GenerateArgs),
+    /// Dataset tools: merge parts, statistics, export.
+    #[command(subcommand)]
+    Dataset(dataset_cmd::DatasetCommand),
     /// Replay traces recorded from highway-env and compare every vehicle, reward and grid.
     Parity(ParityArgs),
     /// Benchmarks (`bench sim`: decision steps per second).
@@ -60,9 +66,11 @@ fn parse_density(s: &str) -> Result<Density, String> {
 
 #[derive(Args)]
 struct EvalArgs {
-    /// idle | faster | slower | random
+    /// idle | faster | slower | random | mcts
     #[arg(long)]
     policy: String,
+    #[command(flatten)]
+    mcts: policies::MctsOpts,
     /// Number of episodes.
     #[arg(long, default_value_t = 100)]
     episodes: usize,
@@ -97,9 +105,11 @@ struct RenderArgs {
     /// Scenario seed of the episode.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// idle | faster | slower | random
+    /// idle | faster | slower | random | mcts
     #[arg(long, default_value = "faster")]
     policy: String,
+    #[command(flatten)]
+    mcts: policies::MctsOpts,
     #[command(flatten)]
     scenario: ScenarioOpts,
     /// Output GIF.
@@ -141,6 +151,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Eval(a) => cmd_eval(a),
         Command::Parity(a) => cmd_parity(a),
+        Command::Generate(a) => dataset_cmd::generate(a),
+        Command::Dataset(c) => dataset_cmd::run(c),
         Command::Bench(b) => bench::run(b),
         Command::Render(a) => cmd_render(a),
         Command::Scenario(a) => cmd_scenario(a),
@@ -206,7 +218,7 @@ fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
 
 fn cmd_eval(a: EvalArgs) -> Result<()> {
     let net = Arc::new(RoadNetwork::roundabout());
-    let factory = policies::parse(&a.policy)?;
+    let factory = policies::parse(&a.policy, &a.mcts)?;
     if a.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
@@ -222,6 +234,9 @@ fn cmd_eval(a: EvalArgs) -> Result<()> {
         a.scenario.density.map_or("mixed", |d| d.name())
     );
     eprintln!("scenario config:\n{}", toml::to_string(&scenario)?);
+    if a.policy == "mcts" {
+        eprintln!("expert config:\n{}", toml::to_string(&a.mcts.config())?);
+    }
     let opts = EvalOptions {
         episodes: a.episodes,
         seed: a.seed,
@@ -250,6 +265,11 @@ fn cmd_eval(a: EvalArgs) -> Result<()> {
         let mut v = serde_json::to_value(&summary)?;
         v["episodes"] = a.episodes.into();
         v["config"] = serde_json::to_value(&scenario)?;
+        if a.policy == "mcts" {
+            v["expert_config"] = serde_json::to_value(a.mcts.config())?;
+        }
+        v["wall_time_s"] = elapsed.into();
+        v["threads"] = pool.current_num_threads().into();
         files::write_atomic(p, serde_json::to_string_pretty(&v)?.as_bytes())?;
         eprintln!("wrote {}", p.display());
     }
@@ -390,7 +410,7 @@ fn cmd_parity(a: ParityArgs) -> Result<()> {
 
 fn cmd_render(a: RenderArgs) -> Result<()> {
     let net = Arc::new(RoadNetwork::roundabout());
-    let factory = policies::parse(&a.policy)?;
+    let factory = policies::parse(&a.policy, &a.mcts)?;
     let scenario = load_scenario(&a.scenario, &net)?;
     files::check_writable(&a.out)?;
     if !(a.scale.is_finite() && a.scale > 0.5 && a.scale <= 20.0) {

@@ -43,7 +43,7 @@ Single process, sequential; progress on stderr.  --out / --episodes-out choose t
 output files (defaults: tests/fixtures/reference_rates.json, reference_episodes.json).  A
 partial sample, e.g. more seeds of one policy, goes to other files:
 
-    $HOME/.cache/hwenv/bin/python tools/reference/outcome_rates.py --policies random \
+    $HOME/.cache/hwenv/bin/python tools/reference/outcome_rates.py --policies random \\
         --seed-start 1000 --seeds 2000 --out /tmp/rates.json --episodes-out /tmp/episodes.json
 """
 from __future__ import annotations

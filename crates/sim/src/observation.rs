@@ -3,9 +3,35 @@
 //! so planners can step worlds without paying for them.
 
 use crate::math::{norm, sub};
-use crate::road::Geometry;
+use crate::road::{Geometry, RoadNetwork};
 use crate::world::World;
 use serde::{Deserialize, Serialize};
+
+/// What the grid needs of a vehicle.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pose {
+    pub position: [f64; 2],
+    pub heading: f64,
+    pub speed: f64,
+}
+
+impl Pose {
+    pub fn of(v: &crate::vehicle::Vehicle) -> Self {
+        Self {
+            position: v.position,
+            heading: v.heading,
+            speed: v.speed,
+        }
+    }
+
+    /// `speed * (cos h, sin h)`, as [`crate::vehicle::Vehicle::velocity`].
+    pub fn velocity(&self) -> [f64; 2] {
+        [
+            self.speed * self.heading.cos(),
+            self.speed * self.heading.sin(),
+        ]
+    }
+}
 
 /// Which observation to compute.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -150,12 +176,32 @@ impl OccupancyGrid {
     /// As [`Self::observe_into`], with every ego-relative position moved by `shift` before
     /// it is binned (used to recognise points lying exactly on cell edges).
     pub fn observe_shifted(&self, world: &World, out: &mut [f32], shift: [f64; 2]) {
+        self.observe_poses_shifted(&world.net, world.vehicles.iter().map(Pose::of), out, shift);
+    }
+
+    /// The grid from vehicle poses alone (the ego first): what a dataset stores to
+    /// recompute observations exactly.
+    pub fn observe_poses(&self, net: &RoadNetwork, poses: &[Pose], out: &mut [f32]) {
+        self.observe_poses_shifted(net, poses.iter().copied(), out, [0.0, 0.0]);
+    }
+
+    fn observe_poses_shifted<I>(
+        &self,
+        net: &RoadNetwork,
+        poses: I,
+        out: &mut [f32],
+        shift: [f64; 2],
+    ) where
+        I: DoubleEndedIterator<Item = Pose> + Clone,
+    {
         assert_eq!(out.len(), self.len(), "occupancy grid buffer length");
         let plane = self.nx * self.ny;
         out.fill(0.0);
         // Painted in reverse list order as highway-env does: the lowest-index vehicle in
         // a cell wins; cells no vehicle touches stay 0 (highway-env's NaN → 0).
-        let ego = world.ego();
+        let Some(ego) = poses.clone().next() else {
+            return;
+        };
         let ev = ego.velocity();
         let value = |x: f64| -> f32 {
             let x = if self.config.clip {
@@ -165,7 +211,7 @@ impl OccupancyGrid {
             };
             x as f32
         };
-        for v in world.vehicles.iter().rev() {
+        for v in poses.rev() {
             let rel = sub(v.position, ego.position);
             let Some(k) = self.cell([rel[0] + shift[0], rel[1] + shift[1]]) else {
                 continue;
@@ -176,13 +222,13 @@ impl OccupancyGrid {
             out[2 * plane + k] = value(self.lmap_velocity(vel[1] - ev[1]));
         }
         let road = &mut out[3 * plane..];
-        self.paint_lanes(world, road, shift);
+        self.paint_lanes(net, ego.position, road, shift);
     }
 
     /// The on_road layer: centre-line waypoints every `min(grid_step)` metres within
     /// ± `lane_perception_distance` of the ego's projection on each lane.
-    fn paint_lanes(&self, world: &World, layer: &mut [f32], shift: [f64; 2]) {
-        self.for_each_lane_point(world, |rel| {
+    fn paint_lanes(&self, net: &RoadNetwork, ego: [f64; 2], layer: &mut [f32], shift: [f64; 2]) {
+        self.for_each_lane_point(net, ego, |rel| {
             if let Some(k) = self.cell([rel[0] + shift[0], rel[1] + shift[1]]) {
                 layer[k] = 1.0;
             }
@@ -190,16 +236,15 @@ impl OccupancyGrid {
     }
 
     /// Calls `f` with the ego-relative position of every waypoint the on_road layer paints.
-    fn for_each_lane_point(&self, world: &World, mut f: impl FnMut([f64; 2])) {
+    fn for_each_lane_point(&self, net: &RoadNetwork, ego: [f64; 2], mut f: impl FnMut([f64; 2])) {
         let c = &self.config;
-        let ego = world.ego().position;
-        let q = world.ego().here(&world.net);
+        let q = net.point(ego);
         let spacing = c.grid_step[0].min(c.grid_step[1]);
         let reach = c.grid_size[0][0]
             .abs()
             .max(c.grid_size[0][1].abs())
             .hypot(c.grid_size[1][0].abs().max(c.grid_size[1][1].abs()));
-        for lane in &world.net.lanes {
+        for lane in &net.lanes {
             if !lane_may_touch(lane, ego, reach) {
                 continue;
             }
@@ -244,7 +289,7 @@ impl OccupancyGrid {
         let plane = self.nx * self.ny;
         let (mut certain, mut possible) = (vec![false; plane], vec![false; plane]);
         let c = &self.config;
-        self.for_each_lane_point(world, |rel| {
+        self.for_each_lane_point(&world.net, world.ego().position, |rel| {
             let cands = |x: f64, lo: f64, step: f64| {
                 let u = (x - lo) / step;
                 let b = u.floor();

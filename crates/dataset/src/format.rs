@@ -1,0 +1,293 @@
+//! The shard file format (version 1), little-endian:
+//!
+//! ```text
+//! "UWDS" u32:version u64:config_hash u32:shard_index u32:n_episodes
+//! n_episodes × Episode
+//! u64:fnv1a64(all bytes before) "SDWU"
+//!
+//! Episode = u32:index u64:seed u8:n_circ u8:n_interact u8:flags(bit0 crashed, bit1 arrived)
+//!           u16:n_steps u16:n_vehicles  n_vehicles × u8:role
+//!           (n_steps + 1) × n_vehicles × Pose(f64 x, f64 y, f64 heading, f64 speed)
+//!           n_steps × Step
+//! Step    = u8:action f64:reward f64:raw_reward u8:flags(bit0 terminated, bit1 truncated,
+//!           bit2 arrived) f64:speed u8:lane_road u8:lane_id 5 × u32:visits 5 × f64:values
+//! ```
+//!
+//! Poses `t = 0..=n_steps` are the vehicles before decision `t + 1` (t = 0: the reset state)
+//! and after the last one: enough to recompute every occupancy grid exactly.
+
+use crate::{DatasetError, EpisodeData, StepData};
+use uwdt_sim::observation::Pose;
+use uwdt_sim::Role;
+
+pub const MAGIC: &[u8; 4] = b"UWDS";
+pub const END: &[u8; 4] = b"SDWU";
+pub const VERSION: u32 = 1;
+
+/// 64-bit FNV-1a, the content checksum of shards and datasets.
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in bytes {
+        h ^= *b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+struct W(Vec<u8>);
+
+impl W {
+    fn u8(&mut self, x: u8) {
+        self.0.push(x);
+    }
+    fn u16(&mut self, x: u16) {
+        self.0.extend_from_slice(&x.to_le_bytes());
+    }
+    fn u32(&mut self, x: u32) {
+        self.0.extend_from_slice(&x.to_le_bytes());
+    }
+    fn u64(&mut self, x: u64) {
+        self.0.extend_from_slice(&x.to_le_bytes());
+    }
+    fn f64(&mut self, x: f64) {
+        self.0.extend_from_slice(&x.to_le_bytes());
+    }
+}
+
+fn role_code(r: Role) -> u8 {
+    match r {
+        Role::Ego => 0,
+        Role::Circulating => 1,
+        Role::Interacting => 2,
+        Role::Exiting => 3,
+    }
+}
+
+/// Encodes a shard.
+pub fn encode(config_hash: u64, shard_index: u32, episodes: &[EpisodeData]) -> Vec<u8> {
+    let mut w = W(Vec::new());
+    w.0.extend_from_slice(MAGIC);
+    w.u32(VERSION);
+    w.u64(config_hash);
+    w.u32(shard_index);
+    w.u32(episodes.len() as u32);
+    for e in episodes {
+        w.u32(e.index);
+        w.u64(e.seed);
+        w.u8(e.n_circ);
+        w.u8(e.n_interact);
+        w.u8(e.crashed as u8 | (e.arrived as u8) << 1);
+        w.u16(e.steps.len() as u16);
+        w.u16(e.roles.len() as u16);
+        for r in &e.roles {
+            w.u8(role_code(*r));
+        }
+        for p in &e.poses {
+            w.f64(p.position[0]);
+            w.f64(p.position[1]);
+            w.f64(p.heading);
+            w.f64(p.speed);
+        }
+        for s in &e.steps {
+            w.u8(s.action);
+            w.f64(s.reward);
+            w.f64(s.raw_reward);
+            w.u8(s.terminated as u8 | (s.truncated as u8) << 1 | (s.arrived as u8) << 2);
+            w.f64(s.speed);
+            w.u8(s.lane.0);
+            w.u8(s.lane.1);
+            for v in s.visits {
+                w.u32(v);
+            }
+            for v in s.values {
+                w.f64(v);
+            }
+        }
+    }
+    let sum = fnv1a64(&w.0);
+    w.u64(sum);
+    w.0.extend_from_slice(END);
+    w.0
+}
+
+struct R<'a> {
+    b: &'a [u8],
+    at: usize,
+}
+
+impl R<'_> {
+    fn take(&mut self, n: usize) -> Result<&[u8], String> {
+        if self.at + n > self.b.len() {
+            return Err(format!(
+                "truncated: needed {n} more bytes at offset {}",
+                self.at
+            ));
+        }
+        let s = &self.b[self.at..self.at + n];
+        self.at += n;
+        Ok(s)
+    }
+    fn u8(&mut self) -> Result<u8, String> {
+        Ok(self.take(1)?[0])
+    }
+    fn u16(&mut self) -> Result<u16, String> {
+        Ok(u16::from_le_bytes(
+            self.take(2)?.try_into().expect("2 bytes"),
+        ))
+    }
+    fn u32(&mut self) -> Result<u32, String> {
+        Ok(u32::from_le_bytes(
+            self.take(4)?.try_into().expect("4 bytes"),
+        ))
+    }
+    fn u64(&mut self) -> Result<u64, String> {
+        Ok(u64::from_le_bytes(
+            self.take(8)?.try_into().expect("8 bytes"),
+        ))
+    }
+    fn f64(&mut self) -> Result<f64, String> {
+        Ok(f64::from_le_bytes(
+            self.take(8)?.try_into().expect("8 bytes"),
+        ))
+    }
+}
+
+/// The header of a shard.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ShardHeader {
+    pub config_hash: u64,
+    pub shard_index: u32,
+    pub n_episodes: u32,
+    pub checksum: u64,
+}
+
+/// Decodes and verifies a shard (`file` names it in errors).
+pub fn decode(
+    bytes: &[u8],
+    file: &std::path::Path,
+) -> Result<(ShardHeader, Vec<EpisodeData>), DatasetError> {
+    let bad = |m: String| DatasetError::Corrupt {
+        file: file.to_path_buf(),
+        message: m,
+    };
+    if bytes.len() < 4 || &bytes[..4] != MAGIC {
+        return Err(bad("not a uwdt dataset shard (bad magic)".into()));
+    }
+    if bytes.len() < 36 {
+        return Err(bad(format!("truncated: {} bytes", bytes.len())));
+    }
+    let version = u32::from_le_bytes(bytes[4..8].try_into().expect("4 bytes"));
+    if version != VERSION {
+        return Err(DatasetError::Version {
+            file: file.to_path_buf(),
+            found: version,
+            expected: VERSION,
+        });
+    }
+    if &bytes[bytes.len() - 4..] != END {
+        return Err(bad("truncated or damaged: the end marker is missing".into()));
+    }
+    let body = &bytes[..bytes.len() - 12];
+    let stored = u64::from_le_bytes(
+        bytes[bytes.len() - 12..bytes.len() - 4]
+            .try_into()
+            .expect("8 bytes"),
+    );
+    let actual = fnv1a64(body);
+    if stored != actual {
+        return Err(bad(format!("checksum mismatch (stored {stored:016x}, content {actual:016x}): the file is corrupted")));
+    }
+    let mut r = R { b: body, at: 8 };
+    let parse = |r: &mut R| -> Result<(ShardHeader, Vec<EpisodeData>), String> {
+        let config_hash = r.u64()?;
+        let shard_index = r.u32()?;
+        let n = r.u32()?;
+        let mut eps = Vec::with_capacity(n as usize);
+        for _ in 0..n {
+            let index = r.u32()?;
+            let seed = r.u64()?;
+            let n_circ = r.u8()?;
+            let n_interact = r.u8()?;
+            let flags = r.u8()?;
+            let n_steps = r.u16()? as usize;
+            let n_veh = r.u16()? as usize;
+            let mut roles = Vec::with_capacity(n_veh);
+            for _ in 0..n_veh {
+                roles.push(match r.u8()? {
+                    0 => Role::Ego,
+                    1 => Role::Circulating,
+                    2 => Role::Interacting,
+                    3 => Role::Exiting,
+                    c => return Err(format!("episode {index}: unknown role code {c}")),
+                });
+            }
+            let mut poses = Vec::with_capacity((n_steps + 1) * n_veh);
+            for _ in 0..(n_steps + 1) * n_veh {
+                poses.push(Pose {
+                    position: [r.f64()?, r.f64()?],
+                    heading: r.f64()?,
+                    speed: r.f64()?,
+                });
+            }
+            let mut steps = Vec::with_capacity(n_steps);
+            for _ in 0..n_steps {
+                let action = r.u8()?;
+                if action > 4 {
+                    return Err(format!("episode {index}: action {action} is not 0..=4"));
+                }
+                let reward = r.f64()?;
+                let raw_reward = r.f64()?;
+                let f = r.u8()?;
+                let speed = r.f64()?;
+                let lane = (r.u8()?, r.u8()?);
+                let mut visits = [0u32; 5];
+                for v in visits.iter_mut() {
+                    *v = r.u32()?;
+                }
+                let mut values = [0f64; 5];
+                for v in values.iter_mut() {
+                    *v = r.f64()?;
+                }
+                steps.push(StepData {
+                    action,
+                    reward,
+                    raw_reward,
+                    terminated: f & 1 != 0,
+                    truncated: f & 2 != 0,
+                    arrived: f & 4 != 0,
+                    speed,
+                    lane,
+                    visits,
+                    values,
+                });
+            }
+            eps.push(EpisodeData {
+                index,
+                seed,
+                n_circ,
+                n_interact,
+                crashed: flags & 1 != 0,
+                arrived: flags & 2 != 0,
+                roles,
+                poses,
+                steps,
+            });
+        }
+        if r.at != r.b.len() {
+            return Err(format!(
+                "{} unexpected bytes after the last episode",
+                r.b.len() - r.at
+            ));
+        }
+        Ok((
+            ShardHeader {
+                config_hash,
+                shard_index,
+                n_episodes: n,
+                checksum: stored,
+            },
+            eps,
+        ))
+    };
+    parse(&mut r).map_err(bad)
+}

@@ -1,0 +1,559 @@
+//! # uwdt-dataset — the offline dataset
+//!
+//! Expert (MCTS) episodes of the paper's scenario, written in checksummed shards
+//! ([`format`]), each made atomically (temp file + rename), so generation can be killed at any
+//! moment and resumed with the same arguments into a byte-identical dataset. A run can be
+//! split across machines (`part i of n` takes shards `k ≡ i (mod n)`) and the parts merged.
+//! Per step the dataset keeps every vehicle's pose (so every occupancy grid can be
+//! recomputed exactly), the action, raw and normalised reward, termination, truncation, ego
+//! speed and lane, the arrival flag and the MCTS root statistics. See `docs/dataset.md`.
+
+pub mod export;
+pub mod format;
+
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use uwdt_expert::{MctsConfig, MctsPolicy};
+use uwdt_policy::{episode_seed, Policy};
+use uwdt_sim::observation::{GridConfig, OccupancyGrid, Pose};
+use uwdt_sim::scenario::{Density, ScenarioConfig, ScenarioError};
+use uwdt_sim::{RoadNetwork, Role};
+
+/// One decision step of an expert episode.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StepData {
+    pub action: u8,
+    pub reward: f64,
+    pub raw_reward: f64,
+    pub terminated: bool,
+    pub truncated: bool,
+    /// Sticky arrival flag after the step.
+    pub arrived: bool,
+    /// Ego speed after the step [m/s].
+    pub speed: f64,
+    /// Ego lane after the step: (road id, lane id) in the network's graph order.
+    pub lane: (u8, u8),
+    /// MCTS root visit counts and mean returns per action, at this decision.
+    pub visits: [u32; 5],
+    pub values: [f64; 5],
+}
+
+/// One expert episode.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EpisodeData {
+    /// Position in the run; its scenario seed is `episode_seed(run_seed, index)`.
+    pub index: u32,
+    pub seed: u64,
+    pub n_circ: u8,
+    pub n_interact: u8,
+    pub crashed: bool,
+    pub arrived: bool,
+    pub roles: Vec<Role>,
+    /// `(n_steps + 1) × n_vehicles` poses, row t = before decision t + 1.
+    pub poses: Vec<Pose>,
+    pub steps: Vec<StepData>,
+}
+
+impl EpisodeData {
+    pub fn n_vehicles(&self) -> usize {
+        self.roles.len()
+    }
+
+    /// The vehicles' poses before decision `t + 1` (`t = n_steps`: after the last).
+    pub fn poses_at(&self, t: usize) -> &[Pose] {
+        let n = self.n_vehicles();
+        &self.poses[t * n..(t + 1) * n]
+    }
+
+    /// The occupancy grid the policy saw before decision `t + 1`.
+    pub fn observation(&self, net: &RoadNetwork, grid: &OccupancyGrid, t: usize, out: &mut [f32]) {
+        grid.observe_poses(net, self.poses_at(t), out);
+    }
+
+    pub fn density(&self) -> Density {
+        Density::of_n_interact(self.n_interact as usize)
+    }
+
+    pub fn episode_return(&self) -> f64 {
+        self.steps.iter().map(|s| s.reward).sum()
+    }
+}
+
+/// Errors of dataset files, each naming the file.
+#[derive(Debug, thiserror::Error)]
+pub enum DatasetError {
+    #[error("{file}: {source}")]
+    Io {
+        file: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{file}: {message}")]
+    Corrupt { file: PathBuf, message: String },
+    #[error("{file}: dataset format version {found} is not supported (this uwdt reads version {expected})")]
+    Version {
+        file: PathBuf,
+        found: u32,
+        expected: u32,
+    },
+    #[error("{file}: {message}")]
+    Mismatch { file: PathBuf, message: String },
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    #[error(transparent)]
+    Expert(#[from] uwdt_expert::MctsConfigError),
+}
+
+fn io(file: &Path) -> impl FnOnce(std::io::Error) -> DatasetError + '_ {
+    move |source| DatasetError::Io {
+        file: file.to_path_buf(),
+        source,
+    }
+}
+
+/// What a dataset is made of: everything that determines its bytes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DatasetSpec {
+    pub seed: u64,
+    pub episodes: usize,
+    pub shard_size: usize,
+    pub scenario: ScenarioConfig,
+    pub expert: MctsConfig,
+}
+
+impl DatasetSpec {
+    pub fn n_shards(&self) -> usize {
+        self.episodes.div_ceil(self.shard_size)
+    }
+
+    /// Hash of the canonical JSON of the spec: shards carry it, so shards of different
+    /// configurations are never mixed.
+    pub fn config_hash(&self) -> u64 {
+        let v = serde_json::json!({ "format_version": format::VERSION, "spec": self });
+        format::fnv1a64(
+            serde_json::to_string(&v)
+                .expect("spec serialises")
+                .as_bytes(),
+        )
+    }
+
+    pub fn shard_episodes(&self, k: usize) -> std::ops::Range<usize> {
+        k * self.shard_size..((k + 1) * self.shard_size).min(self.episodes)
+    }
+}
+
+/// Counts written into the metadata of a complete dataset.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Counts {
+    pub episodes: usize,
+    pub steps: usize,
+    pub crashed: usize,
+    pub arrived: usize,
+}
+
+/// `meta.json` of a dataset folder.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Meta {
+    pub format: String,
+    pub format_version: u32,
+    pub uwdt_version: String,
+    pub config_hash: String,
+    pub spec: DatasetSpec,
+    /// `Some((i, n))`: this folder holds part i of n (shards k with k % n == i).
+    pub part: Option<(usize, usize)>,
+    pub n_shards: usize,
+    /// Set once every shard of the folder is present.
+    pub complete: bool,
+    pub counts: Option<Counts>,
+    /// FNV-1a over the shard checksums in order, once complete.
+    pub checksum: Option<String>,
+}
+
+pub const META: &str = "meta.json";
+pub const FORMAT: &str = "uwdt-expert-dataset";
+
+pub fn shard_name(k: usize) -> String {
+    format!("shard-{k:05}.uwds")
+}
+
+impl Meta {
+    pub fn new(spec: DatasetSpec, part: Option<(usize, usize)>) -> Self {
+        Self {
+            format: FORMAT.into(),
+            format_version: format::VERSION,
+            uwdt_version: env!("CARGO_PKG_VERSION").into(),
+            config_hash: format!("{:016x}", spec.config_hash()),
+            n_shards: spec.n_shards(),
+            spec,
+            part,
+            complete: false,
+            counts: None,
+            checksum: None,
+        }
+    }
+
+    /// Shards this folder is responsible for.
+    pub fn shards(&self) -> Vec<usize> {
+        (0..self.n_shards)
+            .filter(|k| self.part.is_none_or(|(i, n)| k % n == i))
+            .collect()
+    }
+
+    pub fn read(dir: &Path) -> Result<Self, DatasetError> {
+        let file = dir.join(META);
+        let text = std::fs::read_to_string(&file).map_err(io(&file))?;
+        let m: Meta = serde_json::from_str(&text).map_err(|e| DatasetError::Corrupt {
+            file: file.clone(),
+            message: format!("not a dataset metadata file: {e}"),
+        })?;
+        if m.format != FORMAT {
+            return Err(DatasetError::Corrupt {
+                file,
+                message: format!("format {:?} is not {FORMAT:?}", m.format),
+            });
+        }
+        if m.format_version != format::VERSION {
+            return Err(DatasetError::Version {
+                file,
+                found: m.format_version,
+                expected: format::VERSION,
+            });
+        }
+        if m.config_hash != format!("{:016x}", m.spec.config_hash()) {
+            return Err(DatasetError::Mismatch {
+                file,
+                message: "config_hash does not match the recorded spec (edited by hand?)".into(),
+            });
+        }
+        Ok(m)
+    }
+
+    pub fn write(&self, dir: &Path) -> Result<(), DatasetError> {
+        let text = serde_json::to_string_pretty(self).expect("meta serialises") + "\n";
+        write_atomic(&dir.join(META), text.as_bytes())
+    }
+}
+
+/// Writes a file atomically: temp file in the same folder, fsync, rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), DatasetError> {
+    use std::io::Write;
+    let tmp = path.with_extension("tmp");
+    let mut f = std::fs::File::create(&tmp).map_err(io(&tmp))?;
+    f.write_all(bytes).map_err(io(&tmp))?;
+    f.sync_all().map_err(io(&tmp))?;
+    drop(f);
+    std::fs::rename(&tmp, path).map_err(io(path))
+}
+
+/// Plays one expert episode and records it.
+pub fn expert_episode(
+    spec: &DatasetSpec,
+    net: &Arc<RoadNetwork>,
+    policy: &mut MctsPolicy,
+    index: usize,
+) -> Result<EpisodeData, DatasetError> {
+    let seed = episode_seed(spec.seed, index);
+    let s = spec.scenario.sample(net, seed, None)?;
+    let mut world = s.world;
+    policy.begin_episode(seed);
+    let mut poses: Vec<Pose> = world.vehicles.iter().map(Pose::of).collect();
+    let mut steps = Vec::new();
+    loop {
+        let (action, stats) = policy.plan(&world);
+        let r = world.step(action);
+        poses.extend(world.vehicles.iter().map(Pose::of));
+        steps.push(StepData {
+            action: action.id() as u8,
+            reward: r.reward,
+            raw_reward: r.raw_reward,
+            terminated: r.terminated,
+            truncated: r.truncated,
+            arrived: r.info.arrived,
+            speed: r.info.speed,
+            lane: (r.info.lane_index.road, r.info.lane_index.id),
+            visits: stats.visits,
+            values: stats.values,
+        });
+        if r.done() {
+            return Ok(EpisodeData {
+                index: index as u32,
+                seed,
+                n_circ: s.info.n_circ as u8,
+                n_interact: s.info.n_interact as u8,
+                crashed: r.info.crashed,
+                arrived: r.info.arrived,
+                roles: world.vehicles.iter().map(|v| v.role).collect(),
+                poses,
+                steps,
+            });
+        }
+    }
+}
+
+/// Reads and verifies one shard of a dataset folder.
+pub fn read_shard(dir: &Path, meta: &Meta, k: usize) -> Result<Vec<EpisodeData>, DatasetError> {
+    let file = dir.join(shard_name(k));
+    let bytes = std::fs::read(&file).map_err(io(&file))?;
+    let (h, eps) = format::decode(&bytes, &file)?;
+    let want = meta.spec.config_hash();
+    if h.config_hash != want {
+        return Err(DatasetError::Mismatch {
+            file,
+            message: format!(
+                "shard of a different configuration (config hash {:016x}, dataset {want:016x})",
+                h.config_hash
+            ),
+        });
+    }
+    let range = meta.spec.shard_episodes(k);
+    if h.shard_index as usize != k
+        || eps.len() != range.len()
+        || eps
+            .iter()
+            .zip(range.clone())
+            .any(|(e, i)| e.index as usize != i)
+    {
+        return Err(DatasetError::Mismatch {
+            file,
+            message: format!("holds episodes other than {range:?} of shard {k}"),
+        });
+    }
+    Ok(eps)
+}
+
+/// Progress of [`generate`].
+pub trait Progress: Sync {
+    fn episode_done(&self);
+}
+
+impl<F: Fn() + Sync> Progress for F {
+    fn episode_done(&self) {
+        self()
+    }
+}
+
+/// Outcome of a [`generate`] call.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct GenerateReport {
+    pub shards_total: usize,
+    pub shards_existing: usize,
+    pub shards_written: usize,
+}
+
+/// Generates (or resumes) the dataset `spec` into `dir`: every missing shard of this part
+/// is made in parallel over episodes and written atomically; existing shards are verified
+/// and kept. Same arguments, same bytes.
+pub fn generate(
+    dir: &Path,
+    spec: &DatasetSpec,
+    part: Option<(usize, usize)>,
+    net: &Arc<RoadNetwork>,
+    progress: &dyn Progress,
+) -> Result<GenerateReport, DatasetError> {
+    use rayon::prelude::*;
+    spec.scenario.validate(net)?;
+    spec.expert.validate()?;
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
+    let meta = Meta::new(spec.clone(), part);
+    let mfile = dir.join(META);
+    if mfile.exists() {
+        let old = Meta::read(dir)?;
+        if old.spec != meta.spec || old.part != meta.part {
+            return Err(DatasetError::Mismatch {
+                file: mfile,
+                message: "this folder holds a dataset made with other arguments (seed, episodes, shard size, scenario, expert or part); use another --out".into(),
+            });
+        }
+    } else {
+        meta.write(dir)?;
+    }
+    // leftovers of an interrupted write
+    for e in std::fs::read_dir(dir).map_err(io(dir))?.flatten() {
+        if e.path().extension().is_some_and(|x| x == "tmp") {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+    let shards = meta.shards();
+    let mut report = GenerateReport {
+        shards_total: shards.len(),
+        ..Default::default()
+    };
+    let hash = spec.config_hash();
+    let template = MctsPolicy::new(spec.expert.clone())?;
+    for &k in &shards {
+        let file = dir.join(shard_name(k));
+        if file.exists() {
+            read_shard(dir, &meta, k)?;
+            report.shards_existing += 1;
+            for _ in spec.shard_episodes(k) {
+                progress.episode_done();
+            }
+            continue;
+        }
+        let eps: Vec<EpisodeData> = spec
+            .shard_episodes(k)
+            .into_par_iter()
+            .map_init(
+                || template.clone(),
+                |p, i| {
+                    let e = expert_episode(spec, net, p, i);
+                    progress.episode_done();
+                    e
+                },
+            )
+            .collect::<Result<_, _>>()?;
+        write_atomic(&file, &format::encode(hash, k as u32, &eps))?;
+        report.shards_written += 1;
+    }
+    finish(dir, &meta)?;
+    Ok(report)
+}
+
+/// Verifies every shard of the folder and writes the complete metadata (counts, checksum).
+pub fn finish(dir: &Path, meta: &Meta) -> Result<Meta, DatasetError> {
+    let mut counts = Counts::default();
+    let mut sums = Vec::new();
+    for k in meta.shards() {
+        let file = dir.join(shard_name(k));
+        let bytes = std::fs::read(&file).map_err(io(&file))?;
+        let (h, eps) = format::decode(&bytes, &file)?;
+        if h.config_hash != meta.spec.config_hash() {
+            return Err(DatasetError::Mismatch {
+                file,
+                message: "shard of a different configuration".into(),
+            });
+        }
+        sums.extend_from_slice(&h.checksum.to_le_bytes());
+        for e in &eps {
+            counts.episodes += 1;
+            counts.steps += e.steps.len();
+            counts.crashed += e.crashed as usize;
+            counts.arrived += e.arrived as usize;
+        }
+    }
+    let mut m = meta.clone();
+    m.complete = true;
+    m.counts = Some(counts);
+    m.checksum = Some(format!("{:016x}", format::fnv1a64(&sums)));
+    m.write(dir)?;
+    Ok(m)
+}
+
+/// A complete dataset, loaded.
+pub struct Dataset {
+    pub meta: Meta,
+    pub episodes: Vec<EpisodeData>,
+}
+
+impl Dataset {
+    /// Opens a complete (unsplit or merged) dataset and verifies every shard.
+    pub fn open(dir: &Path) -> Result<Self, DatasetError> {
+        let meta = Meta::read(dir)?;
+        let mfile = dir.join(META);
+        if meta.part.is_some() {
+            return Err(DatasetError::Mismatch { file: mfile, message: "this folder is one part of a split run: merge the parts first (uwdt dataset merge)".into() });
+        }
+        if !meta.complete {
+            return Err(DatasetError::Mismatch { file: mfile, message: "the dataset is incomplete: re-run the same `uwdt generate` command to finish it".into() });
+        }
+        let mut episodes = Vec::with_capacity(meta.spec.episodes);
+        for k in meta.shards() {
+            episodes.extend(read_shard(dir, &meta, k)?);
+        }
+        let m2 = verify_counts(&meta, &episodes);
+        if let Err(message) = m2 {
+            return Err(DatasetError::Mismatch {
+                file: mfile,
+                message,
+            });
+        }
+        Ok(Self { meta, episodes })
+    }
+}
+
+fn verify_counts(meta: &Meta, eps: &[EpisodeData]) -> Result<(), String> {
+    let c = meta.counts.clone().unwrap_or_default();
+    let steps: usize = eps.iter().map(|e| e.steps.len()).sum();
+    if c.episodes != eps.len() || c.steps != steps {
+        return Err(format!(
+            "metadata counts {} episodes / {} steps, the shards hold {} / {}",
+            c.episodes,
+            c.steps,
+            eps.len(),
+            steps
+        ));
+    }
+    Ok(())
+}
+
+/// Merges the parts of a split run into `out` (which must not exist or be empty): all parts
+/// must have the same spec, cover every shard exactly once, and be complete.
+pub fn merge(parts: &[PathBuf], out: &Path) -> Result<Meta, DatasetError> {
+    let mut spec: Option<(DatasetSpec, PathBuf)> = None;
+    let mut found: std::collections::BTreeMap<usize, PathBuf> = Default::default();
+    for dir in parts {
+        let m = Meta::read(dir)?;
+        let mfile = dir.join(META);
+        match &spec {
+            None => spec = Some((m.spec.clone(), mfile.clone())),
+            Some((s, first)) if *s != m.spec => {
+                return Err(DatasetError::Mismatch {
+                    file: mfile,
+                    message: format!("made with other arguments than {}", first.display()),
+                })
+            }
+            _ => {}
+        }
+        if !m.complete {
+            return Err(DatasetError::Mismatch {
+                file: mfile,
+                message:
+                    "this part is incomplete: finish it with the same `uwdt generate` command first"
+                        .into(),
+            });
+        }
+        for k in m.shards() {
+            if let Some(prev) = found.insert(k, dir.clone()) {
+                return Err(DatasetError::Mismatch {
+                    file: dir.join(shard_name(k)),
+                    message: format!("shard {k} is also in {}", prev.display()),
+                });
+            }
+        }
+    }
+    let Some((spec, first)) = spec else {
+        return Err(DatasetError::Mismatch {
+            file: out.to_path_buf(),
+            message: "no parts given".into(),
+        });
+    };
+    let meta = Meta::new(spec, None);
+    if let Some(k) = (0..meta.n_shards).find(|k| !found.contains_key(k)) {
+        return Err(DatasetError::Mismatch {
+            file: first,
+            message: format!("shard {k} is in none of the parts"),
+        });
+    }
+    std::fs::create_dir_all(out).map_err(io(out))?;
+    if out.join(META).exists() {
+        return Err(DatasetError::Mismatch {
+            file: out.join(META),
+            message: "the output folder already holds a dataset".into(),
+        });
+    }
+    for (k, dir) in &found {
+        let m = Meta::read(dir)?;
+        read_shard(dir, &m, *k)?;
+        let (src, dst) = (dir.join(shard_name(*k)), out.join(shard_name(*k)));
+        let bytes = std::fs::read(&src).map_err(io(&src))?;
+        write_atomic(&dst, &bytes)?;
+    }
+    finish(out, &meta)
+}
+
+/// The occupancy grid of the paper (what learners are trained on).
+pub fn paper_grid() -> OccupancyGrid {
+    OccupancyGrid::new(GridConfig::default())
+}

@@ -1,0 +1,291 @@
+//! `uwdt generate` and `uwdt dataset {merge, stats, export}`.
+
+use crate::policies::MctsOpts;
+use crate::ScenarioOpts;
+use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
+use std::sync::Arc;
+use uwdt_dataset::export::{write_npz, ExportObservations};
+use uwdt_dataset::{Dataset, DatasetSpec};
+use uwdt_sim::scenario::Density;
+use uwdt_sim::RoadNetwork;
+
+#[derive(Args)]
+pub struct GenerateArgs {
+    /// Number of expert episodes (the paper: 5400).
+    #[arg(long, default_value_t = 5400)]
+    episodes: usize,
+    /// Run seed; episode i uses scenario seed episode_seed(seed, i).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output folder (re-run the same command to resume an interrupted run).
+    #[arg(long)]
+    out: PathBuf,
+    /// Make only part i of n (shards k with k mod n = i), e.g. --shard 0/4; merge with `uwdt dataset merge`.
+    #[arg(long, value_parser = parse_part)]
+    shard: Option<(usize, usize)>,
+    /// Episodes per shard file.
+    #[arg(long, default_value_t = 50)]
+    shard_size: usize,
+    #[command(flatten)]
+    scenario: ScenarioOpts,
+    #[command(flatten)]
+    mcts: MctsOpts,
+    /// Worker threads (default: all cores). The bytes do not depend on it.
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+fn parse_part(s: &str) -> Result<(usize, usize), String> {
+    let err = || format!("expected i/n with 0 <= i < n (e.g. 0/4), got {s:?}");
+    let (i, n) = s.split_once('/').ok_or_else(err)?;
+    let (i, n): (usize, usize) = (i.parse().map_err(|_| err())?, n.parse().map_err(|_| err())?);
+    if n == 0 || i >= n {
+        return Err(err());
+    }
+    Ok((i, n))
+}
+
+#[derive(Subcommand)]
+pub enum DatasetCommand {
+    /// Join the parts of a split run (`generate --shard i/n`) into one dataset.
+    Merge {
+        /// Part folders.
+        #[arg(required = true)]
+        parts: Vec<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Episodes, steps, action histogram, expert outcomes by density, returns.
+    Stats {
+        dir: PathBuf,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Export for other tools: `npz` (numpy alone reads it).
+    Export {
+        dir: PathBuf,
+        /// npz
+        #[arg(long, default_value = "npz")]
+        format: String,
+        #[arg(long)]
+        out: PathBuf,
+        /// Episodes to export, `a..b` (default: all).
+        #[arg(long)]
+        episodes: Option<String>,
+        /// grid (the 4×50×41 occupancy grids, recomputed exactly) | poses (vehicle poses only).
+        #[arg(long, default_value = "grid")]
+        observations: String,
+    },
+}
+
+pub fn generate(a: GenerateArgs) -> Result<()> {
+    let net = Arc::new(RoadNetwork::roundabout());
+    if a.episodes == 0 || a.shard_size == 0 {
+        bail!("--episodes and --shard-size must be at least 1");
+    }
+    if a.scenario.density.is_some() {
+        bail!("--density does not apply to generate: the dataset uses the mixed training distribution (set n_interact_range in --config to change it)");
+    }
+    let scenario = crate::load_scenario(&a.scenario, &net)?;
+    let spec = DatasetSpec {
+        seed: a.seed,
+        episodes: a.episodes,
+        shard_size: a.shard_size,
+        scenario,
+        expert: a.mcts.config(),
+    };
+    spec.expert.validate()?;
+    eprintln!(
+        "uwdt generate: {} episodes, seed {}, {} shards of {}{}, into {}",
+        a.episodes,
+        a.seed,
+        spec.n_shards(),
+        a.shard_size,
+        a.shard
+            .map_or(String::new(), |(i, n)| format!(" (part {i}/{n})")),
+        a.out.display()
+    );
+    eprintln!("expert config:\n{}", toml::to_string(&spec.expert)?);
+    let pool = crate::thread_pool(a.threads)?;
+    let meta = uwdt_dataset::Meta::new(spec.clone(), a.shard);
+    let todo: usize = meta
+        .shards()
+        .iter()
+        .map(|&k| spec.shard_episodes(k).len())
+        .sum();
+    let bar = ProgressBar::new(todo as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} episodes  {per_sec}  elapsed {elapsed}  eta {eta}",
+        )
+        .expect("template"),
+    );
+    let t0 = std::time::Instant::now();
+    let report =
+        pool.install(|| uwdt_dataset::generate(&a.out, &spec, a.shard, &net, &|| bar.inc(1)))?;
+    bar.finish_and_clear();
+    eprintln!(
+        "{} shards: {} already there (verified), {} written, in {:.1} s with {} threads",
+        report.shards_total,
+        report.shards_existing,
+        report.shards_written,
+        t0.elapsed().as_secs_f64(),
+        pool.current_num_threads()
+    );
+    Ok(())
+}
+
+fn parse_range(s: &str, n: usize) -> Result<std::ops::Range<usize>> {
+    let (a, b) = s
+        .split_once("..")
+        .with_context(|| format!("--episodes: expected a..b, got {s:?}"))?;
+    let a: usize = if a.is_empty() {
+        0
+    } else {
+        a.parse()
+            .with_context(|| format!("--episodes: bad start {a:?}"))?
+    };
+    let b: usize = if b.is_empty() {
+        n
+    } else {
+        b.parse()
+            .with_context(|| format!("--episodes: bad end {b:?}"))?
+    };
+    if a >= b || b > n {
+        bail!("--episodes {s}: the dataset has episodes 0..{n}");
+    }
+    Ok(a..b)
+}
+
+pub fn run(cmd: DatasetCommand) -> Result<()> {
+    match cmd {
+        DatasetCommand::Merge { parts, out } => {
+            let m = uwdt_dataset::merge(&parts, &out)?;
+            eprintln!(
+                "merged {} parts into {}: {:?}",
+                parts.len(),
+                out.display(),
+                m.counts.unwrap_or_default()
+            );
+            Ok(())
+        }
+        DatasetCommand::Stats { dir, json } => stats(&dir, json),
+        DatasetCommand::Export {
+            dir,
+            format,
+            out,
+            episodes,
+            observations,
+        } => {
+            if format != "npz" {
+                bail!("unknown export format {format:?}: expected npz (for Minari, see tools/minari_export.py)");
+            }
+            let obs = match observations.as_str() {
+                "grid" => ExportObservations::Grid,
+                "poses" => ExportObservations::Poses,
+                o => bail!("unknown --observations {o:?}: expected grid or poses"),
+            };
+            crate::files::check_writable(&out)?;
+            let net = RoadNetwork::roundabout();
+            let d = Dataset::open(&dir)?;
+            let range = match &episodes {
+                Some(s) => parse_range(s, d.episodes.len())?,
+                None => 0..d.episodes.len(),
+            };
+            write_npz(&d, range.clone(), obs, &net, &out)?;
+            eprintln!("wrote {} (episodes {range:?})", out.display());
+            Ok(())
+        }
+    }
+}
+
+fn stats(dir: &std::path::Path, json: bool) -> Result<()> {
+    let d = Dataset::open(dir)?;
+    let eps = &d.episodes;
+    let steps: usize = eps.iter().map(|e| e.steps.len()).sum();
+    let mut hist = [0usize; 5];
+    for e in eps {
+        for s in &e.steps {
+            hist[s.action as usize] += 1;
+        }
+    }
+    let group = |f: &dyn Fn(&uwdt_dataset::EpisodeData) -> bool| {
+        let g: Vec<_> = eps.iter().filter(|e| f(e)).collect();
+        let n = g.len();
+        let rate = |k: usize| {
+            if n == 0 {
+                f64::NAN
+            } else {
+                k as f64 / n as f64
+            }
+        };
+        serde_json::json!({
+            "episodes": n,
+            "success_rate": rate(g.iter().filter(|e| e.arrived && !e.crashed).count()),
+            "collision_rate": rate(g.iter().filter(|e| e.crashed).count()),
+            "exit_rate": rate(g.iter().filter(|e| e.arrived).count()),
+        })
+    };
+    let mut returns: Vec<f64> = eps.iter().map(|e| e.episode_return()).collect();
+    returns.sort_by(f64::total_cmp);
+    let q = |p: f64| returns[((returns.len() - 1) as f64 * p).round() as usize];
+    let mean = returns.iter().sum::<f64>() / returns.len() as f64;
+    let std = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>()
+        / (returns.len().max(2) - 1) as f64)
+        .sqrt();
+    let mut bins = [0usize; 12];
+    for r in &returns {
+        bins[((r / 2.0).floor().clamp(0.0, 11.0)) as usize] += 1;
+    }
+    let names = ["LANE_LEFT", "IDLE", "LANE_RIGHT", "FASTER", "SLOWER"];
+    let v = serde_json::json!({
+        "dataset": dir.display().to_string(),
+        "episodes": eps.len(),
+        "steps": steps,
+        "checksum": d.meta.checksum,
+        "actions": names.iter().zip(hist).map(|(n, c)| (n.to_string(), serde_json::Value::from(c))).collect::<serde_json::Map<_, _>>(),
+        "overall": group(&|_| true),
+        "by_density": Density::ALL.iter().map(|dd| (dd.name().to_string(), group(&|e| e.density() == *dd))).collect::<serde_json::Map<_, _>>(),
+        "return": {"mean": mean, "std": std, "min": q(0.0), "p10": q(0.1), "median": q(0.5), "p90": q(0.9), "max": q(1.0),
+                   "histogram_bins_of_2": bins},
+    });
+    if json {
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(());
+    }
+    println!(
+        "dataset {}  ({} episodes, {} steps, checksum {})",
+        dir.display(),
+        eps.len(),
+        steps,
+        d.meta.checksum.unwrap_or_default()
+    );
+    println!("actions:");
+    for (n, c) in names.iter().zip(hist) {
+        println!(
+            "  {n:<11} {c:>8}  {:5.1}%",
+            100.0 * c as f64 / steps.max(1) as f64
+        );
+    }
+    println!("expert outcomes:   episodes  success  collision  exit");
+    let row = |name: &str, g: &serde_json::Value| {
+        println!(
+            "  {name:<14} {:>9} {:>8.3} {:>10.3} {:>5.3}",
+            g["episodes"],
+            g["success_rate"].as_f64().unwrap_or(f64::NAN),
+            g["collision_rate"].as_f64().unwrap_or(f64::NAN),
+            g["exit_rate"].as_f64().unwrap_or(f64::NAN)
+        )
+    };
+    row("overall", &v["overall"]);
+    for dd in Density::ALL {
+        row(dd.name(), &v["by_density"][dd.name()]);
+    }
+    println!("return: mean {mean:.2} ± {std:.2}, min {:.2}, p10 {:.2}, median {:.2}, p90 {:.2}, max {:.2}", q(0.0), q(0.1), q(0.5), q(0.9), q(1.0));
+    println!("return histogram (bins of 2): {bins:?}");
+    Ok(())
+}

@@ -1,0 +1,243 @@
+//! The expert dataset: resumable and byte-identical after a kill, split/merge equal to one
+//! run, corrupted or mismatched shards rejected with the file named, and the npz export.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const SMALL: &[&str] = &[
+    "--episodes",
+    "24",
+    "--seed",
+    "3",
+    "--shard-size",
+    "4",
+    "--budget",
+    "6",
+    "--horizon",
+    "4",
+];
+
+fn uwdt(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_uwdt"))
+        .args(args)
+        .output()
+        .expect("run uwdt")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("uwdt-dataset-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn generate(out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec!["generate", "--out", out.to_str().unwrap()];
+    args.extend_from_slice(SMALL);
+    args.extend_from_slice(extra);
+    let o = uwdt(&args);
+    assert!(
+        o.status.success(),
+        "generate failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    o
+}
+
+/// Every file of a dataset folder, name → bytes.
+fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .map(|p| {
+            (
+                p.file_name().unwrap().to_string_lossy().into_owned(),
+                std::fs::read(&p).unwrap(),
+            )
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn killed_and_resumed_runs_and_split_runs_give_the_same_bytes() {
+    let full = tmp("full");
+    generate(&full, &["--threads", "2"]);
+    let reference = files(&full);
+    assert_eq!(reference.len(), 7, "meta.json + 6 shards");
+
+    // killed at some moment, then resumed with the same arguments (and another thread count)
+    let resumed = tmp("resumed");
+    let mut args = vec!["generate", "--out", resumed.to_str().unwrap()];
+    args.extend_from_slice(SMALL);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_uwdt"))
+        .args(&args)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(150));
+    let _ = child.kill();
+    let _ = child.wait();
+    std::fs::create_dir_all(&resumed).unwrap();
+    std::fs::write(resumed.join("shard-00005.tmp"), b"half a shard").unwrap(); // an interrupted write
+    generate(&resumed, &["--threads", "1"]);
+    assert_eq!(
+        files(&resumed),
+        reference,
+        "resumed run differs from an uninterrupted one"
+    );
+
+    // split in two parts, merged
+    let (p0, p1, merged) = (tmp("p0"), tmp("p1"), tmp("merged"));
+    generate(&p0, &["--shard", "0/2"]);
+    generate(&p1, &["--shard", "1/2"]);
+    let o = uwdt(&[
+        "dataset",
+        "merge",
+        p0.to_str().unwrap(),
+        p1.to_str().unwrap(),
+        "--out",
+        merged.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        files(&merged),
+        reference,
+        "merged parts differ from one run"
+    );
+
+    // merging a part twice, or an incomplete set, is refused
+    let o = uwdt(&[
+        "dataset",
+        "merge",
+        p0.to_str().unwrap(),
+        p0.to_str().unwrap(),
+        "--out",
+        tmp("m2").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let o = uwdt(&[
+        "dataset",
+        "merge",
+        p0.to_str().unwrap(),
+        "--out",
+        tmp("m3").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("in none of the parts"));
+
+    // other arguments into the same folder are refused
+    let mut args = vec!["generate", "--out", full.to_str().unwrap()];
+    args.extend_from_slice(SMALL);
+    args.extend_from_slice(&["--gamma", "0.8"]);
+    let o = uwdt(&args);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("other arguments"));
+
+    // stats runs
+    let o = uwdt(&["dataset", "stats", full.to_str().unwrap(), "--json"]);
+    assert!(o.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["episodes"], 24);
+    let actions: u64 = v["actions"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|x| x.as_u64().unwrap())
+        .sum();
+    assert_eq!(actions, v["steps"].as_u64().unwrap());
+}
+
+#[test]
+fn damaged_shards_are_named_and_rejected() {
+    let d = tmp("damaged");
+    generate(&d, &[]);
+    let shard = d.join("shard-00002.uwds");
+    let good = std::fs::read(&shard).unwrap();
+    let check = |needle: &str| {
+        let o = uwdt(&["dataset", "stats", d.to_str().unwrap()]);
+        let e = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert_eq!(o.status.code(), Some(2), "{e}");
+        assert!(
+            e.contains("shard-00002.uwds") && e.contains(needle),
+            "expected {needle:?} naming the shard: {e}"
+        );
+    };
+    let mut bad = good.clone();
+    bad[200] ^= 0x40;
+    std::fs::write(&shard, &bad).unwrap();
+    check("checksum mismatch");
+    std::fs::write(&shard, &good[..good.len() / 2]).unwrap();
+    check("truncated");
+    let mut v2 = good.clone();
+    v2[4] = 9; // format version
+    std::fs::write(&shard, &v2).unwrap();
+    check("format version 9");
+    // a valid shard of another configuration
+    let other = tmp("other");
+    generate(&other, &["--gamma", "0.8"]);
+    std::fs::copy(other.join("shard-00002.uwds"), &shard).unwrap();
+    check("different configuration");
+    std::fs::write(&shard, &good).unwrap();
+    assert!(uwdt(&["dataset", "stats", d.to_str().unwrap()])
+        .status
+        .success());
+}
+
+/// numpy reads the export (skipped with a message when no Python with numpy is found;
+/// CI installs one).
+#[test]
+fn npz_export_is_readable_by_numpy() {
+    let python = std::env::var("UWDT_PYTHON").unwrap_or_else(|_| "python3".into());
+    let has_numpy = Command::new(&python)
+        .args(["-c", "import numpy"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !has_numpy {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI must provide python3 with numpy (set UWDT_PYTHON)"
+        );
+        eprintln!("skipped: no {python} with numpy");
+        return;
+    }
+    let d = tmp("npz");
+    generate(&d, &[]);
+    let out = d.join("expert.npz");
+    let o = uwdt(&[
+        "dataset",
+        "export",
+        d.to_str().unwrap(),
+        "--format",
+        "npz",
+        "--out",
+        out.to_str().unwrap(),
+        "--episodes",
+        "2..9",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let script = r#"
+import sys, numpy as np
+z = np.load(sys.argv[1])
+T = z["actions"].shape[0]
+assert z["observations"].shape == (T, 4, 50, 41) and z["observations"].dtype == np.float32
+assert z["episode_lengths"].sum() == T and len(z["episode_seeds"]) == 7
+assert z["final_observations"].shape == (7, 4, 50, 41)
+assert z["mcts_visits"].shape == (T, 5) and (z["mcts_visits"].sum(1) == 6).all()
+obs = z["observations"]
+assert (obs[:, 0] >= 0).all() and (obs <= 1).all() and (obs >= -1).all()
+# the ego sits in cell (25, 20) of the presence layer in every observation
+assert (obs[:, 0, 25, 20] == 1).all()
+assert set(np.unique(z["actions"])) <= {0, 1, 2, 3, 4}
+print("ok", T)
+"#;
+    let o = Command::new(&python)
+        .args(["-c", script, out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "numpy could not read the export: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
