@@ -241,3 +241,66 @@ print("ok", T)
         String::from_utf8_lossy(&o.stderr)
     );
 }
+
+/// Minari reads the export for real: `tools/minari_export.py` writes a Minari dataset from
+/// the npz and `minari.load_dataset` loads it back. Needs a Python with
+/// `minari[hdf5]`, numpy and pillow:
+/// `UWDT_MINARI_PYTHON=/path/to/python cargo test --release --test dataset -- --ignored`.
+#[test]
+#[ignore = "needs a Python with minari[hdf5] (set UWDT_MINARI_PYTHON)"]
+fn minari_loads_the_export() {
+    let python = std::env::var("UWDT_MINARI_PYTHON")
+        .expect("set UWDT_MINARI_PYTHON to a Python with minari[hdf5], numpy and pillow");
+    let d = tmp("minari");
+    generate(&d, &[]);
+    let npz = d.join("expert.npz");
+    let o = uwdt(&[
+        "dataset",
+        "export",
+        d.to_str().unwrap(),
+        "--out",
+        npz.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let store = d.join("minari-store");
+    let tool = concat!(env!("CARGO_MANIFEST_DIR"), "/tools/minari_export.py");
+    let o = Command::new(&python)
+        .args([
+            tool,
+            npz.to_str().unwrap(),
+            "--dataset-id",
+            "uwdt/test/expert-v0",
+        ])
+        .env("MINARI_DATASETS_PATH", &store)
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "minari_export.py failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let check = r#"
+import minari, numpy as np
+ds = minari.load_dataset("uwdt/test/expert-v0")
+assert ds.total_episodes == 24, ds.total_episodes
+steps = 0
+for ep in ds.iterate_episodes():
+    n = len(ep.actions)
+    assert ep.observations.shape == (n + 1, 4, 50, 41)
+    assert ep.terminations[-1] or ep.truncations[-1]
+    assert (ep.mcts_visits if hasattr(ep, "mcts_visits") else ep.infos["mcts_visits"]).shape == (n + 1, 5)
+    steps += n
+assert steps == ds.total_steps
+print("ok", steps)
+"#;
+    let o = Command::new(&python)
+        .args(["-c", check])
+        .env("MINARI_DATASETS_PATH", &store)
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "minari could not load the dataset: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
