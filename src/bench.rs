@@ -18,6 +18,29 @@ use uwdt_sim::{MetaAction, RoadNetwork};
 pub enum BenchCommand {
     /// Simulator throughput in decision steps per second.
     Sim(SimArgs),
+    /// The MCTS expert's decision latency (single thread).
+    Expert(ExpertArgs),
+}
+
+#[derive(Args)]
+pub struct ExpertArgs {
+    /// Decisions to time (along expert episodes of consecutive seeds).
+    #[arg(long, default_value_t = 200)]
+    decisions: usize,
+    #[command(flatten)]
+    mcts: crate::policies::MctsOpts,
+    /// Print the result as JSON on stdout.
+    #[arg(long)]
+    json: bool,
+    /// Also time the same planner in Python over highway-env (tools/reference/mcts_speed.py).
+    #[arg(long)]
+    reference_python: Option<PathBuf>,
+    /// Decisions timed in Python.
+    #[arg(long, default_value_t = 5)]
+    reference_decisions: usize,
+    /// Folder holding `paper_env.py`.
+    #[arg(long, default_value = "../shared/reference")]
+    reference_dir: PathBuf,
 }
 
 #[derive(Args)]
@@ -42,7 +65,106 @@ pub struct SimArgs {
 pub fn run(cmd: BenchCommand) -> Result<()> {
     match cmd {
         BenchCommand::Sim(a) => sim(a),
+        BenchCommand::Expert(a) => expert(a),
     }
+}
+
+fn expert(a: ExpertArgs) -> Result<()> {
+    use uwdt_policy::Policy;
+    if a.decisions == 0 {
+        bail!("--decisions must be at least 1");
+    }
+    let cfg = a.mcts.config();
+    let mut policy = uwdt_expert::MctsPolicy::new(cfg.clone())?;
+    let net = Arc::new(RoadNetwork::roundabout());
+    let scenario = ScenarioConfig::default();
+    let mut lat = Vec::with_capacity(a.decisions);
+    let mut seed = 0u64;
+    'episodes: loop {
+        let mut world = scenario.sample(&net, seed, None)?.world;
+        policy.begin_episode(seed);
+        loop {
+            let t0 = Instant::now();
+            let (action, _) = policy.plan(&world);
+            lat.push(t0.elapsed().as_secs_f64());
+            if lat.len() == a.decisions {
+                break 'episodes;
+            }
+            if world.step(action).done() {
+                break;
+            }
+        }
+        seed += 1;
+    }
+    let med = median(lat.clone());
+    let mut res = serde_json::json!({
+        "budget": cfg.budget, "horizon": cfg.horizon, "decisions": a.decisions,
+        "median_decision_ms": 1000.0 * med,
+        "p90_decision_ms": 1000.0 * { let mut l = lat.clone(); l.sort_by(f64::total_cmp); l[(l.len() - 1) * 9 / 10] },
+    });
+    if let Some(py) = &a.reference_python {
+        let script =
+            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tools/reference/mcts_speed.py");
+        let out = std::process::Command::new(py)
+            .arg(&script)
+            .args([
+                "--budget",
+                &cfg.budget.to_string(),
+                "--horizon",
+                &cfg.horizon.to_string(),
+            ])
+            .args([
+                "--gamma",
+                &cfg.gamma.to_string(),
+                "--exploration",
+                &cfg.exploration.to_string(),
+            ])
+            .args([
+                "--decisions",
+                &a.reference_decisions.to_string(),
+                "--reference",
+            ])
+            .arg(&a.reference_dir)
+            .stderr(std::process::Stdio::inherit())
+            .output()
+            .with_context(|| format!("cannot run {}", py.display()))?;
+        if !out.status.success() {
+            bail!("{} failed ({})", script.display(), out.status);
+        }
+        let v: serde_json::Value =
+            serde_json::from_slice(&out.stdout).context("mcts_speed.py output is not JSON")?;
+        let py_med = v["median_s"]
+            .as_f64()
+            .context("mcts_speed.py JSON lacks median_s")?;
+        res["python_median_decision_ms"] = (1000.0 * py_med).into();
+        res["python_decisions"] = v["decisions"].clone();
+        res["ratio"] = (py_med / med).into();
+    }
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&res)?);
+    } else {
+        println!(
+            "uwdt bench expert: budget {}, horizon {}, {} decisions, 1 thread",
+            cfg.budget, cfg.horizon, a.decisions
+        );
+        println!("  median decision latency   {:>10.3} ms", 1000.0 * med);
+        println!(
+            "  p90 decision latency      {:>10.3} ms",
+            res["p90_decision_ms"].as_f64().unwrap_or(0.0)
+        );
+        if let Some(p) = res.get("python_median_decision_ms") {
+            println!(
+                "  Python planner (median)   {:>10.1} ms over {} decisions",
+                p.as_f64().unwrap_or(0.0),
+                res["python_decisions"]
+            );
+            println!(
+                "  ratio                     {:>10.0}x",
+                res["ratio"].as_f64().unwrap_or(0.0)
+            );
+        }
+    }
+    Ok(())
 }
 
 /// One stream of `steps` random-action decision steps, resetting (untimed) when an

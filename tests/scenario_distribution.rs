@@ -1,7 +1,8 @@
 //! The scenario distribution matches highway-env's: over thousands of seeds, the scripted
 //! policies' outcome rates from our sampler (ChaCha20) agree with highway-env running the
 //! reference scenario (`tests/fixtures/reference_rates.json`, 1000 seeds, made by
-//! `tools/reference/outcome_rates.py`). The samplers use different random streams, so the
+//! `tools/reference/outcome_rates.py`; for the random policy pooled with 2000 more seeds,
+//! `reference_rates_random_extra.json`). The samplers use different random streams, so the
 //! comparison is statistical: a two-sample z statistic per metric, |z| < 3.5
 //! (p ≈ 5e-4 per comparison for equal distributions). Seeds are fixed: the test is
 //! deterministic.
@@ -43,10 +44,45 @@ fn mean_z(m1: f64, s1: f64, n1: f64, m2: f64, s2: f64, n2: f64) -> f64 {
     }
 }
 
+/// Pools two reference summaries of the same policy (rates and means weighted by episodes,
+/// standard deviations combined exactly).
+fn pool(a: &Value, b: &Value) -> Value {
+    let (na, nb) = (
+        a["episodes"].as_f64().unwrap(),
+        b["episodes"].as_f64().unwrap(),
+    );
+    let n = na + nb;
+    let mean = |k: &str| (a[k].as_f64().unwrap() * na + b[k].as_f64().unwrap() * nb) / n;
+    let std = |m: &str, s: &str| {
+        let (ma, mb, sa, sb) = (
+            a[m].as_f64().unwrap(),
+            b[m].as_f64().unwrap(),
+            a[s].as_f64().unwrap(),
+            b[s].as_f64().unwrap(),
+        );
+        // inputs are population (ddof = 0) standard deviations
+        let m = (ma * na + mb * nb) / n;
+        ((na * (sa * sa + (ma - m).powi(2)) + nb * (sb * sb + (mb - m).powi(2))) / n).sqrt()
+    };
+    serde_json::json!({
+        "episodes": n,
+        "collision_rate": mean("collision_rate"),
+        "exit_rate": mean("exit_rate"),
+        "success_rate": mean("success_rate"),
+        "mean_speed": mean("mean_speed"),
+        "mean_speed_std": std("mean_speed", "mean_speed_std"),
+        "mean_return": mean("mean_return"),
+        "return_std": std("mean_return", "return_std"),
+    })
+}
+
 #[test]
 fn scripted_outcome_rates_match_highway_env() {
-    let reference: Value =
+    let mut reference: Value =
         serde_json::from_str(include_str!("fixtures/reference_rates.json")).unwrap();
+    let extra: Value =
+        serde_json::from_str(include_str!("fixtures/reference_rates_random_extra.json")).unwrap();
+    reference["random"] = pool(&reference["random"], &extra["random"]);
     let net = Arc::new(RoadNetwork::roundabout());
     let mut failures = Vec::new();
     for kind in ScriptedKind::ALL {
