@@ -26,6 +26,9 @@ pub struct MctsOpts {
     /// MCTS: keep the chosen subtree between decisions.
     #[arg(long)]
     pub reuse_tree: bool,
+    /// MCTS: weight of the progress term in the planner's objective (0 = reward only).
+    #[arg(long)]
+    pub progress_weight: Option<f64>,
 }
 
 fn parse_rollout(s: &str) -> Result<RolloutPolicy, String> {
@@ -49,6 +52,7 @@ impl MctsOpts {
             exploration: self.exploration.unwrap_or(d.exploration),
             rollout: self.rollout.unwrap_or(d.rollout),
             reuse_tree: self.reuse_tree || d.reuse_tree,
+            progress_weight: self.progress_weight.unwrap_or(d.progress_weight),
         }
     }
 
@@ -68,7 +72,7 @@ pub fn parse(name: &str, mcts: &MctsOpts) -> Result<Box<dyn PolicyFactory>> {
         return Ok(Box::new(MctsPolicy::new(mcts.config())?));
     }
     if mcts.any_set() {
-        bail!("--budget, --horizon, --gamma, --exploration, --rollout and --reuse-tree apply only to --policy mcts");
+        bail!("--budget, --horizon, --gamma, --exploration, --rollout, --reuse-tree and --progress-weight apply only to --policy mcts");
     }
     match ScriptedKind::parse(name) {
         Some(k) => Ok(Box::new(ScriptedPolicy::new(k))),

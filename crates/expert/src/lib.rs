@@ -44,17 +44,23 @@ pub struct MctsConfig {
     /// Keep the subtree of the chosen action for the next decision (its visits count
     /// towards the next budget).
     pub reuse_tree: bool,
+    /// Weight of a progress term added to the planner's per-step objective: the ego's path
+    /// length in the step divided by the distance covered at 16 m/s (so in about [0, 1]).
+    /// 0 plans on the paper's normalised reward alone. The dataset always records the
+    /// paper's reward.
+    pub progress_weight: f64,
 }
 
 impl Default for MctsConfig {
     fn default() -> Self {
         Self {
-            budget: 100,
+            budget: 30,
             horizon: 8,
             gamma: 0.9,
             exploration: 0.7,
             rollout: RolloutPolicy::Random,
             reuse_tree: false,
+            progress_weight: 0.0,
         }
     }
 }
@@ -87,16 +93,31 @@ impl MctsConfig {
         if !(self.exploration.is_finite() && self.exploration >= 0.0) {
             return bad("exploration", "must be a finite number >= 0");
         }
+        if !(self.progress_weight.is_finite() && self.progress_weight >= 0.0) {
+            return bad("progress_weight", "must be a finite number >= 0");
+        }
         Ok(())
     }
 
-    /// Largest discounted return over the horizon (rewards are in [0, 1]).
+    /// Largest discounted return over the horizon (per-step objective in [0, 1 + w]).
     fn value_scale(&self) -> f64 {
-        if self.gamma == 1.0 {
-            self.horizon as f64
-        } else {
-            (1.0 - self.gamma.powi(self.horizon as i32)) / (1.0 - self.gamma)
+        let per_step = 1.0 + self.progress_weight;
+        per_step
+            * if self.gamma == 1.0 {
+                self.horizon as f64
+            } else {
+                (1.0 - self.gamma.powi(self.horizon as i32)) / (1.0 - self.gamma)
+            }
+    }
+
+    /// The planner's objective for one step: the reward, plus the progress term.
+    fn objective(&self, w: &World, reward: f64, distance_before: f64) -> f64 {
+        if self.progress_weight == 0.0 {
+            return reward;
         }
+        let full =
+            16.0 * w.config.frames_per_decision() as f64 / w.config.simulation_frequency as f64;
+        reward + self.progress_weight * (w.distance_travelled - distance_before) / full
     }
 }
 
@@ -180,8 +201,9 @@ impl Mcts {
                     break;
                 }
                 let a = self.select(node, scale, rng);
+                let d0 = w.distance_travelled;
                 let r = w.step(MetaAction::from_id(a).expect("action id"));
-                path.push((node, a, r.reward));
+                path.push((node, a, self.config.objective(&w, r.reward, d0)));
                 depth += 1;
                 let child = self.nodes[node as usize].child[a];
                 if child == NONE {
@@ -263,8 +285,9 @@ impl Mcts {
                 }
                 RolloutPolicy::Idle => MetaAction::Idle,
             };
+            let d0 = w.distance_travelled;
             let r = w.step(a);
-            g += discount * r.reward;
+            g += discount * self.config.objective(w, r.reward, d0);
             discount *= self.config.gamma;
             if r.done() {
                 break;
