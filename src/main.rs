@@ -268,8 +268,6 @@ fn cmd_eval(a: EvalArgs) -> Result<()> {
         if a.policy == "mcts" {
             v["expert_config"] = serde_json::to_value(a.mcts.config())?;
         }
-        v["wall_time_s"] = elapsed.into();
-        v["threads"] = pool.current_num_threads().into();
         files::write_atomic(p, serde_json::to_string_pretty(&v)?.as_bytes())?;
         eprintln!("wrote {}", p.display());
     }

@@ -304,3 +304,54 @@ print("ok", steps)
         String::from_utf8_lossy(&o.stderr)
     );
 }
+
+/// The grids recomputed from a dataset's stored poses are exactly the grids the simulator
+/// shows when the episode is replayed from its scenario seed with the recorded actions, and
+/// the replay reproduces the recorded rewards and outcome.
+#[test]
+fn stored_poses_recompute_the_observations_exactly() {
+    use std::sync::Arc;
+    use uwdt_dataset::{generate, paper_grid, Dataset, DatasetSpec};
+    use uwdt_expert::MctsConfig;
+    use uwdt_sim::scenario::ScenarioConfig;
+    use uwdt_sim::{MetaAction, RoadNetwork};
+    let net = Arc::new(RoadNetwork::roundabout());
+    let spec = DatasetSpec {
+        seed: 7,
+        episodes: 6,
+        shard_size: 3,
+        scenario: ScenarioConfig::default(),
+        expert: MctsConfig {
+            budget: 8,
+            horizon: 4,
+            ..MctsConfig::default()
+        },
+    };
+    let dir = tmp("exact");
+    generate(&dir, &spec, None, &net, &|| {}).unwrap();
+    let d = Dataset::open(&dir).unwrap();
+    assert_eq!(d.episodes.len(), 6);
+    let grid = paper_grid();
+    let (mut a, mut b) = (vec![0f32; grid.len()], vec![0f32; grid.len()]);
+    for e in &d.episodes {
+        let mut world = spec.scenario.sample(&net, e.seed, None).unwrap().world;
+        for (t, s) in e.steps.iter().enumerate() {
+            grid.observe_into(&world, &mut a);
+            e.observation(&net, &grid, t, &mut b);
+            assert!(
+                a == b,
+                "episode {} step {t}: recomputed grid differs",
+                e.index
+            );
+            let r = world.step(MetaAction::from_id(s.action as usize).unwrap());
+            assert_eq!(
+                (r.reward, r.raw_reward, r.terminated, r.truncated),
+                (s.reward, s.raw_reward, s.terminated, s.truncated)
+            );
+        }
+        grid.observe_into(&world, &mut a);
+        e.observation(&net, &grid, e.steps.len(), &mut b);
+        assert!(a == b);
+        assert_eq!((world.ego().crashed, world.arrived), (e.crashed, e.arrived));
+    }
+}

@@ -155,24 +155,6 @@ impl<W: Write + Seek> Zip<W> {
     }
 }
 
-fn npy_header(descr: &str, shape: &[usize]) -> Vec<u8> {
-    let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
-    let shape_txt = if dims.len() == 1 {
-        format!("({},)", dims[0])
-    } else {
-        format!("({})", dims.join(", "))
-    };
-    let mut header =
-        format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape_txt}, }}");
-    let total = 10 + header.len() + 1;
-    header.push_str(&" ".repeat((64 - total % 64) % 64));
-    header.push('\n');
-    let mut out = b"\x93NUMPY\x01\x00".to_vec();
-    out.extend_from_slice(&(header.len() as u16).to_le_bytes());
-    out.extend_from_slice(header.as_bytes());
-    out
-}
-
 /// What to put in the export.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ExportObservations {
@@ -208,7 +190,7 @@ pub fn write_npz(
     macro_rules! array {
         ($name:expr, $descr:expr, $shape:expr, $write:expr) => {
             z.member(concat!($name, ".npy"), |sink| {
-                sink(&npy_header($descr, &$shape))?;
+                sink(&uwdt_sim::npy::header($descr, &$shape))?;
                 #[allow(clippy::redundant_closure_call)]
                 ($write)(sink)
             })

@@ -101,21 +101,29 @@ pub fn read(path: &std::path::Path) -> Result<NpyF32, NpyError> {
     parse(&bytes)
 }
 
-/// Writes a float32 array as `.npy` (version 1.0).
-pub fn write<W: Write>(mut w: W, shape: &[usize], data: &[f32]) -> std::io::Result<()> {
+/// The `.npy` (version 1.0) header of an array of dtype `descr` (e.g. `<f4`) and `shape`,
+/// padded so the data starts on a 64-byte boundary.
+pub fn header(descr: &str, shape: &[usize]) -> Vec<u8> {
     let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
     let shape_txt = if dims.len() == 1 {
         format!("({},)", dims[0])
     } else {
         format!("({})", dims.join(", "))
     };
-    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {shape_txt}, }}");
-    let total = 10 + header.len() + 1;
-    header.push_str(&" ".repeat((64 - total % 64) % 64));
-    header.push('\n');
-    w.write_all(b"\x93NUMPY\x01\x00")?;
-    w.write_all(&(header.len() as u16).to_le_bytes())?;
-    w.write_all(header.as_bytes())?;
+    let mut text =
+        format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape_txt}, }}");
+    let total = 10 + text.len() + 1;
+    text.push_str(&" ".repeat((64 - total % 64) % 64));
+    text.push('\n');
+    let mut out = b"\x93NUMPY\x01\x00".to_vec();
+    out.extend_from_slice(&(text.len() as u16).to_le_bytes());
+    out.extend_from_slice(text.as_bytes());
+    out
+}
+
+/// Writes a float32 array as `.npy` (version 1.0).
+pub fn write<W: Write>(mut w: W, shape: &[usize], data: &[f32]) -> std::io::Result<()> {
+    w.write_all(&header("<f4", shape))?;
     for x in data {
         w.write_all(&x.to_le_bytes())?;
     }
