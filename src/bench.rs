@@ -20,6 +20,18 @@ pub enum BenchCommand {
     Sim(SimArgs),
     /// The MCTS expert's decision latency (single thread).
     Expert(ExpertArgs),
+    /// The CNN encoder's convolutions: uwdt's conv2d op vs candle's, forward and backward.
+    Conv(ConvArgs),
+}
+
+#[derive(Args)]
+pub struct ConvArgs {
+    /// Images per call (the training step's B × K = 16 × 20 = 320).
+    #[arg(long, default_value_t = 320)]
+    batch: usize,
+    /// Timed runs per measurement (median reported).
+    #[arg(long, default_value_t = 5)]
+    runs: usize,
 }
 
 #[derive(Args)]
@@ -66,7 +78,37 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
     match cmd {
         BenchCommand::Sim(a) => sim(a),
         BenchCommand::Expert(a) => expert(a),
+        BenchCommand::Conv(a) => conv(a),
     }
+}
+
+fn conv(a: ConvArgs) -> Result<()> {
+    if a.batch == 0 || a.runs == 0 {
+        bail!("--batch and --runs must be at least 1");
+    }
+    let t = uwdt_nn::conv::bench_encoder(a.batch, a.runs)?;
+    println!(
+        "uwdt bench conv: 3x3 stride 2 padding 1, batch {}, median of {} runs, ms ({} threads)",
+        a.batch,
+        a.runs,
+        rayon::current_num_threads()
+    );
+    println!(
+        "{:<22} {:>12} {:>12} {:>14} {:>14}",
+        "layer", "uwdt fwd", "candle fwd", "uwdt fwd+bwd", "candle fwd+bwd"
+    );
+    for l in &t {
+        println!(
+            "{:<22} {:>12.2} {:>12.2} {:>14.2} {:>14}",
+            format!("{:?}->{}", &l.input[1..], l.out_channels),
+            l.ours_forward_ms,
+            l.candle_forward_ms,
+            l.ours_train_ms,
+            l.candle_train_ms
+                .map_or("fails".to_string(), |v| format!("{v:.2}"))
+        );
+    }
+    Ok(())
 }
 
 fn expert(a: ExpertArgs) -> Result<()> {
