@@ -69,6 +69,20 @@ fn contiguous<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]
     }
 }
 
+/// Output columns `ow` whose input column `ow·s + kj - p` lies inside `[0, w)`.
+#[inline]
+fn valid_cols(g: &Geom, kj: usize) -> std::ops::Range<usize> {
+    let (s, p) = (g.stride, g.pad);
+    // ow·s + kj >= p  and  ow·s + kj - p <= w - 1
+    let lo = if kj >= p { 0 } else { (p - kj).div_ceil(s) };
+    let hi = if g.w + p > kj {
+        ((g.w + p - kj - 1) / s + 1).min(g.wo)
+    } else {
+        0
+    };
+    lo..hi.max(lo)
+}
+
 /// im2col of one image `x` (C, H, W) into `cols` (C·k·k, Ho·Wo), zero padding.
 fn im2col(g: &Geom, x: &[f32], cols: &mut [f32]) {
     let hw = g.hw_out();
@@ -76,21 +90,20 @@ fn im2col(g: &Geom, x: &[f32], cols: &mut [f32]) {
         for ki in 0..g.k {
             for kj in 0..g.k {
                 let row = &mut cols[((c * g.k + ki) * g.k + kj) * hw..][..hw];
+                let valid = valid_cols(g, kj);
                 for oh in 0..g.ho {
                     let ih = (oh * g.stride + ki) as isize - g.pad as isize;
                     let out = &mut row[oh * g.wo..(oh + 1) * g.wo];
-                    if ih < 0 || ih >= g.h as isize {
+                    if ih < 0 || ih >= g.h as isize || valid.is_empty() {
                         out.fill(0.0);
                         continue;
                     }
                     let src = &x[(c * g.h + ih as usize) * g.w..][..g.w];
-                    for (ow, o) in out.iter_mut().enumerate() {
-                        let iw = (ow * g.stride + kj) as isize - g.pad as isize;
-                        *o = if iw < 0 || iw >= g.w as isize {
-                            0.0
-                        } else {
-                            src[iw as usize]
-                        };
+                    out[..valid.start].fill(0.0);
+                    out[valid.end..].fill(0.0);
+                    let first = valid.start * g.stride + kj - g.pad;
+                    for (o, ow) in out[valid.clone()].iter_mut().zip(0..) {
+                        *o = src[first + ow * g.stride];
                     }
                 }
             }
@@ -105,17 +118,22 @@ fn col2im(g: &Geom, cols: &[f32], x: &mut [f32]) {
         for ki in 0..g.k {
             for kj in 0..g.k {
                 let row = &cols[((c * g.k + ki) * g.k + kj) * hw..][..hw];
+                let valid = valid_cols(g, kj);
+                if valid.is_empty() {
+                    continue;
+                }
+                let first = valid.start * g.stride + kj - g.pad;
                 for oh in 0..g.ho {
                     let ih = (oh * g.stride + ki) as isize - g.pad as isize;
                     if ih < 0 || ih >= g.h as isize {
                         continue;
                     }
                     let dst = &mut x[(c * g.h + ih as usize) * g.w..][..g.w];
-                    for ow in 0..g.wo {
-                        let iw = (ow * g.stride + kj) as isize - g.pad as isize;
-                        if iw >= 0 && iw < g.w as isize {
-                            dst[iw as usize] += row[oh * g.wo + ow];
-                        }
+                    for (v, ow) in row[oh * g.wo..(oh + 1) * g.wo][valid.clone()]
+                        .iter()
+                        .zip(0..)
+                    {
+                        dst[first + ow * g.stride] += v;
                     }
                 }
             }
