@@ -38,7 +38,7 @@ enum Command {
     Dataset(dataset_cmd::DatasetCommand),
     /// Replay traces recorded from highway-env and compare every vehicle, reward and grid.
     Parity(ParityArgs),
-    /// Benchmarks (`bench sim`: decision steps per second).
+    /// Benchmarks: `bench sim` (simulator steps/s), `bench expert` (MCTS latency), `bench conv` (encoder convolutions).
     #[command(subcommand)]
     Bench(bench::BenchCommand),
     /// Render one episode as a top-down GIF animation (headless).
