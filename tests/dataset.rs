@@ -75,10 +75,27 @@ fn killed_and_resumed_runs_and_split_runs_give_the_same_bytes() {
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
-    std::thread::sleep(std::time::Duration::from_millis(150));
+    // kill it as soon as its first shard is on disk, i.e. in the middle of the run
+    let t0 = std::time::Instant::now();
+    while !resumed.join("shard-00000.uwds").exists() && t0.elapsed().as_secs() < 60 {
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
     let _ = child.kill();
     let _ = child.wait();
-    std::fs::create_dir_all(&resumed).unwrap();
+    let present = std::fs::read_dir(&resumed)
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .path()
+                .extension()
+                .is_some_and(|x| x == "uwds")
+        })
+        .count();
+    assert!(
+        (1..6).contains(&present),
+        "the run was to be killed part-way, found {present} of 6 shards"
+    );
     std::fs::write(resumed.join("shard-00005.tmp"), b"half a shard").unwrap(); // an interrupted write
     generate(&resumed, &["--threads", "1"]);
     assert_eq!(
