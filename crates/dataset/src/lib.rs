@@ -462,8 +462,7 @@ impl Dataset {
         for k in meta.shards() {
             episodes.extend(read_shard(dir, &meta, k)?);
         }
-        let m2 = verify_counts(&meta, &episodes);
-        if let Err(message) = m2 {
+        if let Err(message) = verify_counts(&meta, &episodes) {
             return Err(DatasetError::Mismatch {
                 file: mfile,
                 message,

@@ -286,8 +286,9 @@ impl ScenarioConfig {
         let mut rem = distance;
         let mut last = None;
         for k in 1..=n {
-            let a = &ring[(idx + n - k % n) % n];
-            let b = &ring[(idx + n - k % n + 1) % n];
+            // the k-th road upstream of the entry: ring[idx - k] -> ring[idx - k + 1]
+            let a = &ring[(idx + 2 * n - k) % n];
+            let b = &ring[(idx + 2 * n - k + 1) % n];
             let road = net.road_by_names(a, b).expect("validated ring");
             let li = LaneIndex {
                 road,

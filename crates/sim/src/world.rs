@@ -221,10 +221,10 @@ impl World {
 
     /// Info as returned by `reset()` (no action taken).
     pub fn reset_info(&self) -> Info {
-        self.info(None)
+        self.info(self.reward_terms(None))
     }
 
-    fn info(&self, action: Option<MetaAction>) -> Info {
+    fn info(&self, rewards: RewardTerms) -> Info {
         let ego = self.ego();
         Info {
             crashed: ego.crashed,
@@ -232,7 +232,7 @@ impl World {
             on_exit_lane: self.on_exit_lane(),
             speed: ego.speed,
             lane_index: ego.lane_index,
-            rewards: self.reward_terms(action),
+            rewards,
             distance_travelled: self.distance_travelled,
         }
     }
@@ -290,22 +290,13 @@ impl World {
         }
         let terminated = self.ego().crashed;
         let truncated = self.time >= c.duration;
-        let on_exit = self.on_exit_lane();
-        self.arrived |= on_exit;
+        self.arrived |= self.on_exit_lane();
         StepResult {
             reward,
             raw_reward,
             terminated,
             truncated,
-            info: Info {
-                crashed: terminated,
-                arrived: self.arrived,
-                on_exit_lane: on_exit,
-                speed: self.ego().speed,
-                lane_index: self.ego().lane_index,
-                rewards,
-                distance_travelled: self.distance_travelled,
-            },
+            info: self.info(rewards),
         }
     }
 
