@@ -1,41 +1,57 @@
-//! 2-D convolution (NCHW, f32, square kernel, no dilation, one group) as a candle custom op:
-//! forward by im2col + gemm, backward by gemm + col2im (input) and gemm (weight). Bias is
-//! left to the caller (a broadcast add, differentiated by candle).
+//! 2-D convolution as a candle custom op, channels-last (NHWC), f32 on the CPU, square
+//! kernel, one group, no bias (batch normalisation follows every convolution).
+//!
+//! Channels-last makes every layer one large matrix product: the im2col row of an output
+//! pixel is the concatenation of `k·k` contiguous channel vectors, and the product
+//! `cols (N·Ho·Wo × k·k·C) · W (k·k·C × O)` *is* the NHWC output, so batch normalisation
+//! sees a plain `[rows, channels]` matrix. Work is split into fixed blocks of rows (not
+//! per thread), and partial sums are reduced in block order, so results are the same
+//! bytes whatever the thread count.
 
-use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Storage, Tensor};
 use rayon::prelude::*;
+
+/// Output rows per im2col block (a block's columns stay in cache while multiplied).
+const BLOCK_ROWS: usize = 256;
+/// Output rows per partial sum of the weight gradient.
+const WGRAD_ROWS: usize = 4096;
+/// Images per block of the input gradient.
+const XGRAD_IMAGES: usize = 8;
 
 /// Geometry of a convolution.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-struct Geom {
-    b: usize,
-    c: usize,
-    h: usize,
-    w: usize,
-    o: usize,
-    k: usize,
-    stride: usize,
-    pad: usize,
-    ho: usize,
-    wo: usize,
+pub struct Geom {
+    pub n: usize,
+    pub h: usize,
+    pub w: usize,
+    pub c: usize,
+    pub o: usize,
+    pub k: usize,
+    pub stride: usize,
+    pub pad: usize,
+    pub ho: usize,
+    pub wo: usize,
 }
 
 impl Geom {
-    fn new(x: &[usize], wt: &[usize], stride: usize, pad: usize) -> Result<Self> {
-        let ([b, c, h, w], [o, c2, k, k2]) = (dims4(x, "input")?, dims4(wt, "weight")?);
+    /// From the input dims `[N, H, W, C]` and weight dims `[k, k, C, O]`.
+    pub fn new(x: &[usize], wt: &[usize], stride: usize, pad: usize) -> Result<Self> {
+        let ([n, h, w, c], [k, k2, c2, o]) = (dims4(x, "input")?, dims4(wt, "weight")?);
         if c != c2 || k != k2 {
             candle_core::bail!(
-                "conv2d: input {x:?} and weight {wt:?} do not match (need weight [out, {c}, k, k])"
+                "conv2d: input {x:?} (NHWC) and weight {wt:?} do not match (need weight [k, k, {c}, out])"
             );
         }
         if stride == 0 || h + 2 * pad < k || w + 2 * pad < k {
-            candle_core::bail!("conv2d: kernel {k} with padding {pad} does not fit input {h}x{w} (stride {stride})");
+            candle_core::bail!(
+                "conv2d: kernel {k} with padding {pad} does not fit input {h}x{w} (stride {stride})"
+            );
         }
         Ok(Self {
-            b,
-            c,
+            n,
             h,
             w,
+            c,
             o,
             k,
             stride,
@@ -45,96 +61,70 @@ impl Geom {
         })
     }
 
-    fn ck(&self) -> usize {
-        self.c * self.k * self.k
+    /// Length of one im2col row.
+    pub fn kkc(&self) -> usize {
+        self.k * self.k * self.c
     }
 
-    fn hw_out(&self) -> usize {
+    /// Output pixels per image.
+    pub fn pixels(&self) -> usize {
         self.ho * self.wo
+    }
+
+    fn rows(&self) -> usize {
+        self.n * self.pixels()
+    }
+
+    fn image(&self) -> usize {
+        self.h * self.w * self.c
+    }
+
+    /// Input offset of tap (ki, kj) for output row `r`, if inside the image.
+    #[inline]
+    fn tap(&self, r: usize, ki: usize, kj: usize) -> Option<usize> {
+        let (n, p) = (r / self.pixels(), r % self.pixels());
+        let (oh, ow) = (p / self.wo, p % self.wo);
+        let ih = (oh * self.stride + ki).checked_sub(self.pad)?;
+        let iw = (ow * self.stride + kj).checked_sub(self.pad)?;
+        (ih < self.h && iw < self.w).then(|| ((n * self.h + ih) * self.w + iw) * self.c)
     }
 }
 
 fn dims4(d: &[usize], what: &str) -> Result<[usize; 4]> {
     match d {
         [a, b, c, e] => Ok([*a, *b, *c, *e]),
-        _ => candle_core::bail!("conv2d: {what} must be 4-D (NCHW), got {d:?}"),
+        _ => candle_core::bail!("conv2d: {what} must be 4-D, got {d:?}"),
     }
 }
 
-fn contiguous<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]> {
+pub(crate) fn contiguous<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]> {
     let data = s.as_slice::<f32>()?;
     match l.contiguous_offsets() {
         Some((a, b)) => Ok(&data[a..b]),
-        None => candle_core::bail!("conv2d: {what} must be contiguous"),
+        None => candle_core::bail!("{what} must be contiguous"),
     }
 }
 
-/// Output columns `ow` whose input column `ow·s + kj - p` lies inside `[0, w)`.
-#[inline]
-fn valid_cols(g: &Geom, kj: usize) -> std::ops::Range<usize> {
-    let (s, p) = (g.stride, g.pad);
-    // ow·s + kj >= p  and  ow·s + kj - p <= w - 1
-    let lo = if kj >= p { 0 } else { (p - kj).div_ceil(s) };
-    let hi = if g.w + p > kj {
-        ((g.w + p - kj - 1) / s + 1).min(g.wo)
-    } else {
-        0
-    };
-    lo..hi.max(lo)
-}
-
-/// im2col of one image `x` (C, H, W) into `cols` (C·k·k, Ho·Wo), zero padding.
-fn im2col(g: &Geom, x: &[f32], cols: &mut [f32]) {
-    let hw = g.hw_out();
-    for c in 0..g.c {
-        for ki in 0..g.k {
-            for kj in 0..g.k {
-                let row = &mut cols[((c * g.k + ki) * g.k + kj) * hw..][..hw];
-                let valid = valid_cols(g, kj);
-                for oh in 0..g.ho {
-                    let ih = (oh * g.stride + ki) as isize - g.pad as isize;
-                    let out = &mut row[oh * g.wo..(oh + 1) * g.wo];
-                    if ih < 0 || ih >= g.h as isize || valid.is_empty() {
-                        out.fill(0.0);
-                        continue;
-                    }
-                    let src = &x[(c * g.h + ih as usize) * g.w..][..g.w];
-                    out[..valid.start].fill(0.0);
-                    out[valid.end..].fill(0.0);
-                    let first = valid.start * g.stride + kj - g.pad;
-                    for (o, ow) in out[valid.clone()].iter_mut().zip(0..) {
-                        *o = src[first + ow * g.stride];
-                    }
-                }
-            }
-        }
+/// Runs `f` on the f32 data of a contiguous CPU tensor, without copying.
+pub(crate) fn with_slice<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> Result<R> {
+    let t = t.contiguous()?;
+    let (storage, layout) = t.storage_and_layout();
+    match &*storage {
+        Storage::Cpu(s) => Ok(f(contiguous(s, layout, "tensor")?)),
+        _ => candle_core::bail!("uwdt-nn ops run on the CPU only"),
     }
 }
 
-/// col2im: accumulates `cols` (C·k·k, Ho·Wo) into one image `x` (C, H, W).
-fn col2im(g: &Geom, cols: &[f32], x: &mut [f32]) {
-    let hw = g.hw_out();
-    for c in 0..g.c {
+/// im2col of output rows `r0..r0+rows.len()/kkc` into `rows` (zero padding).
+fn im2col(g: &Geom, x: &[f32], r0: usize, cols: &mut [f32]) {
+    let (kkc, c) = (g.kkc(), g.c);
+    for (i, row) in cols.chunks_exact_mut(kkc).enumerate() {
         for ki in 0..g.k {
             for kj in 0..g.k {
-                let row = &cols[((c * g.k + ki) * g.k + kj) * hw..][..hw];
-                let valid = valid_cols(g, kj);
-                if valid.is_empty() {
-                    continue;
-                }
-                let first = valid.start * g.stride + kj - g.pad;
-                for oh in 0..g.ho {
-                    let ih = (oh * g.stride + ki) as isize - g.pad as isize;
-                    if ih < 0 || ih >= g.h as isize {
-                        continue;
-                    }
-                    let dst = &mut x[(c * g.h + ih as usize) * g.w..][..g.w];
-                    for (v, ow) in row[oh * g.wo..(oh + 1) * g.wo][valid.clone()]
-                        .iter()
-                        .zip(0..)
-                    {
-                        dst[first + ow * g.stride] += v;
-                    }
+                let dst = &mut row[(ki * g.k + kj) * c..][..c];
+                match g.tap(r0 + i, ki, kj) {
+                    Some(at) => dst.copy_from_slice(&x[at..at + c]),
+                    None => dst.fill(0.0),
                 }
             }
         }
@@ -143,22 +133,20 @@ fn col2im(g: &Geom, cols: &[f32], x: &mut [f32]) {
 
 /// `dst (m×n) = [dst +] lhs (m×k) · rhs (k×n)` with explicit (row, column) strides.
 #[allow(clippy::too_many_arguments)]
-fn matmul(
-    m: usize,
-    n: usize,
-    k: usize,
+pub(crate) fn matmul(
+    (m, n, k): (usize, usize, usize),
     dst: &mut [f32],
     accumulate: bool,
     lhs: &[f32],
-    lhs_rs: usize,
-    lhs_cs: usize,
+    (lhs_rs, lhs_cs): (usize, usize),
     rhs: &[f32],
-    rhs_rs: usize,
-    rhs_cs: usize,
+    (rhs_rs, rhs_cs): (usize, usize),
 ) {
     assert!(dst.len() >= m * n);
-    // SAFETY: the slices cover every element addressed by the (m, n, k) shape and strides
-    // (asserted by the callers' construction); gemm reads lhs/rhs and writes dst only.
+    assert!(m == 0 || k == 0 || lhs.len() > (m - 1) * lhs_rs + (k - 1) * lhs_cs);
+    assert!(n == 0 || k == 0 || rhs.len() > (k - 1) * rhs_rs + (n - 1) * rhs_cs);
+    // SAFETY: the asserts above bound every element addressed by the shapes and strides;
+    // gemm reads lhs/rhs and writes dst only, and the three do not alias (&mut vs &).
     unsafe {
         gemm::gemm(
             m,
@@ -203,17 +191,24 @@ impl CustomOp2 for Conv2d {
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let g = Geom::new(l1.dims(), l2.dims(), self.stride, self.pad)?;
-        let (x, w) = (contiguous(s1, l1, "input")?, contiguous(s2, l2, "weight")?);
-        let (ck, hw, img) = (g.ck(), g.hw_out(), g.c * g.h * g.w);
-        let mut out = vec![0f32; g.b * g.o * hw];
-        out.par_chunks_mut(g.o * hw).enumerate().for_each_init(
-            || vec![0f32; ck * hw],
-            |cols, (b, out_b)| {
-                im2col(&g, &x[b * img..(b + 1) * img], cols);
-                matmul(g.o, hw, ck, out_b, false, w, ck, 1, cols, hw, 1);
-            },
+        let (x, w) = (
+            contiguous(s1, l1, "conv2d input")?,
+            contiguous(s2, l2, "conv2d weight")?,
         );
-        Ok((CpuStorage::F32(out), Shape::from((g.b, g.o, g.ho, g.wo))))
+        let (kkc, o) = (g.kkc(), g.o);
+        let mut out = vec![0f32; g.rows() * o];
+        out.par_chunks_mut(BLOCK_ROWS * o)
+            .enumerate()
+            .for_each_init(
+                || vec![0f32; BLOCK_ROWS * kkc],
+                |cols, (b, out_b)| {
+                    let rows = out_b.len() / o;
+                    let cols = &mut cols[..rows * kkc];
+                    im2col(&g, x, b * BLOCK_ROWS, cols);
+                    matmul((rows, o, kkc), out_b, false, cols, (kkc, 1), w, (o, 1));
+                },
+            );
+        Ok((CpuStorage::F32(out), Shape::from((g.n, g.ho, g.wo, o))))
     }
 
     fn bwd(
@@ -223,150 +218,89 @@ impl CustomOp2 for Conv2d {
         _res: &Tensor,
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let g = Geom::new(x.dims(), w.dims(), self.stride, self.pad)?;
         let grad = grad.contiguous()?;
-        let [_, _, h, wd] = dims4(x.dims(), "input")?;
-        let gx = grad.apply_op2_no_bwd(
-            w,
-            &GradInput {
-                stride: self.stride,
-                pad: self.pad,
-                h,
-                w: wd,
-            },
-        )?;
-        let [_, _, k, _] = dims4(w.dims(), "weight")?;
-        let gw = x.apply_op2_no_bwd(
-            &grad,
-            &GradWeight {
-                stride: self.stride,
-                pad: self.pad,
-                k,
-            },
-        )?;
-        Ok((Some(gx), Some(gw)))
+        let gw = with_slice(x, |xs| with_slice(&grad, |gy| grad_weight(&g, xs, gy)))??;
+        let gw = Tensor::from_vec(gw, w.dims(), w.device())?;
+        // the first layer's input is data: no gradient needed
+        let gx = if x.track_op() {
+            let v = with_slice(w, |ws| with_slice(&grad, |gy| grad_input(&g, ws, gy)))??;
+            Some(Tensor::from_vec(v, x.dims(), x.device())?)
+        } else {
+            None
+        };
+        Ok((gx, Some(gw)))
     }
 }
 
-/// Gradient of the input, from (grad_output, weight).
-struct GradInput {
-    stride: usize,
-    pad: usize,
-    h: usize,
-    w: usize,
-}
-
-impl CustomOp2 for GradInput {
-    fn name(&self) -> &'static str {
-        "uwdt-conv2d-grad-input"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        let [b, o, _, _] = dims4(l1.dims(), "grad")?;
-        let [_, c, _, _] = dims4(l2.dims(), "weight")?;
-        let g = Geom::new(&[b, c, self.h, self.w], l2.dims(), self.stride, self.pad)?;
-        if g.o != o || l1.dims()[2] != g.ho || l1.dims()[3] != g.wo {
-            candle_core::bail!(
-                "conv2d backward: grad {:?} does not match the convolution",
-                l1.dims()
-            );
-        }
-        let (gy, w) = (contiguous(s1, l1, "grad")?, contiguous(s2, l2, "weight")?);
-        let (ck, hw, img) = (g.ck(), g.hw_out(), g.c * g.h * g.w);
-        let mut gx = vec![0f32; b * img];
-        gx.par_chunks_mut(img).enumerate().for_each_init(
-            || vec![0f32; ck * hw],
-            |cols, (bi, gx_b)| {
-                // cols (ck × hw) = Wᵀ (ck × o) · gy_b (o × hw)
-                matmul(
-                    ck,
-                    hw,
-                    g.o,
-                    cols,
-                    false,
-                    w,
-                    1,
-                    ck,
-                    &gy[bi * g.o * hw..(bi + 1) * g.o * hw],
-                    hw,
-                    1,
-                );
-                col2im(&g, cols, gx_b);
-            },
-        );
-        Ok((CpuStorage::F32(gx), Shape::from((b, c, self.h, self.w))))
-    }
-}
-
-/// Gradient of the weight, from (input, grad_output).
-struct GradWeight {
-    stride: usize,
-    pad: usize,
-    k: usize,
-}
-
-impl CustomOp2 for GradWeight {
-    fn name(&self) -> &'static str {
-        "uwdt-conv2d-grad-weight"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        let [b, c, _, _] = dims4(l1.dims(), "input")?;
-        let [_, o, _, _] = dims4(l2.dims(), "grad")?;
-        let g = Geom::new(l1.dims(), &[o, c, self.k, self.k], self.stride, self.pad)?;
-        let (x, gy) = (contiguous(s1, l1, "input")?, contiguous(s2, l2, "grad")?);
-        let (ck, hw, img) = (g.ck(), g.hw_out(), g.c * g.h * g.w);
-        let threads = rayon::current_num_threads().max(1);
-        let per = b.div_ceil(threads);
-        // per-thread partial sums over its images, then one reduction (deterministic order)
-        let partials: Vec<Vec<f32>> = (0..b.div_ceil(per))
-            .into_par_iter()
-            .map(|t| {
-                let mut acc = vec![0f32; o * ck];
-                let mut cols = vec![0f32; ck * hw];
-                for bi in t * per..((t + 1) * per).min(b) {
-                    im2col(&g, &x[bi * img..(bi + 1) * img], &mut cols);
-                    // acc (o × ck) += gy_b (o × hw) · colsᵀ (hw × ck)
-                    matmul(
-                        o,
-                        ck,
-                        hw,
-                        &mut acc,
-                        true,
-                        &gy[bi * o * hw..(bi + 1) * o * hw],
-                        hw,
-                        1,
-                        &cols,
-                        1,
-                        hw,
-                    );
-                }
-                acc
-            })
-            .collect();
-        let mut gw = vec![0f32; o * ck];
-        for p in &partials {
-            for (a, v) in gw.iter_mut().zip(p) {
-                *a += v;
+/// dL/dW (k·k·C × O) = Σ_blocks colsᵀ · gy, partials reduced in block order.
+fn grad_weight(g: &Geom, x: &[f32], gy: &[f32]) -> Vec<f32> {
+    let (kkc, o) = (g.kkc(), g.o);
+    let partials: Vec<Vec<f32>> = gy
+        .par_chunks(WGRAD_ROWS * o)
+        .enumerate()
+        .map(|(b, gy_b)| {
+            let mut acc = vec![0f32; kkc * o];
+            let mut cols = vec![0f32; BLOCK_ROWS * kkc];
+            for (s, gy_s) in gy_b.chunks(BLOCK_ROWS * o).enumerate() {
+                let r = gy_s.len() / o;
+                let cols = &mut cols[..r * kkc];
+                im2col(g, x, b * WGRAD_ROWS + s * BLOCK_ROWS, cols);
+                // acc (kkc × o) += colsᵀ (kkc × r) · gy_s (r × o)
+                matmul((kkc, o, r), &mut acc, true, cols, (1, kkc), gy_s, (o, 1));
             }
+            acc
+        })
+        .collect();
+    let mut gw = vec![0f32; kkc * o];
+    for p in &partials {
+        for (a, v) in gw.iter_mut().zip(p) {
+            *a += v;
         }
-        Ok((CpuStorage::F32(gw), Shape::from((o, c, self.k, self.k))))
     }
+    gw
 }
 
-/// `conv2d(x, w)`: x (B, C, H, W), w (O, C, k, k) → (B, O, Ho, Wo), f32 on the CPU, with a
-/// backward pass for both arguments.
+/// dL/dx: per block of images, gcols = gy · Wᵀ, scattered back onto the input pixels.
+fn grad_input(g: &Geom, w: &[f32], gy: &[f32]) -> Vec<f32> {
+    let (kkc, o, c, px, img) = (g.kkc(), g.o, g.c, g.pixels(), g.image());
+    let mut gx = vec![0f32; g.n * img];
+    gx.par_chunks_mut(XGRAD_IMAGES * img)
+        .enumerate()
+        .for_each(|(b, gx_b)| {
+            let n0 = b * XGRAD_IMAGES;
+            let rows = gx_b.len() / img * px;
+            let r0 = n0 * px;
+            let mut gcols = vec![0f32; rows * kkc];
+            // gcols (rows × kkc) = gy (rows × o) · Wᵀ (o × kkc)
+            matmul(
+                (rows, kkc, o),
+                &mut gcols,
+                false,
+                &gy[r0 * o..(r0 + rows) * o],
+                (o, 1),
+                w,
+                (1, o),
+            );
+            let base = n0 * img;
+            for (i, row) in gcols.chunks_exact(kkc).enumerate() {
+                for ki in 0..g.k {
+                    for kj in 0..g.k {
+                        if let Some(at) = g.tap(r0 + i, ki, kj) {
+                            let src = &row[(ki * g.k + kj) * c..][..c];
+                            for (d, s) in gx_b[at - base..at - base + c].iter_mut().zip(src) {
+                                *d += s;
+                            }
+                        }
+                    }
+                }
+            }
+        });
+    gx
+}
+
+/// `conv2d(x, w)`: x `[N, H, W, C]`, w `[k, k, C, O]` → `[N, Ho, Wo, O]`, with a backward
+/// pass for the weight and (when `x` needs one) the input.
 pub fn conv2d(x: &Tensor, w: &Tensor, stride: usize, padding: usize) -> Result<Tensor> {
     x.contiguous()?.apply_op2(
         &w.contiguous()?,
@@ -390,37 +324,33 @@ mod tests {
         Tensor::from_vec(v, shape, &Device::Cpu).unwrap()
     }
 
-    /// Direct (six nested loops) convolution in f64.
+    /// Direct (seven nested loops) NHWC convolution in f64.
     fn direct(x: &Tensor, w: &Tensor, s: usize, p: usize) -> Vec<f64> {
-        let (xd, wd) = (x.dims().to_vec(), w.dims().to_vec());
-        let g = Geom::new(&xd, &wd, s, p).unwrap();
+        let g = Geom::new(x.dims(), w.dims(), s, p).unwrap();
         let xv: Vec<f32> = x.flatten_all().unwrap().to_vec1().unwrap();
         let wv: Vec<f32> = w.flatten_all().unwrap().to_vec1().unwrap();
-        let mut out = vec![0f64; g.b * g.o * g.ho * g.wo];
-        for b in 0..g.b {
-            for o in 0..g.o {
-                for oh in 0..g.ho {
-                    for ow in 0..g.wo {
+        let mut out = vec![0f64; g.n * g.ho * g.wo * g.o];
+        for n in 0..g.n {
+            for oh in 0..g.ho {
+                for ow in 0..g.wo {
+                    for o in 0..g.o {
                         let mut acc = 0f64;
-                        for c in 0..g.c {
-                            for ki in 0..g.k {
-                                for kj in 0..g.k {
-                                    let ih = (oh * s + ki) as isize - p as isize;
-                                    let iw = (ow * s + kj) as isize - p as isize;
-                                    if ih >= 0
-                                        && iw >= 0
-                                        && (ih as usize) < g.h
-                                        && (iw as usize) < g.w
-                                    {
-                                        acc += xv[((b * g.c + c) * g.h + ih as usize) * g.w
-                                            + iw as usize]
-                                            as f64
-                                            * wv[((o * g.c + c) * g.k + ki) * g.k + kj] as f64;
-                                    }
+                        for ki in 0..g.k {
+                            for kj in 0..g.k {
+                                let ih = (oh * s + ki) as isize - p as isize;
+                                let iw = (ow * s + kj) as isize - p as isize;
+                                if ih < 0 || iw < 0 || ih as usize >= g.h || iw as usize >= g.w {
+                                    continue;
+                                }
+                                for c in 0..g.c {
+                                    let xi =
+                                        ((n * g.h + ih as usize) * g.w + iw as usize) * g.c + c;
+                                    let wi = ((ki * g.k + kj) * g.c + c) * g.o + o;
+                                    acc += xv[xi] as f64 * wv[wi] as f64;
                                 }
                             }
                         }
-                        out[((b * g.o + o) * g.ho + oh) * g.wo + ow] = acc;
+                        out[((n * g.ho + oh) * g.wo + ow) * g.o + o] = acc;
                     }
                 }
             }
@@ -432,10 +362,10 @@ mod tests {
     fn forward_matches_a_direct_convolution_on_the_paper_shapes() {
         // the encoder's three layers on the 50 × 41 grid (stride 2, padding 1)
         for (i, (xs, ws)) in [
-            ([3, 4, 50, 41], [32, 4, 3, 3]),
-            ([2, 32, 25, 21], [64, 32, 3, 3]),
-            ([2, 64, 13, 11], [128, 64, 3, 3]),
-            ([2, 3, 7, 6], [5, 3, 3, 3]),
+            ([3, 50, 41, 4], [3, 3, 4, 32]),
+            ([2, 25, 21, 32], [3, 3, 32, 64]),
+            ([2, 13, 11, 64], [3, 3, 64, 128]),
+            ([2, 7, 6, 3], [3, 3, 3, 5]),
         ]
         .into_iter()
         .enumerate()
@@ -452,25 +382,23 @@ mod tests {
                 );
             }
         }
-        assert_eq!(
-            conv2d(
-                &random(&[1, 4, 50, 41], 0),
-                &random(&[32, 4, 3, 3], 0),
-                2,
-                1
-            )
-            .unwrap()
-            .dims(),
-            &[1, 32, 25, 21]
-        );
+        let y = conv2d(
+            &random(&[1, 50, 41, 4], 0),
+            &random(&[3, 3, 4, 32], 0),
+            2,
+            1,
+        )
+        .unwrap();
+        assert_eq!(y.dims(), &[1, 25, 21, 32]);
     }
 
     #[test]
     fn gradients_match_finite_differences() {
         // loss = sum(conv(x, w) * r) for a fixed random r: dL/dx, dL/dw by the op's backward
-        // vs central differences in f64 of the direct convolution
-        let (xs, ws) = ([2usize, 3, 9, 8], [4usize, 3, 3, 3]);
-        let (x0, w0, r) = (random(&xs, 7), random(&ws, 8), random(&[2, 4, 5, 4], 9));
+        // vs central differences in f64 of the direct convolution. 9 images cross an
+        // input-gradient block boundary.
+        let (xs, ws) = ([9usize, 9, 8, 3], [3usize, 3, 3, 4]);
+        let (x0, w0, r) = (random(&xs, 7), random(&ws, 8), random(&[9, 5, 4, 4], 9));
         let (x, w) = (
             Var::from_tensor(&x0).unwrap(),
             Var::from_tensor(&w0).unwrap(),
@@ -505,7 +433,7 @@ mod tests {
                 .unwrap();
             let base: Vec<f32> = var.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
             let shape = var.as_tensor().dims().to_vec();
-            for idx in (0..base.len()).step_by(7) {
+            for idx in (0..base.len()).step_by(5) {
                 let eps = 1e-2f32;
                 let bump = |d: f32| {
                     let mut v = base.clone();
@@ -528,20 +456,48 @@ mod tests {
     }
 
     #[test]
-    fn backward_works_on_the_50_by_41_grid() {
+    fn data_input_gets_no_gradient_and_the_50_by_41_grid_trains() {
         // candle's own conv2d backward fails on this shape (dl-stack.md); ours must not
-        let x = Var::from_tensor(&random(&[2, 4, 50, 41], 3)).unwrap();
-        let w = Var::from_tensor(&random(&[32, 4, 3, 3], 4)).unwrap();
-        let y = conv2d(x.as_tensor(), w.as_tensor(), 2, 1).unwrap();
+        let x = random(&[2, 50, 41, 4], 3);
+        let w = Var::from_tensor(&random(&[3, 3, 4, 32], 4)).unwrap();
+        let y = conv2d(&x, w.as_tensor(), 2, 1).unwrap();
         let g = y.sqr().unwrap().sum_all().unwrap().backward().unwrap();
-        assert_eq!(g.get(x.as_tensor()).unwrap().dims(), &[2, 4, 50, 41]);
-        assert_eq!(g.get(w.as_tensor()).unwrap().dims(), &[32, 4, 3, 3]);
+        assert!(g.get(&x).is_none());
+        assert_eq!(g.get(w.as_tensor()).unwrap().dims(), &[3, 3, 4, 32]);
+        let xv = Var::from_tensor(&x).unwrap();
+        let y = conv2d(xv.as_tensor(), w.as_tensor(), 2, 1).unwrap();
+        let g = y.sqr().unwrap().sum_all().unwrap().backward().unwrap();
+        assert_eq!(g.get(xv.as_tensor()).unwrap().dims(), &[2, 50, 41, 4]);
+    }
+
+    #[test]
+    fn results_do_not_depend_on_the_thread_count() {
+        let x = Var::from_tensor(&random(&[40, 25, 21, 32], 5)).unwrap();
+        let w = Var::from_tensor(&random(&[3, 3, 32, 64], 6)).unwrap();
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let y = conv2d(x.as_tensor(), w.as_tensor(), 2, 1).unwrap();
+                let g = y.sqr().unwrap().sum_all().unwrap().backward().unwrap();
+                let v = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+                (
+                    v(&y),
+                    v(g.get(x.as_tensor()).unwrap()),
+                    v(g.get(w.as_tensor()).unwrap()),
+                )
+            })
+        };
+        assert!(run(1) == run(3));
     }
 }
 
 /// Timing of one convolution layer, forward and forward + backward (ms, medians).
 #[derive(Clone, Debug, PartialEq)]
 pub struct LayerTiming {
+    /// NHWC input shape.
     pub input: [usize; 4],
     pub out_channels: usize,
     pub ours_forward_ms: f64,
@@ -551,7 +507,7 @@ pub struct LayerTiming {
     pub candle_train_ms: Option<f64>,
 }
 
-fn median_ms(mut f: impl FnMut() -> Result<()>, runs: usize) -> Result<f64> {
+pub(crate) fn median_ms(mut f: impl FnMut() -> Result<()>, runs: usize) -> Result<f64> {
     f()?; // warm-up
     let mut v = Vec::with_capacity(runs);
     for _ in 0..runs {
@@ -564,19 +520,23 @@ fn median_ms(mut f: impl FnMut() -> Result<()>, runs: usize) -> Result<f64> {
 }
 
 /// Times the paper encoder's three convolutions (3×3, stride 2, padding 1; 4→32→64→128 on
-/// the 50×41 grid) on `batch` images, ours against candle's built-in `conv2d`.
+/// the 50×41 grid) on `batch` images, ours (NHWC) against candle's built-in (NCHW)
+/// `conv2d`; both with the input gradient, as in the inner layers.
 pub fn bench_encoder(batch: usize, runs: usize) -> Result<Vec<LayerTiming>> {
     use candle_core::{Device, Var};
     let dev = Device::Cpu;
     let layers = [
-        ([batch, 4, 50, 41], 32),
-        ([batch, 32, 25, 21], 64),
-        ([batch, 64, 13, 11], 128),
+        ([batch, 50, 41, 4], 32),
+        ([batch, 25, 21, 32], 64),
+        ([batch, 13, 11, 64], 128),
     ];
     let mut out = Vec::new();
     for (input, o) in layers {
+        let c = input[3];
         let x = Var::from_tensor(&Tensor::randn(0f32, 1.0, input.as_slice(), &dev)?)?;
-        let w = Var::from_tensor(&Tensor::randn(0f32, 0.1, (o, input[1], 3, 3), &dev)?)?;
+        let w = Var::from_tensor(&Tensor::randn(0f32, 0.1, (3, 3, c, o), &dev)?)?;
+        let xc = Var::from_tensor(&x.as_tensor().permute((0, 3, 1, 2))?.contiguous()?)?;
+        let wc = Var::from_tensor(&w.as_tensor().permute((3, 2, 0, 1))?.contiguous()?)?;
         let ours_forward_ms = median_ms(
             || conv2d(x.as_tensor(), w.as_tensor(), 2, 1).map(|_| ()),
             runs,
@@ -591,13 +551,17 @@ pub fn bench_encoder(batch: usize, runs: usize) -> Result<Vec<LayerTiming>> {
             runs,
         )?;
         let candle_forward_ms = median_ms(
-            || x.as_tensor().conv2d(w.as_tensor(), 1, 2, 1, 1).map(|_| ()),
+            || {
+                xc.as_tensor()
+                    .conv2d(wc.as_tensor(), 1, 2, 1, 1)
+                    .map(|_| ())
+            },
             runs,
         )?;
         let candle_train_ms = median_ms(
             || {
-                x.as_tensor()
-                    .conv2d(w.as_tensor(), 1, 2, 1, 1)?
+                xc.as_tensor()
+                    .conv2d(wc.as_tensor(), 1, 2, 1, 1)?
                     .sum_all()?
                     .backward()
                     .map(|_| ())

@@ -1,0 +1,654 @@
+//! The paper's policy network: a CNN state encoder under a causal Decision Transformer.
+//!
+//! Encoder (Sec. IV): three 3×3 stride-2 convolutions 4→32→64→128, each followed by batch
+//! normalisation, ReLU and spatial dropout; flatten; a linear layer to `d_model` (the
+//! "lazy" layer: its input size is derived from the grid shape). Channels-last throughout.
+//!
+//! Transformer: per step the three tokens (R_t, s_t, a_t), each plus a learned timestep
+//! embedding, a LayerNorm, `layers` pre-LN GPT-2 blocks (causal self-attention, GELU
+//! MLP), a final LayerNorm, and the action head on the state tokens: the prediction for
+//! a_t reads R_1..R_t, s_1..s_t and a_1..a_{t-1} (the paper's X_{1:t}). See
+//! `docs/method.md` for every choice the paper leaves open.
+
+use crate::norm::{bn_relu_dropout, layer_norm, log_softmax, softmax, BatchNormMode, BatchStats};
+use candle_core::{DType, Device, Result, Tensor, Var, D};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha20Rng;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// Which action fills the third token of step t.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ActionToken {
+    /// (R_t, s_t, a_t): the standard Decision Transformer layout; a_t is causally hidden
+    /// from the state token that predicts it.
+    #[default]
+    Current,
+    /// (R_t, s_t, a_{t-1}), read literally; the first step's a_0 is a learned "no action"
+    /// token. The state token then does not see a_{t-1} (it comes after it).
+    Previous,
+}
+
+/// Sizes of the network. Defaults are the paper's (Sec. IV, Table III).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelConfig {
+    /// Observation shape [channels, rows, columns] (the occupancy grid: 4 × 50 × 41).
+    pub grid: [usize; 3],
+    /// Output channels of the convolutions.
+    pub conv_channels: Vec<usize>,
+    pub kernel: usize,
+    pub stride: usize,
+    pub padding: usize,
+    /// Spatial (channel) dropout after each convolution block.
+    pub spatial_dropout: f32,
+    pub batch_norm_eps: f32,
+    /// Weight of the new batch in the running statistics (PyTorch's `momentum`).
+    pub batch_norm_momentum: f32,
+    /// Embedding size d = d_e.
+    pub d_model: usize,
+    /// Context length K in steps (3K tokens).
+    pub context: usize,
+    pub layers: usize,
+    pub heads: usize,
+    /// MLP hidden size as a multiple of d.
+    pub mlp_ratio: usize,
+    /// Dropout on embeddings, attention weights and residual branches.
+    pub dropout: f32,
+    pub actions: usize,
+    /// Size of the timestep embedding table (decision steps 0..max_timestep).
+    pub max_timestep: usize,
+    pub action_token: ActionToken,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        Self {
+            grid: [4, 50, 41],
+            conv_channels: vec![32, 64, 128],
+            kernel: 3,
+            stride: 2,
+            padding: 1,
+            spatial_dropout: 0.1,
+            batch_norm_eps: 1e-5,
+            batch_norm_momentum: 0.1,
+            d_model: 32,
+            context: 20,
+            layers: 4,
+            heads: 1,
+            mlp_ratio: 4,
+            dropout: 0.1,
+            actions: 5,
+            max_timestep: 64,
+            action_token: ActionToken::Current,
+        }
+    }
+}
+
+/// A configuration the network cannot be built from.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    #[error("model config: {field}: {message}")]
+    Config {
+        field: &'static str,
+        message: String,
+    },
+    #[error("checkpoint {file}: {message}")]
+    Checkpoint { file: String, message: String },
+    #[error(transparent)]
+    Candle(#[from] candle_core::Error),
+}
+
+impl ModelConfig {
+    /// Checks every size, naming the first bad field.
+    pub fn validate(&self) -> std::result::Result<(), ModelError> {
+        let bad = |field, message: &str| {
+            Err(ModelError::Config {
+                field,
+                message: message.into(),
+            })
+        };
+        if self.grid.contains(&0) {
+            return bad("grid", "every dimension must be at least 1");
+        }
+        if self.conv_channels.is_empty() || self.conv_channels.contains(&0) {
+            return bad(
+                "conv_channels",
+                "need at least one layer, each with at least 1 channel",
+            );
+        }
+        if self.kernel == 0 || self.stride == 0 {
+            return bad("kernel", "kernel and stride must be at least 1");
+        }
+        let (mut h, mut w) = (self.grid[1], self.grid[2]);
+        for _ in &self.conv_channels {
+            if h + 2 * self.padding < self.kernel || w + 2 * self.padding < self.kernel {
+                return bad("kernel", "the kernel does not fit the feature map");
+            }
+            h = (h + 2 * self.padding - self.kernel) / self.stride + 1;
+            w = (w + 2 * self.padding - self.kernel) / self.stride + 1;
+        }
+        for (field, p) in [
+            ("spatial_dropout", self.spatial_dropout),
+            ("dropout", self.dropout),
+        ] {
+            if !(0.0..1.0).contains(&p) {
+                return bad(field, "must be in [0, 1)");
+            }
+        }
+        if self.batch_norm_eps.is_nan()
+            || self.batch_norm_eps <= 0.0
+            || !(0.0..=1.0).contains(&self.batch_norm_momentum)
+        {
+            return bad("batch_norm_eps", "eps must be > 0 and momentum in [0, 1]");
+        }
+        if self.d_model == 0 || self.heads == 0 || !self.d_model.is_multiple_of(self.heads) {
+            return bad("heads", "d_model must be a positive multiple of heads");
+        }
+        if self.context == 0 || self.layers == 0 || self.mlp_ratio == 0 || self.max_timestep == 0 {
+            return bad(
+                "context",
+                "context, layers, mlp_ratio and max_timestep must be at least 1",
+            );
+        }
+        if self.actions < 2 {
+            return bad("actions", "need at least 2 actions");
+        }
+        Ok(())
+    }
+
+    /// Feature-map size after the convolutions: (rows, columns, channels).
+    pub fn feature_map(&self) -> (usize, usize, usize) {
+        let (mut h, mut w) = (self.grid[1], self.grid[2]);
+        for _ in &self.conv_channels {
+            h = (h + 2 * self.padding - self.kernel) / self.stride + 1;
+            w = (w + 2 * self.padding - self.kernel) / self.stride + 1;
+        }
+        (h, w, *self.conv_channels.last().expect("validated"))
+    }
+
+    /// Values of one observation.
+    pub fn grid_len(&self) -> usize {
+        self.grid.iter().product()
+    }
+}
+
+/// Training (batch statistics, dropout drawn from the generator) or evaluation.
+pub enum Mode<'a> {
+    Train(&'a mut ChaCha20Rng),
+    Eval,
+}
+
+impl Mode<'_> {
+    fn rng(&mut self) -> Option<&mut ChaCha20Rng> {
+        match self {
+            Mode::Train(r) => Some(r),
+            Mode::Eval => None,
+        }
+    }
+}
+
+/// A batch of `b` left-padded windows of `k` steps.
+#[derive(Clone, Debug)]
+pub struct Steps {
+    pub b: usize,
+    pub k: usize,
+    /// Returns-to-go, already scaled, `b·k`.
+    pub rtg: Vec<f32>,
+    /// Action token ids `b·k` (`actions` = the "none" token).
+    pub action_in: Vec<u32>,
+    /// Decision step of each slot within its episode, `b·k`.
+    pub timestep: Vec<u32>,
+    /// Whether each slot holds a step (false = padding), `b·k`.
+    pub valid: Vec<bool>,
+}
+
+/// The network's parameters (trainable) and batch-norm running statistics (buffers).
+#[derive(Clone)]
+pub struct Model {
+    pub config: ModelConfig,
+    params: BTreeMap<String, Var>,
+    buffers: BTreeMap<String, Vec<f32>>,
+    device: Device,
+}
+
+fn normal(rng: &mut ChaCha20Rng, n: usize, std: f32) -> Vec<f32> {
+    use rand_distr::{Distribution, Normal};
+    let d = Normal::new(0.0f32, std).expect("std > 0");
+    (0..n).map(|_| d.sample(rng)).collect()
+}
+
+fn uniform(rng: &mut ChaCha20Rng, n: usize, bound: f32) -> Vec<f32> {
+    (0..n).map(|_| rng.gen_range(-bound..bound)).collect()
+}
+
+/// Inverted-dropout mask values: 0 with probability p, else 1/(1-p).
+pub fn dropout_mask(rng: &mut ChaCha20Rng, n: usize, p: f32) -> Vec<f32> {
+    let keep = 1.0 / (1.0 - p);
+    (0..n)
+        .map(|_| if rng.gen::<f32>() < p { 0.0 } else { keep })
+        .collect()
+}
+
+impl Model {
+    /// A freshly initialised network (PyTorch's default initialisation for the encoder,
+    /// GPT-2's N(0, 0.02) for the transformer), from `seed`.
+    pub fn new(config: ModelConfig, seed: u64) -> std::result::Result<Self, ModelError> {
+        config.validate()?;
+        let mut rng = ChaCha20Rng::seed_from_u64(seed);
+        let dev = Device::Cpu;
+        let mut params = BTreeMap::new();
+        let mut add = |name: String, shape: &[usize], v: Vec<f32>| -> Result<()> {
+            params.insert(name, Var::from_vec(v, shape, &dev)?);
+            Ok(())
+        };
+        let (k, mut cin) = (config.kernel, config.grid[0]);
+        let mut buffers = BTreeMap::new();
+        for (i, &o) in config.conv_channels.iter().enumerate() {
+            let fan_in = (k * k * cin) as f32;
+            add(
+                format!("encoder.conv{i}.weight"),
+                &[k, k, cin, o],
+                uniform(&mut rng, k * k * cin * o, 1.0 / fan_in.sqrt()),
+            )?;
+            add(format!("encoder.bn{i}.weight"), &[o], vec![1.0; o])?;
+            add(format!("encoder.bn{i}.bias"), &[o], vec![0.0; o])?;
+            buffers.insert(format!("encoder.bn{i}.running_mean"), vec![0.0; o]);
+            buffers.insert(format!("encoder.bn{i}.running_var"), vec![1.0; o]);
+            cin = o;
+        }
+        let (fh, fw, fc) = config.feature_map();
+        let (flat, d) = (fh * fw * fc, config.d_model);
+        let b = 1.0 / (flat as f32).sqrt();
+        add(
+            "encoder.proj.weight".into(),
+            &[flat, d],
+            uniform(&mut rng, flat * d, b),
+        )?;
+        add("encoder.proj.bias".into(), &[d], uniform(&mut rng, d, b))?;
+        let g = |rng: &mut ChaCha20Rng, n| normal(rng, n, 0.02);
+        add("embed.rtg.weight".into(), &[1, d], g(&mut rng, d))?;
+        add("embed.rtg.bias".into(), &[d], vec![0.0; d])?;
+        add(
+            "embed.action".into(),
+            &[config.actions + 1, d],
+            g(&mut rng, (config.actions + 1) * d),
+        )?;
+        add(
+            "embed.timestep".into(),
+            &[config.max_timestep, d],
+            g(&mut rng, config.max_timestep * d),
+        )?;
+        add("embed.ln.weight".into(), &[d], vec![1.0; d])?;
+        add("embed.ln.bias".into(), &[d], vec![0.0; d])?;
+        let h = config.mlp_ratio * d;
+        // GPT-2 scales the residual projections by 1/sqrt(2·layers)
+        let proj_std = 0.02 / (2.0 * config.layers as f32).sqrt();
+        for l in 0..config.layers {
+            let p = |s: &str| format!("block{l}.{s}");
+            add(p("ln1.weight"), &[d], vec![1.0; d])?;
+            add(p("ln1.bias"), &[d], vec![0.0; d])?;
+            add(p("attn.qkv.weight"), &[d, 3 * d], g(&mut rng, 3 * d * d))?;
+            add(p("attn.qkv.bias"), &[3 * d], vec![0.0; 3 * d])?;
+            add(
+                p("attn.proj.weight"),
+                &[d, d],
+                normal(&mut rng, d * d, proj_std),
+            )?;
+            add(p("attn.proj.bias"), &[d], vec![0.0; d])?;
+            add(p("ln2.weight"), &[d], vec![1.0; d])?;
+            add(p("ln2.bias"), &[d], vec![0.0; d])?;
+            add(p("mlp.fc.weight"), &[d, h], g(&mut rng, d * h))?;
+            add(p("mlp.fc.bias"), &[h], vec![0.0; h])?;
+            add(
+                p("mlp.proj.weight"),
+                &[h, d],
+                normal(&mut rng, h * d, proj_std),
+            )?;
+            add(p("mlp.proj.bias"), &[d], vec![0.0; d])?;
+        }
+        add("ln_f.weight".into(), &[d], vec![1.0; d])?;
+        add("ln_f.bias".into(), &[d], vec![0.0; d])?;
+        add(
+            "head.weight".into(),
+            &[d, config.actions],
+            g(&mut rng, d * config.actions),
+        )?;
+        add(
+            "head.bias".into(),
+            &[config.actions],
+            vec![0.0; config.actions],
+        )?;
+        Ok(Self {
+            config,
+            params,
+            buffers,
+            device: dev,
+        })
+    }
+
+    fn p(&self, name: &str) -> &Tensor {
+        self.params
+            .get(name)
+            .unwrap_or_else(|| panic!("parameter {name} is created by Model::new"))
+            .as_tensor()
+    }
+
+    /// Trainable parameters by name (sorted).
+    pub fn params(&self) -> &BTreeMap<String, Var> {
+        &self.params
+    }
+
+    /// Number of trainable values.
+    pub fn n_params(&self) -> usize {
+        self.params.values().map(|v| v.elem_count()).sum()
+    }
+
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    fn linear(&self, x: &Tensor, name: &str) -> Result<Tensor> {
+        x.broadcast_matmul(self.p(&format!("{name}.weight")))?
+            .broadcast_add(self.p(&format!("{name}.bias")))
+    }
+
+    fn dropout(&self, x: &Tensor, p: f32, mode: &mut Mode) -> Result<Tensor> {
+        match mode.rng() {
+            Some(rng) if p > 0.0 => {
+                let m = dropout_mask(rng, x.elem_count(), p);
+                x.mul(&Tensor::from_vec(m, x.shape(), x.device())?)
+            }
+            _ => Ok(x.clone()),
+        }
+    }
+
+    /// Encodes `n` observations `[n, rows, columns, channels]` (channels-last) into state
+    /// embeddings `[n, d]`. In training mode also returns each layer's batch statistics.
+    pub fn encode(&self, states: &Tensor, mode: &mut Mode) -> Result<(Tensor, Vec<BatchStats>)> {
+        let c = &self.config;
+        let n = states.dims()[0];
+        let mut x = states.clone();
+        let mut stats = Vec::new();
+        for (i, &o) in c.conv_channels.iter().enumerate() {
+            let y = crate::conv::conv2d(
+                &x,
+                self.p(&format!("encoder.conv{i}.weight")),
+                c.stride,
+                c.padding,
+            )?;
+            let (_, ho, wo, _) = y.dims4()?;
+            let bn = match mode.rng() {
+                Some(rng) => BatchNormMode::Train {
+                    keep: dropout_mask(rng, n * o, c.spatial_dropout),
+                },
+                None => BatchNormMode::Eval {
+                    mean: self.buffers[&format!("encoder.bn{i}.running_mean")].clone(),
+                    var: self.buffers[&format!("encoder.bn{i}.running_var")].clone(),
+                },
+            };
+            let rows = y.reshape((n * ho * wo, o))?;
+            let (z, st) = bn_relu_dropout(
+                &rows,
+                self.p(&format!("encoder.bn{i}.weight")),
+                self.p(&format!("encoder.bn{i}.bias")),
+                bn,
+                c.batch_norm_eps,
+                ho * wo,
+            )?;
+            stats.extend(st);
+            x = z.reshape((n, ho, wo, o))?;
+        }
+        let flat = x.flatten_from(1)?;
+        Ok((self.linear(&flat, "encoder.proj")?, stats))
+    }
+
+    /// Folds one training batch's statistics into the running averages (PyTorch's rule,
+    /// unbiased variance).
+    pub fn update_running_stats(&mut self, stats: &[BatchStats]) {
+        let m = self.config.batch_norm_momentum;
+        for (i, s) in stats.iter().enumerate() {
+            let unbias = if s.rows > 1 {
+                s.rows as f32 / (s.rows - 1) as f32
+            } else {
+                1.0
+            };
+            let rm = self
+                .buffers
+                .get_mut(&format!("encoder.bn{i}.running_mean"))
+                .expect("buffer");
+            for (r, v) in rm.iter_mut().zip(&s.mean) {
+                *r = (1.0 - m) * *r + m * v;
+            }
+            let rv = self
+                .buffers
+                .get_mut(&format!("encoder.bn{i}.running_var"))
+                .expect("buffer");
+            for (r, v) in rv.iter_mut().zip(&s.var) {
+                *r = (1.0 - m) * *r + m * v * unbias;
+            }
+        }
+    }
+
+    /// Action logits `[b, k, actions]` at the state tokens, from state embeddings
+    /// `[b·k, d]` (padding slots may hold anything).
+    pub fn logits(&self, emb: &Tensor, steps: &Steps, mode: &mut Mode) -> Result<Tensor> {
+        let c = &self.config;
+        let (b, k, d) = (steps.b, steps.k, c.d_model);
+        let dev = &self.device;
+        if k > c.context || emb.dims() != [b * k, d] {
+            candle_core::bail!(
+                "logits: {b}x{k} steps (context {}) with embeddings {:?}",
+                c.context,
+                emb.dims()
+            );
+        }
+        let ts: Vec<u32> = steps
+            .timestep
+            .iter()
+            .map(|t| (*t).min(c.max_timestep as u32 - 1))
+            .collect();
+        let time = self
+            .p("embed.timestep")
+            .index_select(&Tensor::from_vec(ts, b * k, dev)?, 0)?;
+        let rtg = Tensor::from_vec(steps.rtg.clone(), (b * k, 1), dev)?;
+        let r = (self.linear(&rtg, "embed.rtg")? + &time)?;
+        let s = (emb + &time)?;
+        let a = (self
+            .p("embed.action")
+            .index_select(&Tensor::from_vec(steps.action_in.clone(), b * k, dev)?, 0)?
+            + &time)?;
+        let t = 3 * k;
+        let x = Tensor::stack(&[r, s, a], 1)?.reshape((b, t, d))?;
+        let x = layer_norm(&x, self.p("embed.ln.weight"), self.p("embed.ln.bias"), 1e-5)?;
+        let mut x = self.dropout(&x, c.dropout, mode)?;
+        // additive mask: causal, and no attention to padding keys (left padding)
+        let mut mask = vec![0f32; b * t * t];
+        for bi in 0..b {
+            for i in 0..t {
+                for j in 0..t {
+                    if j > i || !steps.valid[bi * k + j / 3] {
+                        mask[(bi * t + i) * t + j] = -1e9;
+                    }
+                }
+            }
+        }
+        let mask = Tensor::from_vec(mask, (b, 1, t, t), dev)?;
+        let (h, dh) = (c.heads, d / c.heads);
+        for l in 0..c.layers {
+            let p = |s: &str| format!("block{l}.{s}");
+            let y = layer_norm(&x, self.p(&p("ln1.weight")), self.p(&p("ln1.bias")), 1e-5)?;
+            let qkv = self.linear(&y, &p("attn.qkv"))?;
+            let heads = |i: usize| {
+                qkv.narrow(D::Minus1, i * d, d)?
+                    .reshape((b, t, h, dh))?
+                    .transpose(1, 2)?
+                    .contiguous()
+            };
+            let (q, kk, v) = (heads(0)?, heads(1)?, heads(2)?);
+            let att = (q.matmul(&kk.t()?)? * (1.0 / (dh as f64).sqrt()))?.broadcast_add(&mask)?;
+            let att = self.dropout(&softmax(&att)?, c.dropout, mode)?;
+            let y = att.matmul(&v)?.transpose(1, 2)?.reshape((b, t, d))?;
+            let y = self.dropout(&self.linear(&y, &p("attn.proj"))?, c.dropout, mode)?;
+            x = (x + y)?;
+            let y = layer_norm(&x, self.p(&p("ln2.weight")), self.p(&p("ln2.bias")), 1e-5)?;
+            let y = self.linear(&self.linear(&y, &p("mlp.fc"))?.gelu()?, &p("mlp.proj"))?;
+            x = (x + self.dropout(&y, c.dropout, mode)?)?;
+        }
+        let x = layer_norm(&x, self.p("ln_f.weight"), self.p("ln_f.bias"), 1e-5)?;
+        let states = x.reshape((b, k, 3, d))?.narrow(2, 1, 1)?.squeeze(2)?;
+        self.linear(&states, "head")
+    }
+
+    /// Encodes the valid slots' observations and scatters them into `[b·k, d]` (zeros at
+    /// padding). `slots[i]` is 0 for padding or 1 + the row of `states` for slot i.
+    pub fn embed_slots(
+        &self,
+        states: &Tensor,
+        slots: &[u32],
+        mode: &mut Mode,
+    ) -> Result<(Tensor, Vec<BatchStats>)> {
+        let (emb, stats) = self.encode(states, mode)?;
+        let zero = Tensor::zeros((1, self.config.d_model), DType::F32, &self.device)?;
+        let table = Tensor::cat(&[&zero, &emb], 0)?;
+        let idx = Tensor::from_vec(slots.to_vec(), slots.len(), &self.device)?;
+        Ok((table.index_select(&idx, 0)?, stats))
+    }
+
+    /// Saves parameters and running statistics as safetensors, atomically.
+    pub fn save(&self, path: &Path) -> std::result::Result<(), ModelError> {
+        let mut map: std::collections::HashMap<String, Tensor> = self
+            .params
+            .iter()
+            .map(|(k, v)| (k.clone(), v.as_tensor().clone()))
+            .collect();
+        for (k, v) in &self.buffers {
+            map.insert(
+                k.clone(),
+                Tensor::from_vec(v.clone(), v.len(), &self.device)?,
+            );
+        }
+        let tmp = path.with_extension("safetensors.tmp");
+        candle_core::safetensors::save(&map, &tmp)?;
+        std::fs::rename(&tmp, path).map_err(|e| ModelError::Checkpoint {
+            file: path.display().to_string(),
+            message: e.to_string(),
+        })
+    }
+
+    /// Loads a checkpoint written by [`Model::save`] for this configuration; every tensor
+    /// must be present with the expected shape.
+    pub fn load(config: ModelConfig, path: &Path) -> std::result::Result<Self, ModelError> {
+        let file = path.display().to_string();
+        let err = |message: String| ModelError::Checkpoint {
+            file: file.clone(),
+            message,
+        };
+        let mut map =
+            candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| err(e.to_string()))?;
+        let mut m = Self::new(config, 0)?;
+        for (name, var) in &m.params {
+            let t = map
+                .remove(name)
+                .ok_or_else(|| err(format!("tensor {name} is missing")))?;
+            if t.dims() != var.dims() || t.dtype() != DType::F32 {
+                return Err(err(format!("tensor {name} is {:?} {:?}, expected f32 {:?} (was it saved with another model config?)", t.dtype(), t.dims(), var.dims())));
+            }
+            var.set(&t)?;
+        }
+        for (name, buf) in m.buffers.iter_mut() {
+            let t = map
+                .remove(name)
+                .ok_or_else(|| err(format!("tensor {name} is missing")))?;
+            if t.dims() != [buf.len()] {
+                return Err(err(format!(
+                    "tensor {name} is {:?}, expected [{}]",
+                    t.dims(),
+                    buf.len()
+                )));
+            }
+            *buf = t.to_vec1()?;
+        }
+        if let Some(extra) = map.keys().next() {
+            return Err(err(format!(
+                "unexpected tensor {extra} (saved with another model config?)"
+            )));
+        }
+        Ok(m)
+    }
+
+    /// A deep copy whose parameters are new variables (for a frozen teacher or a fork).
+    pub fn deep_clone(&self) -> Result<Self> {
+        let params = self
+            .params
+            .iter()
+            .map(|(k, v)| Ok((k.clone(), Var::from_tensor(&v.as_tensor().copy()?)?)))
+            .collect::<Result<_>>()?;
+        Ok(Self {
+            config: self.config.clone(),
+            params,
+            buffers: self.buffers.clone(),
+            device: self.device.clone(),
+        })
+    }
+}
+
+/// Masked, weighted cross-entropy (eqs. 6 and 7): −Σ w_t log p(a_t) / M over the valid
+/// slots, M = their number. `weights` is per slot (ignored at padding); 1 for the teacher.
+pub fn weighted_cross_entropy(
+    logits: &Tensor,
+    targets: &[u32],
+    valid: &[bool],
+    weights: &[f32],
+) -> Result<Tensor> {
+    let (b, k, a) = logits.dims3()?;
+    let n = b * k;
+    if targets.len() != n || valid.len() != n || weights.len() != n {
+        candle_core::bail!(
+            "cross-entropy: {n} slots but {} targets, {} flags, {} weights",
+            targets.len(),
+            valid.len(),
+            weights.len()
+        );
+    }
+    let m = valid.iter().filter(|v| **v).count();
+    if m == 0 {
+        candle_core::bail!("cross-entropy: the batch has no valid step");
+    }
+    let mut w = vec![0f32; n * a];
+    for i in 0..n {
+        if valid[i] {
+            let t = targets[i] as usize;
+            if t >= a {
+                candle_core::bail!("cross-entropy: target action {t} with {a} logits");
+            }
+            w[i * a + t] = weights[i];
+        }
+    }
+    let w = Tensor::from_vec(w, (b, k, a), logits.device())?;
+    (log_softmax(logits)? * w)?
+        .sum_all()?
+        .affine(-1.0 / m as f64, 0.0)
+}
+
+/// Action probabilities and entropies (nats, eq. 8) of logits `[.., actions]`, in f64.
+pub fn distributions(logits: &Tensor) -> Result<Vec<(Vec<f64>, f64)>> {
+    let a = *logits.dims().last().unwrap_or(&1);
+    let v: Vec<f32> = logits.flatten_all()?.to_vec1()?;
+    Ok(v.chunks(a)
+        .map(|l| {
+            let mx = l.iter().fold(f32::NEG_INFINITY, |m, x| m.max(*x)) as f64;
+            let e: Vec<f64> = l.iter().map(|x| (*x as f64 - mx).exp()).collect();
+            let z: f64 = e.iter().sum();
+            let p: Vec<f64> = e.iter().map(|e| e / z).collect();
+            let h = -p
+                .iter()
+                .filter(|p| **p > 0.0)
+                .map(|p| p * p.ln())
+                .sum::<f64>();
+            (p, h.max(0.0))
+        })
+        .collect())
+}

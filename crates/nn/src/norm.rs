@@ -1,0 +1,542 @@
+//! Normalisation layers.
+//!
+//! - [`bn_relu_dropout`]: batch normalisation over the rows of a channels-last
+//!   `[rows, C]` matrix, then ReLU, then spatial (whole-channel) dropout — the three steps
+//!   after each encoder convolution, fused into one candle custom op with its backward.
+//!   Done with candle's element-wise ops this would be ~25 passes over the largest
+//!   activations of the model per training step.
+//! - [`layer_norm`], [`softmax`], [`log_softmax`]: from candle's basic ops, which all have
+//!   a backward pass (`candle_nn`'s fused LayerNorm and `softmax_last_dim` cut the graph
+//!   silently; `shared/notes/dl-stack.md`).
+
+use crate::conv::{contiguous, with_slice};
+use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, D};
+use rayon::prelude::*;
+use std::sync::{Arc, Mutex};
+
+/// Rows per partial sum of the batch statistics (fixed, so sums do not depend on threads).
+const STAT_ROWS: usize = 2048;
+
+/// How [`bn_relu_dropout`] normalises.
+#[derive(Clone, Debug)]
+pub enum BatchNormMode {
+    /// Batch statistics; `keep[n·C + c]` is 0 (channel `c` of image `n` dropped) or the
+    /// inverted-dropout scale 1/(1−p).
+    Train { keep: Vec<f32> },
+    /// Running statistics, no dropout.
+    Eval { mean: Vec<f32>, var: Vec<f32> },
+}
+
+/// Batch statistics of one training call (biased variance, as used to normalise).
+#[derive(Clone, Debug, PartialEq)]
+pub struct BatchStats {
+    pub mean: Vec<f32>,
+    pub var: Vec<f32>,
+    pub rows: usize,
+}
+
+/// Per-channel mean and 1/std used by a forward pass.
+type MeanRstd = (Vec<f32>, Vec<f32>);
+
+struct BnReluDropout {
+    mode: BatchNormMode,
+    eps: f32,
+    rows_per_image: usize,
+    /// (mean, 1/std) used by the forward pass, kept for the backward pass.
+    used: Arc<Mutex<Option<MeanRstd>>>,
+}
+
+fn stats(x: &[f32], c: usize) -> (Vec<f64>, Vec<f64>) {
+    let partials: Vec<(Vec<f64>, Vec<f64>)> = x
+        .par_chunks(STAT_ROWS * c)
+        .map(|blk| {
+            let (mut s, mut q) = (vec![0f64; c], vec![0f64; c]);
+            for row in blk.chunks_exact(c) {
+                for ((s, q), v) in s.iter_mut().zip(q.iter_mut()).zip(row) {
+                    let v = *v as f64;
+                    *s += v;
+                    *q += v * v;
+                }
+            }
+            (s, q)
+        })
+        .collect();
+    let (mut s, mut q) = (vec![0f64; c], vec![0f64; c]);
+    for (ps, pq) in &partials {
+        for i in 0..c {
+            s[i] += ps[i];
+            q[i] += pq[i];
+        }
+    }
+    (s, q)
+}
+
+impl CustomOp3 for BnReluDropout {
+    fn name(&self) -> &'static str {
+        "uwdt-bn-relu-dropout"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let x = contiguous(s1, l1, "batch norm input")?;
+        let (gamma, beta) = (
+            contiguous(s2, l2, "batch norm weight")?,
+            contiguous(s3, l3, "batch norm bias")?,
+        );
+        let [rows, c] = match l1.dims() {
+            [r, c] => [*r, *c],
+            d => candle_core::bail!("batch norm: input must be [rows, channels], got {d:?}"),
+        };
+        if gamma.len() != c || beta.len() != c || rows == 0 || rows % self.rows_per_image != 0 {
+            candle_core::bail!(
+                "batch norm: {rows}x{c} input, {} weights, {} rows per image",
+                gamma.len(),
+                self.rows_per_image
+            );
+        }
+        let (mean, rstd, keep): (Vec<f32>, Vec<f32>, Option<&[f32]>) = match &self.mode {
+            BatchNormMode::Train { keep } => {
+                if keep.len() != rows / self.rows_per_image * c {
+                    candle_core::bail!("batch norm: dropout mask of {} for {rows}x{c}", keep.len());
+                }
+                let (s, q) = stats(x, c);
+                let n = rows as f64;
+                let mean: Vec<f32> = s.iter().map(|s| (s / n) as f32).collect();
+                let rstd = s
+                    .iter()
+                    .zip(&q)
+                    .map(|(s, q)| {
+                        let var = (q / n - (s / n) * (s / n)).max(0.0);
+                        (1.0 / (var + self.eps as f64).sqrt()) as f32
+                    })
+                    .collect();
+                (mean, rstd, Some(keep.as_slice()))
+            }
+            BatchNormMode::Eval { mean, var } => (
+                mean.clone(),
+                var.iter().map(|v| 1.0 / (v + self.eps).sqrt()).collect(),
+                None,
+            ),
+        };
+        let mut y = vec![0f32; rows * c];
+        let per = self.rows_per_image;
+        y.par_chunks_mut(per * c)
+            .zip(x.par_chunks(per * c))
+            .enumerate()
+            .for_each(|(n, (yi, xi))| {
+                let kn = keep.map(|k| &k[n * c..(n + 1) * c]);
+                for (yr, xr) in yi.chunks_exact_mut(c).zip(xi.chunks_exact(c)) {
+                    for j in 0..c {
+                        let v = (gamma[j] * (xr[j] - mean[j]) * rstd[j] + beta[j]).max(0.0);
+                        yr[j] = match kn {
+                            Some(k) => v * k[j],
+                            None => v,
+                        };
+                    }
+                }
+            });
+        *self.used.lock().expect("batch norm state") = Some((mean, rstd));
+        Ok((CpuStorage::F32(y), Shape::from((rows, c))))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        gamma: &Tensor,
+        _beta: &Tensor,
+        res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let (mean, rstd) = self
+            .used
+            .lock()
+            .expect("batch norm state")
+            .clone()
+            .ok_or_else(|| candle_core::Error::Msg("batch norm backward before forward".into()))?;
+        let c = mean.len();
+        let rows = x.dims()[0];
+        let gm: Vec<f32> = gamma.to_vec1()?;
+        let per = self.rows_per_image;
+        let keep = match &self.mode {
+            BatchNormMode::Train { keep } => Some(keep.as_slice()),
+            BatchNormMode::Eval { .. } => None,
+        };
+        let grad = grad.contiguous()?;
+        // g = dL/d(pre-activation) = dy · keep · [y > 0]; per image block partial sums of g
+        // and g·x̂, in block order
+        let (g, sums) = with_slice(x, |xs| {
+            with_slice(res, |ys| {
+                with_slice(&grad, |dy| {
+                    let mut g = vec![0f32; rows * c];
+                    let sums: Vec<(Vec<f64>, Vec<f64>)> = g
+                        .par_chunks_mut(per * c)
+                        .enumerate()
+                        .map(|(n, gi)| {
+                            let (mut sg, mut sgx) = (vec![0f64; c], vec![0f64; c]);
+                            let o = n * per * c;
+                            for (r, gr) in gi.chunks_exact_mut(c).enumerate() {
+                                let at = o + r * c;
+                                for j in 0..c {
+                                    if ys[at + j] > 0.0 {
+                                        let k = keep.map_or(1.0, |k| k[n * c + j]);
+                                        let v = dy[at + j] * k;
+                                        gr[j] = v;
+                                        sg[j] += v as f64;
+                                        sgx[j] += (v * (xs[at + j] - mean[j]) * rstd[j]) as f64;
+                                    }
+                                }
+                            }
+                            (sg, sgx)
+                        })
+                        .collect();
+                    (g, sums)
+                })
+            })
+        })???;
+        let (mut sg, mut sgx) = (vec![0f64; c], vec![0f64; c]);
+        for (a, b) in &sums {
+            for j in 0..c {
+                sg[j] += a[j];
+                sgx[j] += b[j];
+            }
+        }
+        let gx = if x.track_op() {
+            let mut gx = g;
+            let n = rows as f32;
+            with_slice(x, |xs| {
+                gx.par_chunks_mut(per * c)
+                    .zip(xs.par_chunks(per * c))
+                    .for_each(|(gi, xi)| {
+                        for (gr, xr) in gi.chunks_exact_mut(c).zip(xi.chunks_exact(c)) {
+                            for j in 0..c {
+                                gr[j] = match keep {
+                                    // batch statistics depend on x: the full batch-norm gradient
+                                    Some(_) => {
+                                        let xh = (xr[j] - mean[j]) * rstd[j];
+                                        gm[j] * rstd[j] / n
+                                            * (n * gr[j] - sg[j] as f32 - xh * sgx[j] as f32)
+                                    }
+                                    None => gm[j] * rstd[j] * gr[j],
+                                };
+                            }
+                        }
+                    });
+            })?;
+            Some(Tensor::from_vec(gx, (rows, c), x.device())?)
+        } else {
+            None
+        };
+        let dev = x.device();
+        let to32 = |v: &[f64]| v.iter().map(|v| *v as f32).collect::<Vec<f32>>();
+        Ok((
+            gx,
+            Some(Tensor::from_vec(to32(&sgx), c, dev)?),
+            Some(Tensor::from_vec(to32(&sg), c, dev)?),
+        ))
+    }
+}
+
+/// Batch norm → ReLU → spatial dropout on `x` `[rows, C]`, whose rows come in blocks of
+/// `rows_per_image` per image (the dropout mask is per image and channel). Returns the
+/// output and, in training mode, the batch statistics (for the running averages).
+pub fn bn_relu_dropout(
+    x: &Tensor,
+    gamma: &Tensor,
+    beta: &Tensor,
+    mode: BatchNormMode,
+    eps: f32,
+    rows_per_image: usize,
+) -> Result<(Tensor, Option<BatchStats>)> {
+    let train = matches!(mode, BatchNormMode::Train { .. });
+    let used = Arc::new(Mutex::new(None));
+    let op = BnReluDropout {
+        mode,
+        eps,
+        rows_per_image,
+        used: used.clone(),
+    };
+    let y = x.contiguous()?.apply_op3(gamma, beta, op)?;
+    let stats = if train {
+        let (mean, rstd) = used
+            .lock()
+            .expect("batch norm state")
+            .clone()
+            .expect("set by forward");
+        let var = rstd
+            .iter()
+            .map(|r| 1.0 / (r * r) - eps)
+            .map(|v| v.max(0.0))
+            .collect();
+        Some(BatchStats {
+            mean,
+            var,
+            rows: x.dims()[0],
+        })
+    } else {
+        None
+    };
+    Ok((y, stats))
+}
+
+/// Layer normalisation over the last dimension.
+pub fn layer_norm(x: &Tensor, weight: &Tensor, bias: &Tensor, eps: f64) -> Result<Tensor> {
+    let mean = x.mean_keepdim(D::Minus1)?;
+    let xc = x.broadcast_sub(&mean)?;
+    let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
+    xc.broadcast_div(&(var + eps)?.sqrt()?)?
+        .broadcast_mul(weight)?
+        .broadcast_add(bias)
+}
+
+/// Softmax over the last dimension.
+pub fn softmax(x: &Tensor) -> Result<Tensor> {
+    let e = x
+        .broadcast_sub(&x.max_keepdim(D::Minus1)?.detach())?
+        .exp()?;
+    e.broadcast_div(&e.sum_keepdim(D::Minus1)?)
+}
+
+/// Log-softmax over the last dimension.
+pub fn log_softmax(x: &Tensor) -> Result<Tensor> {
+    let xs = x.broadcast_sub(&x.max_keepdim(D::Minus1)?.detach())?;
+    xs.broadcast_sub(&xs.exp()?.sum_keepdim(D::Minus1)?.log()?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{Device, Var};
+    use rand::{Rng, SeedableRng};
+
+    fn vec(n: usize, seed: u64) -> Vec<f32> {
+        let mut rng = rand_chacha::ChaCha20Rng::seed_from_u64(seed);
+        (0..n).map(|_| rng.gen_range(-1.0..1.0)).collect()
+    }
+
+    /// Reference forward in f64: normalise with the given stats, ReLU, dropout.
+    fn reference(
+        x: &[f32],
+        g: &[f32],
+        b: &[f32],
+        c: usize,
+        per: usize,
+        keep: Option<&[f32]>,
+        eval: Option<(&[f32], &[f32])>,
+    ) -> Vec<f64> {
+        let rows = x.len() / c;
+        let (mean, var): (Vec<f64>, Vec<f64>) = match eval {
+            Some((m, v)) => (
+                m.iter().map(|v| *v as f64).collect(),
+                v.iter().map(|v| *v as f64).collect(),
+            ),
+            None => (0..c)
+                .map(|j| {
+                    let m = (0..rows).map(|r| x[r * c + j] as f64).sum::<f64>() / rows as f64;
+                    let v = (0..rows)
+                        .map(|r| (x[r * c + j] as f64 - m).powi(2))
+                        .sum::<f64>()
+                        / rows as f64;
+                    (m, v)
+                })
+                .unzip(),
+        };
+        (0..rows * c)
+            .map(|i| {
+                let (r, j) = (i / c, i % c);
+                let y = (g[j] as f64 * (x[i] as f64 - mean[j]) / (var[j] + 1e-5).sqrt()
+                    + b[j] as f64)
+                    .max(0.0);
+                y * keep.map_or(1.0, |k| k[r / per * c + j] as f64)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn forward_matches_the_reference_in_both_modes() {
+        let (rows, c, per) = (60, 5, 6);
+        let (x, g, b) = (vec(rows * c, 1), vec(c, 2), vec(c, 3));
+        let keep: Vec<f32> = vec(rows / per * c, 4)
+            .iter()
+            .map(|v| if *v > 0.0 { 2.0 } else { 0.0 })
+            .collect();
+        let dev = Device::Cpu;
+        let t = |v: &[f32], s: &[usize]| Tensor::from_vec(v.to_vec(), s, &dev).unwrap();
+        let (y, st) = bn_relu_dropout(
+            &t(&x, &[rows, c]),
+            &t(&g, &[c]),
+            &t(&b, &[c]),
+            BatchNormMode::Train { keep: keep.clone() },
+            1e-5,
+            per,
+        )
+        .unwrap();
+        let want = reference(&x, &g, &b, c, per, Some(&keep), None);
+        for (a, w) in y
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap()
+            .iter()
+            .zip(&want)
+        {
+            assert!((*a as f64 - w).abs() < 1e-5, "{a} vs {w}");
+        }
+        let st = st.unwrap();
+        let (m, v) = (
+            vec(c, 5),
+            vec(c, 6)
+                .iter()
+                .map(|v| v.abs() + 0.1)
+                .collect::<Vec<f32>>(),
+        );
+        let (y2, none) = bn_relu_dropout(
+            &t(&x, &[rows, c]),
+            &t(&g, &[c]),
+            &t(&b, &[c]),
+            BatchNormMode::Eval {
+                mean: m.clone(),
+                var: v.clone(),
+            },
+            1e-5,
+            per,
+        )
+        .unwrap();
+        assert!(none.is_none() && st.rows == rows);
+        let want = reference(&x, &g, &b, c, per, None, Some((&m, &v)));
+        for (a, w) in y2
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap()
+            .iter()
+            .zip(&want)
+        {
+            assert!((*a as f64 - w).abs() < 1e-5, "{a} vs {w}");
+        }
+    }
+
+    #[test]
+    fn gradients_match_finite_differences_in_both_modes() {
+        let (rows, c, per) = (24, 3, 4);
+        let (x0, g0, b0, r) = (vec(rows * c, 11), vec(c, 12), vec(c, 13), vec(rows * c, 14));
+        let keep: Vec<f32> = vec(rows / per * c, 15)
+            .iter()
+            .map(|v| if *v > -0.3 { 1.0 / 0.65 } else { 0.0 })
+            .collect();
+        let (m, v) = (
+            vec(c, 16),
+            vec(c, 17)
+                .iter()
+                .map(|v| v.abs() + 0.2)
+                .collect::<Vec<f32>>(),
+        );
+        let dev = Device::Cpu;
+        for eval in [false, true] {
+            let mode = || {
+                if eval {
+                    BatchNormMode::Eval {
+                        mean: m.clone(),
+                        var: v.clone(),
+                    }
+                } else {
+                    BatchNormMode::Train { keep: keep.clone() }
+                }
+            };
+            let xv = Var::from_vec(x0.clone(), (rows, c), &dev).unwrap();
+            let gv = Var::from_vec(g0.clone(), c, &dev).unwrap();
+            let bv = Var::from_vec(b0.clone(), c, &dev).unwrap();
+            let rt = Tensor::from_vec(r.clone(), (rows, c), &dev).unwrap();
+            let (y, _) = bn_relu_dropout(
+                xv.as_tensor(),
+                gv.as_tensor(),
+                bv.as_tensor(),
+                mode(),
+                1e-5,
+                per,
+            )
+            .unwrap();
+            let grads = (y * &rt).unwrap().sum_all().unwrap().backward().unwrap();
+            let loss = |x: &[f32], g: &[f32], b: &[f32]| {
+                let k = mode();
+                let (kp, ev) = match &k {
+                    BatchNormMode::Train { keep } => (Some(keep.as_slice()), None),
+                    BatchNormMode::Eval { mean, var } => {
+                        (None, Some((mean.as_slice(), var.as_slice())))
+                    }
+                };
+                reference(x, g, b, c, per, kp, ev)
+                    .iter()
+                    .zip(&r)
+                    .map(|(a, b)| a * *b as f64)
+                    .sum::<f64>()
+            };
+            for (which, var) in [(0, &xv), (1, &gv), (2, &bv)] {
+                let got: Vec<f32> = grads
+                    .get(var.as_tensor())
+                    .unwrap()
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1()
+                    .unwrap();
+                let base = [&x0, &g0, &b0][which].clone();
+                for i in 0..base.len() {
+                    let eps = 1e-3f32;
+                    let f = |d: f32| {
+                        let mut p = [x0.clone(), g0.clone(), b0.clone()];
+                        p[which][i] += d;
+                        loss(&p[0], &p[1], &p[2])
+                    };
+                    let fd = (f(eps) - f(-eps)) / (2.0 * eps as f64);
+                    assert!(
+                        (got[i] as f64 - fd).abs() < 2e-2 * (1.0 + fd.abs()),
+                        "eval {eval} param {which}[{i}]: {} vs {fd}",
+                        got[i]
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn softmax_and_layer_norm_have_gradients() {
+        let dev = Device::Cpu;
+        let x = Var::from_vec(vec(12, 21), (3, 4), &dev).unwrap();
+        let w = Var::from_vec(vec(4, 22), 4, &dev).unwrap();
+        let b = Var::from_vec(vec(4, 23), 4, &dev).unwrap();
+        let y = layer_norm(x.as_tensor(), w.as_tensor(), b.as_tensor(), 1e-5).unwrap();
+        let s = softmax(&y).unwrap();
+        let l = log_softmax(&y).unwrap();
+        let sum: Vec<f32> = s.sum(1).unwrap().to_vec1().unwrap();
+        assert!(sum.iter().all(|v| (v - 1.0).abs() < 1e-6));
+        let diff = (s.log().unwrap() - &l)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!(diff < 1e-5);
+        let r = Tensor::from_vec(vec(12, 24), (3, 4), &dev).unwrap();
+        let g = (l * r).unwrap().sum_all().unwrap().backward().unwrap();
+        for v in [&x, &w, &b] {
+            let n = g
+                .get(v.as_tensor())
+                .unwrap()
+                .abs()
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+            assert!(n > 0.0);
+        }
+    }
+}
