@@ -5,6 +5,7 @@ mod bench;
 mod dataset_cmd;
 mod files;
 mod policies;
+mod train_cmd;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
@@ -47,6 +48,11 @@ enum Command {
     Scenario(ScenarioArgs),
     /// Print the default scenario configuration (TOML), to edit and pass with --config.
     Config,
+    /// Train a Decision Transformer: `train dt` (teacher / DT baseline), `train uwdt` (student).
+    #[command(subcommand)]
+    Train(train_cmd::TrainCommand),
+    /// Deploy a trained teacher greedily and record its action entropy (H_min, H_max for UWDT).
+    Entropy(train_cmd::EntropyArgs),
 }
 
 /// Options shared by commands that sample scenarios.
@@ -66,11 +72,13 @@ fn parse_density(s: &str) -> Result<Density, String> {
 
 #[derive(Args)]
 struct EvalArgs {
-    /// idle | faster | slower | random | mcts
+    /// idle | faster | slower | random | mcts | a training run folder
     #[arg(long)]
     policy: String,
     #[command(flatten)]
     mcts: policies::MctsOpts,
+    #[command(flatten)]
+    dt: policies::DtOpts,
     /// Number of episodes.
     #[arg(long, default_value_t = 100)]
     episodes: usize,
@@ -105,11 +113,13 @@ struct RenderArgs {
     /// Scenario seed of the episode.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// idle | faster | slower | random | mcts
+    /// idle | faster | slower | random | mcts | a training run folder
     #[arg(long, default_value = "faster")]
     policy: String,
     #[command(flatten)]
     mcts: policies::MctsOpts,
+    #[command(flatten)]
+    dt: policies::DtOpts,
     #[command(flatten)]
     scenario: ScenarioOpts,
     /// Output GIF.
@@ -147,6 +157,11 @@ impl std::fmt::Display for CheckFailed {
 impl std::error::Error for CheckFailed {}
 
 fn main() -> ExitCode {
+    // candle's element-wise thread pool spins 25,000 times after each op by default, taking
+    // a core from rayon's convolution workers; measured in `uwdt bench train`
+    if std::env::var_os("CANDLE_BARRIER_POOL_SPIN_LIMIT").is_none() {
+        std::env::set_var("CANDLE_BARRIER_POOL_SPIN_LIMIT", "200");
+    }
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Eval(a) => cmd_eval(a),
@@ -156,6 +171,8 @@ fn main() -> ExitCode {
         Command::Bench(b) => bench::run(b),
         Command::Render(a) => cmd_render(a),
         Command::Scenario(a) => cmd_scenario(a),
+        Command::Train(c) => train_cmd::run(c),
+        Command::Entropy(a) => train_cmd::entropy(a),
         Command::Config => {
             print!(
                 "{}",
@@ -218,7 +235,7 @@ fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
 
 fn cmd_eval(a: EvalArgs) -> Result<()> {
     let net = Arc::new(RoadNetwork::roundabout());
-    let factory = policies::parse(&a.policy, &a.mcts)?;
+    let factory = policies::parse(&a.policy, &a.mcts, &a.dt)?;
     if a.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
@@ -408,7 +425,7 @@ fn cmd_parity(a: ParityArgs) -> Result<()> {
 
 fn cmd_render(a: RenderArgs) -> Result<()> {
     let net = Arc::new(RoadNetwork::roundabout());
-    let factory = policies::parse(&a.policy, &a.mcts)?;
+    let factory = policies::parse(&a.policy, &a.mcts, &a.dt)?;
     let scenario = load_scenario(&a.scenario, &net)?;
     files::check_writable(&a.out)?;
     if !(a.scale.is_finite() && a.scale > 0.5 && a.scale <= 20.0) {

@@ -1,6 +1,8 @@
 //! Policy names accepted on the command line, and the expert's options.
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
+use std::path::Path;
+use uwdt_nn::{DtPolicyFactory, PlaySettings};
 use clap::Args;
 use uwdt_expert::{MctsConfig, MctsPolicy, RolloutPolicy};
 use uwdt_policy::{PolicyFactory, ScriptedKind, ScriptedPolicy};
@@ -66,8 +68,43 @@ impl MctsOpts {
     }
 }
 
-/// The policy a `--policy` argument names.
-pub fn parse(name: &str, mcts: &MctsOpts) -> Result<Box<dyn PolicyFactory>> {
+/// Options of a trained checkpoint (`--policy RUN`).
+#[derive(Args, Clone, Debug, Default)]
+pub struct DtOpts {
+    /// Checkpoint policies: sample the action instead of taking the most likely one.
+    #[arg(long)]
+    pub sample: bool,
+    /// Checkpoint policies: return-to-go asked for at the first step (default: the run's,
+    /// the largest initial return-to-go of its training episodes).
+    #[arg(long)]
+    pub target_return: Option<f64>,
+}
+
+/// The policy of a training run folder (its `config.json` and `model.safetensors`).
+pub fn run_policy(run: &Path, opts: &DtOpts) -> Result<Box<dyn PolicyFactory>> {
+    let (cfg, model) = crate::train_cmd::load_run(run)?;
+    let settings = PlaySettings {
+        target_return: opts.target_return.unwrap_or(cfg.target_return),
+        rtg_scale: cfg.train.rtg_scale,
+        gamma: cfg.train.gamma,
+        sample: opts.sample,
+    };
+    let name = run.file_name().map_or("run".into(), |n| n.to_string_lossy().into_owned());
+    Ok(Box::new(DtPolicyFactory::new(name, model, settings).with_context(|| format!("cannot play {}", run.display()))?))
+}
+
+/// The policy a `--policy` argument names: a scripted policy, `mcts`, or a run folder.
+pub fn parse(name: &str, mcts: &MctsOpts, dt: &DtOpts) -> Result<Box<dyn PolicyFactory>> {
+    let path = Path::new(name);
+    if path.join("config.json").is_file() {
+        if mcts.any_set() {
+            bail!("--budget, --horizon, --gamma, --exploration, --rollout, --reuse-tree and --progress-weight apply only to --policy mcts");
+        }
+        return run_policy(path, dt);
+    }
+    if dt.sample || dt.target_return.is_some() {
+        bail!("--sample and --target-return apply only to a trained run (--policy RUN_FOLDER)");
+    }
     if name == "mcts" {
         return Ok(Box::new(MctsPolicy::new(mcts.config())?));
     }
@@ -77,7 +114,7 @@ pub fn parse(name: &str, mcts: &MctsOpts) -> Result<Box<dyn PolicyFactory>> {
     match ScriptedKind::parse(name) {
         Some(k) => Ok(Box::new(ScriptedPolicy::new(k))),
         None => {
-            bail!("unknown policy {name:?}: expected one of idle, faster, slower, random, mcts")
+            bail!("unknown policy {name:?}: expected one of idle, faster, slower, random, mcts, or a training run folder (with config.json)")
         }
     }
 }

@@ -195,19 +195,7 @@ impl CustomOp2 for Conv2d {
             contiguous(s1, l1, "conv2d input")?,
             contiguous(s2, l2, "conv2d weight")?,
         );
-        let (kkc, o) = (g.kkc(), g.o);
-        let mut out = vec![0f32; g.rows() * o];
-        out.par_chunks_mut(BLOCK_ROWS * o)
-            .enumerate()
-            .for_each_init(
-                || vec![0f32; BLOCK_ROWS * kkc],
-                |cols, (b, out_b)| {
-                    let rows = out_b.len() / o;
-                    let cols = &mut cols[..rows * kkc];
-                    im2col(&g, x, b * BLOCK_ROWS, cols);
-                    matmul((rows, o, kkc), out_b, false, cols, (kkc, 1), w, (o, 1));
-                },
-            );
+        let (out, o) = (forward(&g, x, w), g.o);
         Ok((CpuStorage::F32(out), Shape::from((g.n, g.ho, g.wo, o))))
     }
 
@@ -233,8 +221,24 @@ impl CustomOp2 for Conv2d {
     }
 }
 
+/// The convolution of NHWC `x` with `[k, k, C, O]` `w`: `[N·Ho·Wo, O]` (row-major).
+pub(crate) fn forward(g: &Geom, x: &[f32], w: &[f32]) -> Vec<f32> {
+    let (kkc, o) = (g.kkc(), g.o);
+    let mut out = vec![0f32; g.rows() * o];
+    out.par_chunks_mut(BLOCK_ROWS * o).enumerate().for_each_init(
+        || vec![0f32; BLOCK_ROWS * kkc],
+        |cols, (b, out_b)| {
+            let rows = out_b.len() / o;
+            let cols = &mut cols[..rows * kkc];
+            im2col(g, x, b * BLOCK_ROWS, cols);
+            matmul((rows, o, kkc), out_b, false, cols, (kkc, 1), w, (o, 1));
+        },
+    );
+    out
+}
+
 /// dL/dW (k·k·C × O) = Σ_blocks colsᵀ · gy, partials reduced in block order.
-fn grad_weight(g: &Geom, x: &[f32], gy: &[f32]) -> Vec<f32> {
+pub(crate) fn grad_weight(g: &Geom, x: &[f32], gy: &[f32]) -> Vec<f32> {
     let (kkc, o) = (g.kkc(), g.o);
     let partials: Vec<Vec<f32>> = gy
         .par_chunks(WGRAD_ROWS * o)
@@ -262,7 +266,7 @@ fn grad_weight(g: &Geom, x: &[f32], gy: &[f32]) -> Vec<f32> {
 }
 
 /// dL/dx: per block of images, gcols = gy · Wᵀ, scattered back onto the input pixels.
-fn grad_input(g: &Geom, w: &[f32], gy: &[f32]) -> Vec<f32> {
+pub(crate) fn grad_input(g: &Geom, w: &[f32], gy: &[f32]) -> Vec<f32> {
     let (kkc, o, c, px, img) = (g.kkc(), g.o, g.c, g.pixels(), g.image());
     let mut gx = vec![0f32; g.n * img];
     gx.par_chunks_mut(XGRAD_IMAGES * img)

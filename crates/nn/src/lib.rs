@@ -8,6 +8,8 @@
 //! backward), each checked against a direct implementation and finite differences.
 
 pub mod conv;
+pub mod dense;
+pub mod encoder;
 pub mod norm;
 
 pub use conv::conv2d;
@@ -15,3 +17,5 @@ pub use norm::{bn_relu_dropout, layer_norm, log_softmax, softmax, BatchNormMode,
 
 pub mod model;
 pub use model::{ActionToken, Mode, Model, ModelConfig, ModelError, Steps};
+pub mod policy;
+pub use policy::{DtPolicy, DtPolicyFactory, PlaySettings};

@@ -10,7 +10,8 @@
 //! a_t reads R_1..R_t, s_1..s_t and a_1..a_{t-1} (the paper's X_{1:t}). See
 //! `docs/method.md` for every choice the paper leaves open.
 
-use crate::norm::{bn_relu_dropout, layer_norm, log_softmax, softmax, BatchNormMode, BatchStats};
+use crate::dense::layer_norm_rows;
+use crate::norm::{log_softmax, softmax, BatchNormMode, BatchStats};
 use candle_core::{DType, Device, Result, Tensor, Var, D};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha20Rng;
@@ -370,17 +371,10 @@ impl Model {
     pub fn encode(&self, states: &Tensor, mode: &mut Mode) -> Result<(Tensor, Vec<BatchStats>)> {
         let c = &self.config;
         let n = states.dims()[0];
-        let mut x = states.clone();
-        let mut stats = Vec::new();
+        let mut modes = Vec::new();
+        let mut parts = Vec::new();
         for (i, &o) in c.conv_channels.iter().enumerate() {
-            let y = crate::conv::conv2d(
-                &x,
-                self.p(&format!("encoder.conv{i}.weight")),
-                c.stride,
-                c.padding,
-            )?;
-            let (_, ho, wo, _) = y.dims4()?;
-            let bn = match mode.rng() {
+            modes.push(match mode.rng() {
                 Some(rng) => BatchNormMode::Train {
                     keep: dropout_mask(rng, n * o, c.spatial_dropout),
                 },
@@ -388,21 +382,30 @@ impl Model {
                     mean: self.buffers[&format!("encoder.bn{i}.running_mean")].clone(),
                     var: self.buffers[&format!("encoder.bn{i}.running_var")].clone(),
                 },
-            };
-            let rows = y.reshape((n * ho * wo, o))?;
-            let (z, st) = bn_relu_dropout(
-                &rows,
-                self.p(&format!("encoder.bn{i}.weight")),
-                self.p(&format!("encoder.bn{i}.bias")),
-                bn,
-                c.batch_norm_eps,
-                ho * wo,
-            )?;
-            stats.extend(st);
-            x = z.reshape((n, ho, wo, o))?;
+            });
+            for p in ["conv{i}.weight", "bn{i}.weight", "bn{i}.bias"] {
+                parts.push(self.p(&format!("encoder.{}", p.replace("{i}", &i.to_string()))).flatten_all()?);
+            }
         }
-        let flat = x.flatten_from(1)?;
-        Ok((self.linear(&flat, "encoder.proj")?, stats))
+        for p in ["encoder.proj.weight", "encoder.proj.bias"] {
+            parts.push(self.p(p).flatten_all()?);
+        }
+        let packed = Tensor::cat(&parts, 0)?;
+        crate::encoder::encode(states, &packed, &self.encoder_shape(), modes)
+    }
+
+    /// The encoder's sizes, for the fused op.
+    pub fn encoder_shape(&self) -> crate::encoder::EncoderShape {
+        let c = &self.config;
+        crate::encoder::EncoderShape {
+            input: (c.grid[1], c.grid[2], c.grid[0]),
+            channels: c.conv_channels.clone(),
+            kernel: c.kernel,
+            stride: c.stride,
+            padding: c.padding,
+            d: c.d_model,
+            eps: c.batch_norm_eps,
+        }
     }
 
     /// Folds one training batch's statistics into the running averages (PyTorch's rule,
@@ -462,7 +465,7 @@ impl Model {
             + &time)?;
         let t = 3 * k;
         let x = Tensor::stack(&[r, s, a], 1)?.reshape((b, t, d))?;
-        let x = layer_norm(&x, self.p("embed.ln.weight"), self.p("embed.ln.bias"), 1e-5)?;
+        let x = layer_norm_rows(&x, self.p("embed.ln.weight"), self.p("embed.ln.bias"), 1e-5)?;
         let mut x = self.dropout(&x, c.dropout, mode)?;
         // additive mask: causal, and no attention to padding keys (left padding)
         let mut mask = vec![0f32; b * t * t];
@@ -479,7 +482,7 @@ impl Model {
         let (h, dh) = (c.heads, d / c.heads);
         for l in 0..c.layers {
             let p = |s: &str| format!("block{l}.{s}");
-            let y = layer_norm(&x, self.p(&p("ln1.weight")), self.p(&p("ln1.bias")), 1e-5)?;
+            let y = layer_norm_rows(&x, self.p(&p("ln1.weight")), self.p(&p("ln1.bias")), 1e-5)?;
             let qkv = self.linear(&y, &p("attn.qkv"))?;
             let heads = |i: usize| {
                 qkv.narrow(D::Minus1, i * d, d)?
@@ -493,11 +496,11 @@ impl Model {
             let y = att.matmul(&v)?.transpose(1, 2)?.reshape((b, t, d))?;
             let y = self.dropout(&self.linear(&y, &p("attn.proj"))?, c.dropout, mode)?;
             x = (x + y)?;
-            let y = layer_norm(&x, self.p(&p("ln2.weight")), self.p(&p("ln2.bias")), 1e-5)?;
-            let y = self.linear(&self.linear(&y, &p("mlp.fc"))?.gelu()?, &p("mlp.proj"))?;
+            let y = layer_norm_rows(&x, self.p(&p("ln2.weight")), self.p(&p("ln2.bias")), 1e-5)?;
+            let y = self.linear(&crate::dense::gelu(&self.linear(&y, &p("mlp.fc"))?)?, &p("mlp.proj"))?;
             x = (x + self.dropout(&y, c.dropout, mode)?)?;
         }
-        let x = layer_norm(&x, self.p("ln_f.weight"), self.p("ln_f.bias"), 1e-5)?;
+        let x = layer_norm_rows(&x, self.p("ln_f.weight"), self.p("ln_f.bias"), 1e-5)?;
         let states = x.reshape((b, k, 3, d))?.narrow(2, 1, 1)?.squeeze(2)?;
         self.linear(&states, "head")
     }

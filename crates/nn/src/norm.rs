@@ -36,24 +36,17 @@ pub struct BatchStats {
 }
 
 /// Per-channel mean and 1/std used by a forward pass.
-type MeanRstd = (Vec<f32>, Vec<f32>);
+pub(crate) type MeanRstd = (Vec<f32>, Vec<f32>);
 
-struct BnReluDropout {
-    mode: BatchNormMode,
-    eps: f32,
-    rows_per_image: usize,
-    /// (mean, 1/std) used by the forward pass, kept for the backward pass.
-    used: Arc<Mutex<Option<MeanRstd>>>,
-}
-
+/// Per-channel sums and sums of squares: f32 within fixed blocks of rows, f64 across
+/// blocks (in block order, whatever the thread count).
 fn stats(x: &[f32], c: usize) -> (Vec<f64>, Vec<f64>) {
-    let partials: Vec<(Vec<f64>, Vec<f64>)> = x
+    let partials: Vec<(Vec<f32>, Vec<f32>)> = x
         .par_chunks(STAT_ROWS * c)
         .map(|blk| {
-            let (mut s, mut q) = (vec![0f64; c], vec![0f64; c]);
+            let (mut s, mut q) = (vec![0f32; c], vec![0f32; c]);
             for row in blk.chunks_exact(c) {
                 for ((s, q), v) in s.iter_mut().zip(q.iter_mut()).zip(row) {
-                    let v = *v as f64;
                     *s += v;
                     *q += v * v;
                 }
@@ -64,11 +57,157 @@ fn stats(x: &[f32], c: usize) -> (Vec<f64>, Vec<f64>) {
     let (mut s, mut q) = (vec![0f64; c], vec![0f64; c]);
     for (ps, pq) in &partials {
         for i in 0..c {
-            s[i] += ps[i];
-            q[i] += pq[i];
+            s[i] += ps[i] as f64;
+            q[i] += pq[i] as f64;
         }
     }
     (s, q)
+}
+
+/// Forward of batch norm → ReLU → dropout on the rows of `x` (`c` channels, `per` rows
+/// per image): the output and the (mean, 1/std) it normalised with.
+pub(crate) fn bn_forward(
+    x: &[f32],
+    c: usize,
+    per: usize,
+    gamma: &[f32],
+    beta: &[f32],
+    mode: &BatchNormMode,
+    eps: f32,
+) -> Result<(Vec<f32>, MeanRstd)> {
+    let rows = x.len() / c.max(1);
+    if gamma.len() != c || beta.len() != c || rows == 0 || rows * c != x.len() || !rows.is_multiple_of(per) {
+        candle_core::bail!("batch norm: {rows}x{c} input, {} weights, {per} rows per image", gamma.len());
+    }
+    let (mean, rstd, keep): (Vec<f32>, Vec<f32>, Option<&[f32]>) = match mode {
+        BatchNormMode::Train { keep } => {
+            if keep.len() != rows / per * c {
+                candle_core::bail!("batch norm: dropout mask of {} for {rows}x{c}", keep.len());
+            }
+            let (s, q) = stats(x, c);
+            let n = rows as f64;
+            let mean = s.iter().map(|s| (s / n) as f32).collect();
+            let rstd = s
+                .iter()
+                .zip(&q)
+                .map(|(s, q)| {
+                    let var = (q / n - (s / n) * (s / n)).max(0.0);
+                    (1.0 / (var + eps as f64).sqrt()) as f32
+                })
+                .collect();
+            (mean, rstd, Some(keep.as_slice()))
+        }
+        BatchNormMode::Eval { mean, var } => {
+            if mean.len() != c || var.len() != c {
+                candle_core::bail!("batch norm: running statistics of {} / {} for {c} channels", mean.len(), var.len());
+            }
+            (mean.clone(), var.iter().map(|v| 1.0 / (v + eps).sqrt()).collect(), None)
+        }
+    };
+    // y = relu(a·x + b) · keep with a = γ/σ, b = β − a·μ
+    let a: Vec<f32> = (0..c).map(|j| gamma[j] * rstd[j]).collect();
+    let b: Vec<f32> = (0..c).map(|j| beta[j] - a[j] * mean[j]).collect();
+    let mut y = vec![0f32; rows * c];
+    y.par_chunks_mut(per * c).zip(x.par_chunks(per * c)).enumerate().for_each(|(n, (yi, xi))| {
+        // fold the dropout mask into the affine map: relu(a x + b)·k = relu(a k x + b k), k ≥ 0
+        let (ak, bk): (Vec<f32>, Vec<f32>) = match keep {
+            Some(k) => (0..c).map(|j| (a[j] * k[n * c + j], b[j] * k[n * c + j])).unzip(),
+            None => (a.clone(), b.clone()),
+        };
+        for (yr, xr) in yi.chunks_exact_mut(c).zip(xi.chunks_exact(c)) {
+            for (((y, x), a), b) in yr.iter_mut().zip(xr).zip(&ak).zip(&bk) {
+                *y = (a * x + b).max(0.0);
+            }
+        }
+    });
+    Ok((y, (mean, rstd)))
+}
+
+/// Backward of [`bn_forward`]: (dL/dx if `need_x`, dL/dγ, dL/dβ) from the input `x`, the
+/// output `y` and dL/dy. `keep` is the training mode's dropout mask (None: evaluation).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn bn_backward(
+    x: &[f32],
+    y: &[f32],
+    dy: &[f32],
+    c: usize,
+    per: usize,
+    gamma: &[f32],
+    (mean, rstd): &MeanRstd,
+    keep: Option<&[f32]>,
+    need_x: bool,
+) -> (Option<Vec<f32>>, Vec<f32>, Vec<f32>) {
+    let rows = x.len() / c;
+    let blk = per * c;
+    // g = dL/d(γ x̂ + β) = dy · keep · [y > 0]; per-image partial sums of g and g·x (in f32,
+    // then f64 across images in order)
+    let mut g = vec![0f32; rows * c];
+    let sums: Vec<(Vec<f32>, Vec<f32>)> = g
+        .par_chunks_mut(blk)
+        .zip(x.par_chunks(blk).zip(y.par_chunks(blk).zip(dy.par_chunks(blk))))
+        .enumerate()
+        .map(|(n, (gi, (xi, (yi, di))))| {
+            let (mut sg, mut sgx) = (vec![0f32; c], vec![0f32; c]);
+            let ones = vec![1f32; c];
+            let k = keep.map_or(ones.as_slice(), |k| &k[n * c..(n + 1) * c]);
+            for (((gr, xr), yr), dr) in gi.chunks_exact_mut(c).zip(xi.chunks_exact(c)).zip(yi.chunks_exact(c)).zip(di.chunks_exact(c)) {
+                for (((((g, x), y), d), k), (s, sx)) in gr.iter_mut().zip(xr).zip(yr).zip(dr).zip(k).zip(sg.iter_mut().zip(sgx.iter_mut())) {
+                    let v = if *y > 0.0 { d * k } else { 0.0 };
+                    *g = v;
+                    *s += v;
+                    *sx += v * x;
+                }
+            }
+            (sg, sgx)
+        })
+        .collect();
+    let (mut sg, mut sgx) = (vec![0f64; c], vec![0f64; c]);
+    for (a, b) in &sums {
+        for j in 0..c {
+            sg[j] += a[j] as f64;
+            sgx[j] += b[j] as f64;
+        }
+    }
+    // Σ g·x̂ = rstd (Σ g·x − μ Σ g)
+    let sgxh: Vec<f64> = (0..c).map(|j| rstd[j] as f64 * (sgx[j] - mean[j] as f64 * sg[j])).collect();
+    let gx = need_x.then(|| {
+        // training: dx = γσ⁻¹/n (n g − Σg − x̂ Σgx̂) = A g + B x + C; evaluation: dx = A g
+        let n = rows as f64;
+        let (mut am, mut bm, mut cm) = (vec![0f32; c], vec![0f32; c], vec![0f32; c]);
+        for j in 0..c {
+            let gr = gamma[j] as f64 * rstd[j] as f64;
+            am[j] = gr as f32;
+            if keep.is_some() {
+                let r = rstd[j] as f64;
+                bm[j] = (-gr * r * sgxh[j] / n) as f32;
+                cm[j] = (-gr * sg[j] / n + gr * r * mean[j] as f64 * sgxh[j] / n) as f32;
+            }
+        }
+        g.par_chunks_mut(blk).zip(x.par_chunks(blk)).for_each(|(gi, xi)| {
+            for (gr, xr) in gi.chunks_exact_mut(c).zip(xi.chunks_exact(c)) {
+                for ((((g, x), a), b), cc) in gr.iter_mut().zip(xr).zip(&am).zip(&bm).zip(&cm) {
+                    *g = a * *g + b * x + cc;
+                }
+            }
+        });
+        g
+    });
+    let to32 = |v: &[f64]| v.iter().map(|v| *v as f32).collect::<Vec<f32>>();
+    (gx, to32(&sgxh), to32(&sg))
+}
+
+/// Batch statistics from the (mean, 1/std) of a training forward pass.
+pub(crate) fn batch_stats((mean, rstd): &MeanRstd, eps: f32, rows: usize) -> BatchStats {
+    let var = rstd.iter().map(|r| (1.0 / (r * r) - eps).max(0.0)).collect();
+    BatchStats { mean: mean.clone(), var, rows }
+}
+
+struct BnReluDropout {
+    mode: BatchNormMode,
+    eps: f32,
+    rows_per_image: usize,
+    /// (mean, 1/std) used by the forward pass, kept for the backward pass.
+    used: Arc<Mutex<Option<MeanRstd>>>,
 }
 
 impl CustomOp3 for BnReluDropout {
@@ -76,170 +215,31 @@ impl CustomOp3 for BnReluDropout {
         "uwdt-bn-relu-dropout"
     }
 
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout, s3: &CpuStorage, l3: &Layout) -> Result<(CpuStorage, Shape)> {
         let x = contiguous(s1, l1, "batch norm input")?;
-        let (gamma, beta) = (
-            contiguous(s2, l2, "batch norm weight")?,
-            contiguous(s3, l3, "batch norm bias")?,
-        );
+        let (gamma, beta) = (contiguous(s2, l2, "batch norm weight")?, contiguous(s3, l3, "batch norm bias")?);
         let [rows, c] = match l1.dims() {
             [r, c] => [*r, *c],
             d => candle_core::bail!("batch norm: input must be [rows, channels], got {d:?}"),
         };
-        if gamma.len() != c || beta.len() != c || rows == 0 || rows % self.rows_per_image != 0 {
-            candle_core::bail!(
-                "batch norm: {rows}x{c} input, {} weights, {} rows per image",
-                gamma.len(),
-                self.rows_per_image
-            );
-        }
-        let (mean, rstd, keep): (Vec<f32>, Vec<f32>, Option<&[f32]>) = match &self.mode {
-            BatchNormMode::Train { keep } => {
-                if keep.len() != rows / self.rows_per_image * c {
-                    candle_core::bail!("batch norm: dropout mask of {} for {rows}x{c}", keep.len());
-                }
-                let (s, q) = stats(x, c);
-                let n = rows as f64;
-                let mean: Vec<f32> = s.iter().map(|s| (s / n) as f32).collect();
-                let rstd = s
-                    .iter()
-                    .zip(&q)
-                    .map(|(s, q)| {
-                        let var = (q / n - (s / n) * (s / n)).max(0.0);
-                        (1.0 / (var + self.eps as f64).sqrt()) as f32
-                    })
-                    .collect();
-                (mean, rstd, Some(keep.as_slice()))
-            }
-            BatchNormMode::Eval { mean, var } => (
-                mean.clone(),
-                var.iter().map(|v| 1.0 / (v + self.eps).sqrt()).collect(),
-                None,
-            ),
-        };
-        let mut y = vec![0f32; rows * c];
-        let per = self.rows_per_image;
-        y.par_chunks_mut(per * c)
-            .zip(x.par_chunks(per * c))
-            .enumerate()
-            .for_each(|(n, (yi, xi))| {
-                let kn = keep.map(|k| &k[n * c..(n + 1) * c]);
-                for (yr, xr) in yi.chunks_exact_mut(c).zip(xi.chunks_exact(c)) {
-                    for j in 0..c {
-                        let v = (gamma[j] * (xr[j] - mean[j]) * rstd[j] + beta[j]).max(0.0);
-                        yr[j] = match kn {
-                            Some(k) => v * k[j],
-                            None => v,
-                        };
-                    }
-                }
-            });
-        *self.used.lock().expect("batch norm state") = Some((mean, rstd));
+        let (y, used) = bn_forward(x, c, self.rows_per_image, gamma, beta, &self.mode, self.eps)?;
+        *self.used.lock().expect("batch norm state") = Some(used);
         Ok((CpuStorage::F32(y), Shape::from((rows, c))))
     }
 
-    fn bwd(
-        &self,
-        x: &Tensor,
-        gamma: &Tensor,
-        _beta: &Tensor,
-        res: &Tensor,
-        grad: &Tensor,
-    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let (mean, rstd) = self
-            .used
-            .lock()
-            .expect("batch norm state")
-            .clone()
-            .ok_or_else(|| candle_core::Error::Msg("batch norm backward before forward".into()))?;
-        let c = mean.len();
-        let rows = x.dims()[0];
+    fn bwd(&self, x: &Tensor, gamma: &Tensor, _beta: &Tensor, res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let used = self.used.lock().expect("batch norm state").clone().ok_or_else(|| candle_core::Error::Msg("batch norm backward before forward".into()))?;
+        let (rows, c) = x.dims2()?;
         let gm: Vec<f32> = gamma.to_vec1()?;
-        let per = self.rows_per_image;
         let keep = match &self.mode {
             BatchNormMode::Train { keep } => Some(keep.as_slice()),
             BatchNormMode::Eval { .. } => None,
         };
-        let grad = grad.contiguous()?;
-        // g = dL/d(pre-activation) = dy · keep · [y > 0]; per image block partial sums of g
-        // and g·x̂, in block order
-        let (g, sums) = with_slice(x, |xs| {
-            with_slice(res, |ys| {
-                with_slice(&grad, |dy| {
-                    let mut g = vec![0f32; rows * c];
-                    let sums: Vec<(Vec<f64>, Vec<f64>)> = g
-                        .par_chunks_mut(per * c)
-                        .enumerate()
-                        .map(|(n, gi)| {
-                            let (mut sg, mut sgx) = (vec![0f64; c], vec![0f64; c]);
-                            let o = n * per * c;
-                            for (r, gr) in gi.chunks_exact_mut(c).enumerate() {
-                                let at = o + r * c;
-                                for j in 0..c {
-                                    if ys[at + j] > 0.0 {
-                                        let k = keep.map_or(1.0, |k| k[n * c + j]);
-                                        let v = dy[at + j] * k;
-                                        gr[j] = v;
-                                        sg[j] += v as f64;
-                                        sgx[j] += (v * (xs[at + j] - mean[j]) * rstd[j]) as f64;
-                                    }
-                                }
-                            }
-                            (sg, sgx)
-                        })
-                        .collect();
-                    (g, sums)
-                })
-            })
+        let (gx, gg, gb) = with_slice(x, |xs| {
+            with_slice(res, |ys| with_slice(grad, |dy| bn_backward(xs, ys, dy, c, self.rows_per_image, &gm, &used, keep, x.track_op())))
         })???;
-        let (mut sg, mut sgx) = (vec![0f64; c], vec![0f64; c]);
-        for (a, b) in &sums {
-            for j in 0..c {
-                sg[j] += a[j];
-                sgx[j] += b[j];
-            }
-        }
-        let gx = if x.track_op() {
-            let mut gx = g;
-            let n = rows as f32;
-            with_slice(x, |xs| {
-                gx.par_chunks_mut(per * c)
-                    .zip(xs.par_chunks(per * c))
-                    .for_each(|(gi, xi)| {
-                        for (gr, xr) in gi.chunks_exact_mut(c).zip(xi.chunks_exact(c)) {
-                            for j in 0..c {
-                                gr[j] = match keep {
-                                    // batch statistics depend on x: the full batch-norm gradient
-                                    Some(_) => {
-                                        let xh = (xr[j] - mean[j]) * rstd[j];
-                                        gm[j] * rstd[j] / n
-                                            * (n * gr[j] - sg[j] as f32 - xh * sgx[j] as f32)
-                                    }
-                                    None => gm[j] * rstd[j] * gr[j],
-                                };
-                            }
-                        }
-                    });
-            })?;
-            Some(Tensor::from_vec(gx, (rows, c), x.device())?)
-        } else {
-            None
-        };
         let dev = x.device();
-        let to32 = |v: &[f64]| v.iter().map(|v| *v as f32).collect::<Vec<f32>>();
-        Ok((
-            gx,
-            Some(Tensor::from_vec(to32(&sgx), c, dev)?),
-            Some(Tensor::from_vec(to32(&sg), c, dev)?),
-        ))
+        Ok((gx.map(|v| Tensor::from_vec(v, (rows, c), dev)).transpose()?, Some(Tensor::from_vec(gg, c, dev)?), Some(Tensor::from_vec(gb, c, dev)?)))
     }
 }
 
@@ -256,29 +256,11 @@ pub fn bn_relu_dropout(
 ) -> Result<(Tensor, Option<BatchStats>)> {
     let train = matches!(mode, BatchNormMode::Train { .. });
     let used = Arc::new(Mutex::new(None));
-    let op = BnReluDropout {
-        mode,
-        eps,
-        rows_per_image,
-        used: used.clone(),
-    };
+    let op = BnReluDropout { mode, eps, rows_per_image, used: used.clone() };
     let y = x.contiguous()?.apply_op3(gamma, beta, op)?;
     let stats = if train {
-        let (mean, rstd) = used
-            .lock()
-            .expect("batch norm state")
-            .clone()
-            .expect("set by forward");
-        let var = rstd
-            .iter()
-            .map(|r| 1.0 / (r * r) - eps)
-            .map(|v| v.max(0.0))
-            .collect();
-        Some(BatchStats {
-            mean,
-            var,
-            rows: x.dims()[0],
-        })
+        let u = used.lock().expect("batch norm state").clone().expect("set by forward");
+        Some(batch_stats(&u, eps, x.dims()[0]))
     } else {
         None
     };

@@ -43,6 +43,9 @@ pub trait Policy: Send {
     }
     /// Chooses the next meta-action.
     fn decide(&mut self, world: &World, observation: Option<&Observation>) -> Decision;
+    /// Called after each step with the (normalised) reward the decision earned; return-
+    /// conditioned policies update their return-to-go here.
+    fn observe_reward(&mut self, _reward: f64) {}
 }
 
 /// Builds fresh policies, one per worker thread.

@@ -109,6 +109,7 @@ pub fn run_episode(
                 halt += dt;
             }
         });
+        policy.observe_reward(r.reward);
         steps.push(StepRecord {
             action: decision.action.id(),
             reward: r.reward,

@@ -1,0 +1,192 @@
+//! A trained Decision Transformer as a [`Policy`]: a rolling context of the last K steps,
+//! each state encoded once (its embedding is cached), so a decision costs one encoder pass
+//! and one transformer pass over at most K steps.
+
+use crate::model::distributions;
+use crate::{ActionToken, Mode, Model, Steps};
+use candle_core::Tensor;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha20Rng;
+use std::collections::VecDeque;
+use std::sync::Arc;
+use uwdt_policy::{Decision, Policy, PolicyFactory};
+use uwdt_sim::observation::{GridConfig, OccupancyGrid};
+use uwdt_sim::{MetaAction, Observation, ObservationKind, World};
+
+/// How a checkpoint plays.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlaySettings {
+    /// Return-to-go asked for at the first step (unscaled).
+    pub target_return: f64,
+    /// Divisor of the returns-to-go (the training run's).
+    pub rtg_scale: f64,
+    /// Discount of the returns-to-go: after reward r, R ← (R − r) / γ.
+    pub gamma: f64,
+    /// Sample from the action distribution instead of taking the most likely action.
+    pub sample: bool,
+}
+
+/// Builds [`DtPolicy`]s sharing one set of weights.
+pub struct DtPolicyFactory {
+    pub name: String,
+    model: Arc<Model>,
+    settings: PlaySettings,
+}
+
+impl DtPolicyFactory {
+    /// Checks that the model plays this simulator: its grid is the occupancy grid's shape
+    /// and it has one logit per meta-action.
+    pub fn new(name: String, model: Model, settings: PlaySettings) -> Result<Self, crate::ModelError> {
+        let grid = OccupancyGrid::new(GridConfig::default()).shape();
+        let bad = |field, message: String| Err(crate::ModelError::Config { field, message });
+        if model.config.grid != grid {
+            return bad("grid", format!("{:?}, but the simulator's occupancy grid is {grid:?}", model.config.grid));
+        }
+        if model.config.actions != MetaAction::ALL.len() {
+            return bad("actions", format!("{}, but the simulator has {} meta-actions", model.config.actions, MetaAction::ALL.len()));
+        }
+        if !(settings.rtg_scale > 0.0 && settings.gamma > 0.0 && settings.target_return.is_finite()) {
+            return bad("context", format!("play settings {settings:?} need rtg_scale > 0, gamma > 0 and a finite target"));
+        }
+        Ok(Self { name, model: Arc::new(model), settings })
+    }
+}
+
+impl PolicyFactory for DtPolicyFactory {
+    fn name(&self) -> String {
+        self.name.clone()
+    }
+
+    fn build(&self) -> Box<dyn Policy> {
+        Box::new(DtPolicy::new(self.model.clone(), self.settings.clone()))
+    }
+}
+
+struct Slot {
+    rtg: f32,
+    emb: Vec<f32>,
+    timestep: u32,
+    /// a_t, once chosen.
+    action: Option<u32>,
+    /// a_{t-1} (none at the episode's first step).
+    previous: Option<u32>,
+}
+
+/// One episode's player of a checkpoint.
+pub struct DtPolicy {
+    model: Arc<Model>,
+    settings: PlaySettings,
+    context: VecDeque<Slot>,
+    rtg: f64,
+    t: u32,
+    previous: Option<u32>,
+    rng: ChaCha20Rng,
+}
+
+impl DtPolicy {
+    pub fn new(model: Arc<Model>, settings: PlaySettings) -> Self {
+        let rtg = settings.target_return;
+        Self { model, settings, context: VecDeque::new(), rtg, t: 0, previous: None, rng: ChaCha20Rng::seed_from_u64(0) }
+    }
+
+    /// The action distribution for the next step of the current episode, given its
+    /// observation (`[C, H, W]`), with its entropy; records the step in the context.
+    pub fn distribution(&mut self, grid_chw: &[f32]) -> candle_core::Result<(Vec<f64>, f64)> {
+        let cfg = &self.model.config;
+        let [c, h, w] = cfg.grid;
+        if grid_chw.len() != c * h * w {
+            candle_core::bail!("observation has {} values, the model expects {c}x{h}x{w}", grid_chw.len());
+        }
+        let mut hwc = vec![0f32; grid_chw.len()];
+        for ch in 0..c {
+            for p in 0..h * w {
+                hwc[p * c + ch] = grid_chw[ch * h * w + p];
+            }
+        }
+        let x = Tensor::from_vec(hwc, (1, h, w, c), self.model.device())?;
+        let (emb, _) = self.model.encode(&x, &mut Mode::Eval)?;
+        if self.context.len() == cfg.context {
+            self.context.pop_front();
+        }
+        self.context.push_back(Slot {
+            rtg: (self.rtg / self.settings.rtg_scale) as f32,
+            emb: emb.flatten_all()?.to_vec1()?,
+            timestep: self.t,
+            action: None,
+            previous: self.previous,
+        });
+        let k = self.context.len();
+        let none = cfg.actions as u32;
+        let steps = Steps {
+            b: 1,
+            k,
+            rtg: self.context.iter().map(|s| s.rtg).collect(),
+            action_in: self
+                .context
+                .iter()
+                .map(|s| match cfg.action_token {
+                    // the current step's own action is not chosen yet: the "none" token
+                    // (causally invisible to the state token that predicts it)
+                    ActionToken::Current => s.action.unwrap_or(none),
+                    ActionToken::Previous => s.previous.unwrap_or(none),
+                })
+                .collect(),
+            timestep: self.context.iter().map(|s| s.timestep).collect(),
+            valid: vec![true; k],
+        };
+        let d = cfg.d_model;
+        let embs: Vec<f32> = self.context.iter().flat_map(|s| s.emb.iter().copied()).collect();
+        let logits = self.model.logits(&Tensor::from_vec(embs, (k, d), self.model.device())?, &steps, &mut Mode::Eval)?;
+        let last = logits.narrow(1, k - 1, 1)?;
+        Ok(distributions(&last)?.remove(0))
+    }
+
+    fn choose(&mut self, p: &[f64]) -> usize {
+        if self.settings.sample {
+            let u: f64 = self.rng.gen();
+            let mut acc = 0.0;
+            for (i, q) in p.iter().enumerate() {
+                acc += q;
+                if u < acc {
+                    return i;
+                }
+            }
+            p.len() - 1
+        } else {
+            // most likely action, ties to the lowest id
+            (0..p.len()).fold(0, |b, a| if p[a] > p[b] { a } else { b })
+        }
+    }
+}
+
+impl Policy for DtPolicy {
+    fn begin_episode(&mut self, seed: u64) {
+        self.context.clear();
+        self.rtg = self.settings.target_return;
+        self.t = 0;
+        self.previous = None;
+        self.rng = ChaCha20Rng::seed_from_u64(seed ^ 0xD7_5A3B_1E);
+    }
+
+    fn observation(&self) -> ObservationKind {
+        ObservationKind::Grid
+    }
+
+    fn decide(&mut self, _world: &World, observation: Option<&Observation>) -> Decision {
+        let obs = observation.expect("the runner computes the grid this policy asks for");
+        // the factory checked the grid shape and the action count: the forward pass of a
+        // loaded model on a grid of its own shape cannot fail
+        let (p, h) = self.distribution(&obs.data).expect("decision transformer forward pass");
+        let a = self.choose(&p);
+        self.previous = Some(a as u32);
+        if let Some(s) = self.context.back_mut() {
+            s.action = Some(a as u32);
+        }
+        self.t += 1;
+        Decision { action: MetaAction::from_id(a).expect("actions = 5"), entropy: Some(h) }
+    }
+
+    fn observe_reward(&mut self, reward: f64) {
+        self.rtg = (self.rtg - reward) / self.settings.gamma;
+    }
+}

@@ -1,0 +1,37 @@
+//! # uwdt-train — learning from the expert dataset
+//!
+//! Owns what happens between the dataset and a checkpoint: returns-to-go and windows of K
+//! steps ([`sequence`]), the teacher's entropy weights of the student ([`weights`]), AdamW
+//! with warm-up and gradient clipping ([`optim`]), and the training loop with its run
+//! directory — JSONL log, validation loss, per-epoch checkpoints, resumption
+//! ([`trainer`]). The network itself is `uwdt-nn`'s.
+
+pub mod optim;
+pub mod sequence;
+pub mod trainer;
+pub mod weights;
+
+pub use sequence::{returns_to_go, Sequences};
+pub use trainer::{train, Objective, RunConfig, StudentConfig, Summary, Teacher, TrainConfig, TrainObserver};
+pub use weights::{EntropyRange, EntropyWeights, WeightError};
+
+use std::path::PathBuf;
+
+/// Why training cannot go on.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error("{0}")]
+    Config(String),
+    #[error("{file}: {message}")]
+    Io { file: PathBuf, message: String },
+    #[error("cannot resume: {0}")]
+    Resume(String),
+    #[error("training diverged: {0}")]
+    Diverged(String),
+    #[error(transparent)]
+    Weights(#[from] WeightError),
+    #[error(transparent)]
+    Model(#[from] uwdt_nn::ModelError),
+    #[error(transparent)]
+    Candle(#[from] candle_core::Error),
+}

@@ -1,0 +1,493 @@
+//! The training loop of the teacher (= the DT baseline) and of the UWDT student, with its
+//! run directory: configuration, JSONL log, per-epoch checkpoints, resumption.
+//!
+//! Run directory:
+//! - `config.json` — everything the run was made with ([`RunConfig`]) plus what a policy
+//!   needs to play it (target return, RTG scale); written first, checked on `--resume`.
+//! - `model.safetensors` — the weights after the last finished epoch (the policy).
+//! - `checkpoint/` — `model.safetensors`, `optimizer.safetensors`, `progress.json` of the
+//!   last finished epoch, replaced as a whole (temp dir + rename) after every epoch.
+//! - `log.jsonl` — one line per update and per epoch; cut back to the checkpoint on resume.
+//! - `summary.json` — when the run is complete.
+
+use crate::optim::{clip_scale, learning_rate, AdamW};
+use crate::sequence::{Batch, Sequences, Window};
+use crate::weights::{EntropyRange, EntropyWeights};
+use crate::TrainError;
+use rand::SeedableRng;
+use rand_chacha::ChaCha20Rng;
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use uwdt_nn::model::{distributions, weighted_cross_entropy};
+use uwdt_nn::{Mode, Model, ModelConfig};
+
+/// Optimisation settings. Defaults are Table III's.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    pub seed: u64,
+    /// One epoch = every training episode once, as one window of K steps (see
+    /// `docs/method.md`).
+    pub epochs: usize,
+    pub batch_size: usize,
+    pub learning_rate: f64,
+    pub weight_decay: f64,
+    pub betas: [f64; 2],
+    pub adam_eps: f64,
+    /// Fraction of all updates spent warming the learning rate up linearly from 0.
+    pub warmup_ratio: f64,
+    /// Global gradient-norm clip.
+    pub grad_clip: f64,
+    /// Discount of the returns-to-go (eq. 5).
+    pub gamma: f64,
+    /// Returns-to-go are divided by this before embedding.
+    pub rtg_scale: f64,
+    /// Fraction of episodes held out for the validation loss.
+    pub validation_fraction: f64,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            seed: 0,
+            epochs: 20,
+            batch_size: 16,
+            learning_rate: 1e-5,
+            weight_decay: 5e-5,
+            betas: [0.9, 0.999],
+            adam_eps: 1e-8,
+            warmup_ratio: 0.1,
+            grad_clip: 0.25,
+            gamma: 0.99,
+            rtg_scale: 20.0,
+            validation_fraction: 0.05,
+        }
+    }
+}
+
+impl TrainConfig {
+    pub fn validate(&self) -> Result<(), TrainError> {
+        let bad = |f: &str, m: &str| Err(TrainError::Config(format!("train.{f}: {m}")));
+        if self.epochs == 0 {
+            return bad("epochs", "must be at least 1");
+        }
+        if self.batch_size == 0 {
+            return bad("batch_size", "must be at least 1");
+        }
+        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
+            return bad("learning_rate", "must be > 0");
+        }
+        if !(self.weight_decay >= 0.0) || !(self.adam_eps > 0.0) || self.betas.iter().any(|b| !(0.0..1.0).contains(b)) {
+            return bad("weight_decay", "weight_decay ≥ 0, adam_eps > 0 and betas in [0, 1) required");
+        }
+        if !(0.0..=1.0).contains(&self.warmup_ratio) {
+            return bad("warmup_ratio", "must be in [0, 1]");
+        }
+        if !(self.grad_clip > 0.0) {
+            return bad("grad_clip", "must be > 0");
+        }
+        if !(self.gamma > 0.0 && self.gamma <= 1.0) {
+            return bad("gamma", "must be in (0, 1]");
+        }
+        if !(self.rtg_scale > 0.0 && self.rtg_scale.is_finite()) {
+            return bad("rtg_scale", "must be > 0");
+        }
+        if !(0.0..1.0).contains(&self.validation_fraction) {
+            return bad("validation_fraction", "must be in [0, 1)");
+        }
+        Ok(())
+    }
+}
+
+/// The student's weighting (Sec. IV-B). Defaults are the paper's.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StudentConfig {
+    /// Desired ratio between the largest and the smallest weight.
+    pub r: f64,
+    /// Weight ceiling after normalisation.
+    pub w_max: f64,
+    /// Entropies are floored here (nats).
+    pub h_floor: f64,
+}
+
+impl Default for StudentConfig {
+    fn default() -> Self {
+        Self { r: 1.3, w_max: 1.5, h_floor: 1e-6 }
+    }
+}
+
+/// The frozen teacher of a student run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TeacherInfo {
+    pub run: PathBuf,
+    pub range: EntropyRange,
+    pub weights: EntropyWeights,
+}
+
+/// Which objective a run optimises.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Objective {
+    /// Masked cross-entropy (eq. 6): the teacher, and the DT baseline.
+    Dt,
+    /// Entropy-weighted cross-entropy (eq. 7): the UWDT student.
+    Uwdt { student: StudentConfig, teacher: TeacherInfo },
+}
+
+/// Where the training data came from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DataInfo {
+    pub dir: PathBuf,
+    pub checksum: Option<String>,
+    pub episodes: usize,
+    pub train_episodes: usize,
+    pub validation_episodes: usize,
+}
+
+/// Everything a run was made with (`config.json`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunConfig {
+    pub uwdt_version: String,
+    pub objective: Objective,
+    pub model: ModelConfig,
+    pub train: TrainConfig,
+    pub data: DataInfo,
+    /// Default target return at evaluation: the largest initial RTG of the training
+    /// episodes (unscaled).
+    pub target_return: f64,
+}
+
+/// Reads a run's `config.json`.
+pub fn read_run_config(run: &Path) -> Result<RunConfig, TrainError> {
+    let f = run.join("config.json");
+    let text = std::fs::read_to_string(&f).map_err(|e| TrainError::Io { file: f.clone(), message: e.to_string() })?;
+    serde_json::from_str(&text).map_err(|e| TrainError::Io { file: f, message: format!("not a uwdt run config: {e}") })
+}
+
+/// One update, as logged.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct StepLog {
+    pub epoch: usize,
+    pub step: usize,
+    pub loss: f64,
+    pub lr: f64,
+    pub grad_norm: f64,
+    /// Mean teacher entropy and mean weight of the batch (student only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub teacher_entropy: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_weight: Option<f64>,
+}
+
+/// One finished epoch, as logged.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct EpochLog {
+    pub epoch: usize,
+    pub steps: usize,
+    pub train_loss: f64,
+    /// Unweighted cross-entropy and accuracy on the held-out episodes.
+    pub validation_loss: Option<f64>,
+    pub validation_accuracy: Option<f64>,
+    pub seconds: f64,
+    pub steps_per_s: f64,
+}
+
+#[derive(Serialize, Deserialize)]
+struct Progress {
+    epochs_done: usize,
+    steps_done: usize,
+    optimizer_t: u64,
+    log_bytes: u64,
+    seconds: f64,
+}
+
+/// What a training loop reports while it runs.
+pub trait TrainObserver {
+    fn start(&mut self, _steps_done: usize, _steps_total: usize) {}
+    fn step(&mut self, _log: &StepLog) {}
+    fn epoch(&mut self, _log: &EpochLog) {}
+}
+
+/// An observer that ignores everything.
+pub struct Quiet;
+impl TrainObserver for Quiet {}
+
+/// Summary of a finished run (`summary.json`).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Summary {
+    pub epochs: usize,
+    pub steps: usize,
+    pub seconds: f64,
+    pub final_train_loss: f64,
+    pub final_validation_loss: Option<f64>,
+    pub final_validation_accuracy: Option<f64>,
+    pub parameters: usize,
+}
+
+fn io(file: &Path) -> impl Fn(std::io::Error) -> TrainError + '_ {
+    move |e| TrainError::Io { file: file.to_path_buf(), message: e.to_string() }
+}
+
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TrainError> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, bytes).map_err(io(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(io(path))
+}
+
+/// A frozen teacher and the weight mapping of a student run.
+pub struct Teacher {
+    pub model: Model,
+    pub weights: EntropyWeights,
+}
+
+impl Teacher {
+    /// Per-slot weights of a batch from the teacher's entropies (evaluation mode), with the
+    /// batch's mean entropy and largest weight.
+    pub fn weigh(&self, batch: &Batch) -> Result<(Vec<f32>, f64, f64), TrainError> {
+        let (emb, _) = self.model.embed_slots(&batch.states, &batch.slots, &mut Mode::Eval)?;
+        let logits = self.model.logits(&emb, &batch.steps, &mut Mode::Eval)?;
+        let h: Vec<f64> = distributions(&logits)?.into_iter().map(|(_, h)| h).collect();
+        let w = self.weights.weights(&h, &batch.steps.valid)?;
+        let valid = &batch.steps.valid;
+        let m = valid.iter().filter(|v| **v).count().max(1) as f64;
+        let mean_h = h.iter().zip(valid).filter(|(_, v)| **v).map(|(h, _)| h).sum::<f64>() / m;
+        let max_w = w.iter().fold(0f32, |a, b| a.max(*b)) as f64;
+        Ok((w, mean_h, max_w))
+    }
+}
+
+/// Mean unweighted cross-entropy and accuracy over windows (evaluation mode).
+pub fn evaluate_loss(model: &Model, seqs: &Sequences, windows: &[Window], rtg_scale: f64) -> Result<(f64, f64), TrainError> {
+    let (mut nll, mut hits, mut n) = (0f64, 0usize, 0usize);
+    let k = model.config.context;
+    for chunk in windows.chunks(64) {
+        let batch = seqs.batch(chunk, k, rtg_scale, model.config.action_token, model.config.actions)?;
+        let (emb, _) = model.embed_slots(&batch.states, &batch.slots, &mut Mode::Eval)?;
+        let logits = model.logits(&emb, &batch.steps, &mut Mode::Eval)?;
+        for (i, (p, _)) in distributions(&logits)?.into_iter().enumerate() {
+            if batch.steps.valid[i] {
+                let t = batch.targets[i] as usize;
+                nll -= p[t].max(1e-300).ln();
+                let best = (0..p.len()).fold(0, |b, a| if p[a] > p[b] { a } else { b });
+                hits += usize::from(best == t);
+                n += 1;
+            }
+        }
+    }
+    Ok((nll / n.max(1) as f64, hits as f64 / n.max(1) as f64))
+}
+
+/// One update: forward in training mode, weighted cross-entropy, backward, global-norm
+/// clip, AdamW at `lr`, running batch-norm statistics. Returns (loss, gradient norm).
+#[allow(clippy::too_many_arguments)]
+pub fn train_step(
+    model: &mut Model,
+    opt: &mut AdamW,
+    batch: &Batch,
+    weights: &[f32],
+    lr: f64,
+    grad_clip: f64,
+    rng: &mut ChaCha20Rng,
+) -> Result<(f64, f64), TrainError> {
+    let mut mode = Mode::Train(rng);
+    let (emb, stats) = model.embed_slots(&batch.states, &batch.slots, &mut mode)?;
+    let logits = model.logits(&emb, &batch.steps, &mut mode)?;
+    let loss = weighted_cross_entropy(&logits, &batch.targets, &batch.steps.valid, weights)?;
+    let lv = loss.to_scalar::<f32>()? as f64;
+    if !lv.is_finite() {
+        return Ok((lv, f64::NAN));
+    }
+    let grads = loss.backward()?;
+    let (norm, scale) = clip_scale(model.params(), &grads, grad_clip)?;
+    opt.step(model.params(), &grads, lr, scale)?;
+    model.update_running_stats(&stats);
+    Ok((lv, norm))
+}
+
+/// Trains (or, with `resume`, continues) the run in `out`.
+pub fn train(
+    seqs: &Sequences,
+    config: RunConfig,
+    teacher: Option<&Teacher>,
+    out: &Path,
+    resume: bool,
+    observer: &mut dyn TrainObserver,
+) -> Result<Summary, TrainError> {
+    config.train.validate()?;
+    config.model.validate()?;
+    let cfg_file = out.join("config.json");
+    let ckpt = out.join("checkpoint");
+    let log_file = out.join("log.jsonl");
+    if resume {
+        let saved = read_run_config(out)?;
+        if saved != config {
+            return Err(TrainError::Resume(format!(
+                "{} was made with other settings; resume with the same arguments (saved: {})",
+                cfg_file.display(),
+                serde_json::to_string(&saved).unwrap_or_default()
+            )));
+        }
+    } else {
+        if out.exists() && std::fs::read_dir(out).map_err(io(out))?.next().is_some() {
+            return Err(TrainError::Resume(format!("{} exists and is not empty: pass --resume to continue it, or choose another --out", out.display())));
+        }
+        std::fs::create_dir_all(out).map_err(io(out))?;
+        write_atomic(&cfg_file, serde_json::to_string_pretty(&config).expect("serialisable").as_bytes())?;
+    }
+    let tc = &config.train;
+    let k = config.model.context;
+    let mut model = Model::new(config.model.clone(), tc.seed)?;
+    let mut opt = AdamW::new(tc.betas, tc.adam_eps, tc.weight_decay);
+    let steps_per_epoch = seqs.train.len().div_ceil(tc.batch_size);
+    let total = steps_per_epoch * tc.epochs;
+    let warmup = (tc.warmup_ratio * total as f64).ceil() as usize;
+    let mut progress = Progress { epochs_done: 0, steps_done: 0, optimizer_t: 0, log_bytes: 0, seconds: 0.0 };
+    if resume {
+        let dir = if ckpt.exists() { ckpt.clone() } else { out.join("checkpoint.old") };
+        if dir.exists() {
+            let pf = dir.join("progress.json");
+            let text = std::fs::read_to_string(&pf).map_err(io(&pf))?;
+            progress = serde_json::from_str(&text).map_err(|e| TrainError::Io { file: pf.clone(), message: e.to_string() })?;
+            model = Model::load(config.model.clone(), &dir.join("model.safetensors"))?;
+            let of = dir.join("optimizer.safetensors");
+            let state = candle_core::safetensors::load(&of, &candle_core::Device::Cpu).map_err(|e| TrainError::Io { file: of.clone(), message: e.to_string() })?;
+            opt.restore(progress.optimizer_t, state)?;
+        }
+    }
+    // the log keeps exactly what the checkpoint covers
+    {
+        let f = std::fs::OpenOptions::new().create(true).append(true).open(&log_file).map_err(io(&log_file))?;
+        f.set_len(progress.log_bytes).map_err(io(&log_file))?;
+    }
+    let mut log = Log {
+        file: std::fs::OpenOptions::new().append(true).open(&log_file).map_err(io(&log_file))?,
+        path: log_file.clone(),
+        bytes: progress.log_bytes,
+    };
+    observer.start(progress.steps_done, total);
+    let val_windows = seqs.validation_windows(k);
+    let mut step = progress.steps_done;
+    let mut last_epoch: Option<EpochLog> = None;
+    for epoch in progress.epochs_done..tc.epochs {
+        let t0 = std::time::Instant::now();
+        let epoch_seed = uwdt_policy::episode_seed(tc.seed, epoch);
+        let mut data_rng = ChaCha20Rng::seed_from_u64(epoch_seed);
+        let mut drop_rng = ChaCha20Rng::seed_from_u64(epoch_seed);
+        drop_rng.set_stream(1);
+        let windows = seqs.epoch_windows(k, &mut data_rng);
+        let (mut loss_sum, mut n_steps) = (0f64, 0usize);
+        for chunk in windows.chunks(tc.batch_size) {
+            let batch = seqs.batch(chunk, k, tc.rtg_scale, config.model.action_token, config.model.actions)?;
+            let (weights, h_mean, w_top) = match teacher {
+                Some(t) => {
+                    let (w, h, m) = t.weigh(&batch)?;
+                    (w, Some(h), Some(m))
+                }
+                None => (vec![1.0; batch.targets.len()], None, None),
+            };
+            let lr = learning_rate(tc.learning_rate, warmup, step);
+            let (lv, norm) = train_step(&mut model, &mut opt, &batch, &weights, lr, tc.grad_clip, &mut drop_rng)?;
+            if !lv.is_finite() {
+                return Err(TrainError::Diverged(format!("loss is {lv} at update {step}")));
+            }
+            let sl = StepLog { epoch, step, loss: lv, lr, grad_norm: norm, teacher_entropy: h_mean, max_weight: w_top };
+            let mut v = serde_json::to_value(&sl).expect("serialisable");
+            v["kind"] = "step".into();
+            log.write(&v)?;
+            observer.step(&sl);
+            loss_sum += lv;
+            n_steps += 1;
+            step += 1;
+        }
+        let (vl, va) = if val_windows.is_empty() {
+            (None, None)
+        } else {
+            let (l, a) = evaluate_loss(&model, seqs, &val_windows, tc.rtg_scale)?;
+            (Some(l), Some(a))
+        };
+        let secs = t0.elapsed().as_secs_f64();
+        let el = EpochLog {
+            epoch,
+            steps: n_steps,
+            train_loss: loss_sum / n_steps.max(1) as f64,
+            validation_loss: vl,
+            validation_accuracy: va,
+            seconds: secs,
+            steps_per_s: n_steps as f64 / secs.max(1e-9),
+        };
+        let mut v = serde_json::to_value(&el).expect("serialisable");
+        v["kind"] = "epoch".into();
+        log.write(&v)?;
+        log.file.sync_data().map_err(io(&log_file))?;
+        progress = Progress { epochs_done: epoch + 1, steps_done: step, optimizer_t: opt.t, log_bytes: log.bytes, seconds: progress.seconds + secs };
+        save_checkpoint(out, &model, &opt, &progress)?;
+        observer.epoch(&el);
+        last_epoch = Some(el);
+    }
+    let last = match last_epoch {
+        Some(e) => e,
+        None => {
+            // resumed a finished run: report from the log's last epoch line
+            let text = std::fs::read_to_string(&log_file).map_err(io(&log_file))?;
+            let line = text.lines().rev().find(|l| l.contains("\"kind\":\"epoch\"")).ok_or_else(|| TrainError::Resume(format!("{} has no finished epoch", log_file.display())))?;
+            serde_json::from_str(line).map_err(|e| TrainError::Io { file: log_file.clone(), message: e.to_string() })?
+        }
+    };
+    let summary = Summary {
+        epochs: tc.epochs,
+        steps: step,
+        seconds: progress.seconds,
+        final_train_loss: last.train_loss,
+        final_validation_loss: last.validation_loss,
+        final_validation_accuracy: last.validation_accuracy,
+        parameters: model.n_params(),
+    };
+    write_atomic(&out.join("summary.json"), serde_json::to_string_pretty(&summary).expect("serialisable").as_bytes())?;
+    Ok(summary)
+}
+
+/// The JSONL log, appended line by line; `bytes` is its length.
+struct Log {
+    file: std::fs::File,
+    path: PathBuf,
+    bytes: u64,
+}
+
+impl Log {
+    fn write(&mut self, v: &serde_json::Value) -> Result<(), TrainError> {
+        let line = format!("{v}\n");
+        self.file.write_all(line.as_bytes()).map_err(io(&self.path))?;
+        self.bytes += line.len() as u64;
+        Ok(())
+    }
+}
+
+fn save_checkpoint(out: &Path, model: &Model, opt: &AdamW, progress: &Progress) -> Result<(), TrainError> {
+    let tmp = out.join("checkpoint.tmp");
+    let (cur, old) = (out.join("checkpoint"), out.join("checkpoint.old"));
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
+    }
+    std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
+    model.save(&tmp.join("model.safetensors"))?;
+    let of = tmp.join("optimizer.safetensors");
+    candle_core::safetensors::save(&opt.state()?, &of).map_err(|e| TrainError::Io { file: of, message: e.to_string() })?;
+    std::fs::write(tmp.join("progress.json"), serde_json::to_string_pretty(progress).expect("serialisable")).map_err(io(&tmp))?;
+    if old.exists() {
+        std::fs::remove_dir_all(&old).map_err(io(&old))?;
+    }
+    if cur.exists() {
+        std::fs::rename(&cur, &old).map_err(io(&cur))?;
+    }
+    std::fs::rename(&tmp, &cur).map_err(io(&tmp))?;
+    if old.exists() {
+        std::fs::remove_dir_all(&old).map_err(io(&old))?;
+    }
+    // the run's policy: the last finished epoch's weights
+    let top = out.join("model.safetensors");
+    let t2 = out.join("model.safetensors.tmp");
+    std::fs::copy(cur.join("model.safetensors"), &t2).map_err(io(&t2))?;
+    std::fs::rename(&t2, &top).map_err(io(&top))
+}

@@ -1,0 +1,328 @@
+//! `uwdt train {dt, uwdt, defaults}` and `uwdt entropy`.
+
+use crate::{files, load_scenario, thread_pool, ScenarioOpts};
+use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use uwdt_dataset::Dataset;
+use uwdt_eval::{evaluate, EvalOptions, EvalSummary};
+use uwdt_nn::{Model, ModelConfig};
+use uwdt_sim::RoadNetwork;
+use uwdt_train::trainer::{read_run_config, DataInfo, EpochLog, StepLog, TeacherInfo};
+use uwdt_train::{EntropyRange, EntropyWeights, Objective, RunConfig, Sequences, StudentConfig, Teacher, TrainConfig, TrainObserver};
+
+/// Everything a training run can be configured with (TOML; `uwdt train defaults`).
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainFile {
+    pub model: ModelConfig,
+    pub train: TrainConfig,
+    pub student: StudentConfig,
+}
+
+#[derive(Subcommand)]
+pub enum TrainCommand {
+    /// Train the Decision Transformer teacher (= the DT baseline): masked cross-entropy.
+    Dt(TrainArgs),
+    /// Train the UWDT student: cross-entropy weighted by the frozen teacher's entropy.
+    Uwdt(UwdtArgs),
+    /// Print the default model and training configuration (TOML), to edit and pass with --config.
+    Defaults,
+}
+
+#[derive(Args)]
+pub struct TrainArgs {
+    /// Dataset folder (made by `uwdt generate`).
+    #[arg(long)]
+    data: PathBuf,
+    /// Run folder: config, log, checkpoints, model.
+    #[arg(long)]
+    out: PathBuf,
+    /// Continue an interrupted run in --out (same arguments); only the unfinished epoch is redone.
+    #[arg(long)]
+    resume: bool,
+    /// Model and training configuration (TOML; see `uwdt train defaults`). Defaults: the paper's.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Override train.epochs.
+    #[arg(long)]
+    epochs: Option<usize>,
+    /// Override train.seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Override train.batch_size.
+    #[arg(long)]
+    batch_size: Option<usize>,
+    /// Override train.learning_rate.
+    #[arg(long)]
+    learning_rate: Option<f64>,
+    /// Worker threads (default: all cores). The bytes do not depend on it.
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+#[derive(Args)]
+pub struct UwdtArgs {
+    #[command(flatten)]
+    common: TrainArgs,
+    /// The teacher's run folder (trained by `uwdt train dt`, with `uwdt entropy` run on it).
+    #[arg(long)]
+    teacher: PathBuf,
+    /// Override student.r (ratio of the largest to the smallest weight).
+    #[arg(long)]
+    r: Option<f64>,
+    /// Override student.w_max (weight ceiling).
+    #[arg(long)]
+    w_max: Option<f64>,
+}
+
+fn read_train_file(p: &Option<PathBuf>) -> Result<TrainFile> {
+    match p {
+        None => Ok(TrainFile::default()),
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read config file {}", p.display()))?;
+            toml::from_str(&text).with_context(|| format!("config file {} is not a valid training configuration", p.display()))
+        }
+    }
+}
+
+pub fn run(cmd: TrainCommand) -> Result<()> {
+    match cmd {
+        TrainCommand::Defaults => {
+            print!("{}", toml::to_string(&TrainFile::default())?);
+            Ok(())
+        }
+        TrainCommand::Dt(a) => train(&a, None),
+        TrainCommand::Uwdt(a) => train(&a.common, Some(&a)),
+    }
+}
+
+struct Bar {
+    bar: ProgressBar,
+    t0: std::time::Instant,
+    start_step: usize,
+}
+
+impl TrainObserver for Bar {
+    fn start(&mut self, done: usize, total: usize) {
+        self.bar.set_length(total as u64);
+        self.bar.set_position(done as u64);
+        self.start_step = done;
+        self.t0 = std::time::Instant::now();
+    }
+    fn step(&mut self, l: &StepLog) {
+        self.bar.set_position(l.step as u64 + 1);
+        let rate = (l.step + 1 - self.start_step) as f64 / self.t0.elapsed().as_secs_f64().max(1e-9);
+        self.bar.set_message(format!("epoch {} loss {:.4} lr {:.2e} {:.2} steps/s", l.epoch + 1, l.loss, l.lr, rate));
+    }
+    fn epoch(&mut self, e: &EpochLog) {
+        let line = format!(
+            "epoch {:>3}: train loss {:.4}  validation loss {}  accuracy {}  ({:.0} s, {:.2} steps/s)",
+            e.epoch + 1,
+            e.train_loss,
+            e.validation_loss.map_or("-".into(), |v| format!("{v:.4}")),
+            e.validation_accuracy.map_or("-".into(), |v| format!("{v:.3}")),
+            e.seconds,
+            e.steps_per_s
+        );
+        // a hidden bar (no terminal) prints nothing, not even its println
+        if self.bar.is_hidden() {
+            eprintln!("{line}");
+        } else {
+            self.bar.println(line);
+        }
+    }
+}
+
+fn train(a: &TrainArgs, student: Option<&UwdtArgs>) -> Result<()> {
+    let mut file = read_train_file(&a.config)?;
+    if let Some(v) = a.epochs {
+        file.train.epochs = v;
+    }
+    if let Some(v) = a.seed {
+        file.train.seed = v;
+    }
+    if let Some(v) = a.batch_size {
+        file.train.batch_size = v;
+    }
+    if let Some(v) = a.learning_rate {
+        file.train.learning_rate = v;
+    }
+    if let Some(s) = student {
+        if let Some(r) = s.r {
+            file.student.r = r;
+        }
+        if let Some(w) = s.w_max {
+            file.student.w_max = w;
+        }
+    }
+    file.model.validate()?;
+    file.train.validate()?;
+    let pool = thread_pool(a.threads)?;
+    let dataset = Arc::new(Dataset::open(&a.data).with_context(|| format!("cannot open dataset {}", a.data.display()))?);
+    let seqs = Sequences::new(dataset.clone(), file.train.gamma, file.train.validation_fraction, file.train.seed, &file.model)?;
+    let (objective, teacher) = match student {
+        None => (Objective::Dt, None),
+        Some(s) => {
+            let (t, info) = load_teacher(&s.teacher, &file.student)?;
+            if t.model.config.grid != file.model.grid || t.model.config.context != file.model.context {
+                bail!("the teacher in {} has grid {:?} and context {}, the student {:?} and {}", s.teacher.display(), t.model.config.grid, t.model.config.context, file.model.grid, file.model.context);
+            }
+            (Objective::Uwdt { student: file.student.clone(), teacher: info }, Some(t))
+        }
+    };
+    let config = RunConfig {
+        uwdt_version: env!("CARGO_PKG_VERSION").into(),
+        objective,
+        model: file.model.clone(),
+        train: file.train.clone(),
+        data: DataInfo {
+            dir: a.data.clone(),
+            checksum: dataset.meta.checksum.clone(),
+            episodes: dataset.episodes.len(),
+            train_episodes: seqs.train.len(),
+            validation_episodes: seqs.validation.len(),
+        },
+        target_return: seqs.max_initial_rtg(),
+    };
+    let kind = if student.is_some() { "uwdt" } else { "dt" };
+    eprintln!(
+        "uwdt train {kind}: {} training / {} validation episodes from {} | {} updates per epoch | {} threads",
+        seqs.train.len(),
+        seqs.validation.len(),
+        a.data.display(),
+        seqs.train.len().div_ceil(file.train.batch_size),
+        pool.current_num_threads()
+    );
+    eprintln!("configuration:\n{}", toml::to_string(&file)?);
+    let bar = ProgressBar::new(0);
+    bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} updates  {msg}  eta {eta}").expect("template"));
+    let mut obs = Bar { bar, t0: std::time::Instant::now(), start_step: 0 };
+    let summary = pool.install(|| uwdt_train::train(&seqs, config, teacher.as_ref(), &a.out, a.resume, &mut obs))?;
+    obs.bar.finish_and_clear();
+    eprintln!(
+        "done: {} epochs, {} updates in {:.0} s; final validation loss {}; wrote {}",
+        summary.epochs,
+        summary.steps,
+        summary.seconds,
+        summary.final_validation_loss.map_or("-".into(), |v| format!("{v:.4}")),
+        a.out.join("model.safetensors").display()
+    );
+    Ok(())
+}
+
+/// A run's model and configuration.
+pub fn load_run(run: &Path) -> Result<(RunConfig, Model)> {
+    let cfg = read_run_config(run)?;
+    let f = run.join("model.safetensors");
+    if !f.exists() {
+        bail!("{} has no model.safetensors yet: no epoch of that run has finished", run.display());
+    }
+    let model = Model::load(cfg.model.clone(), &f)?;
+    Ok((cfg, model))
+}
+
+fn load_teacher(run: &Path, student: &StudentConfig) -> Result<(Teacher, TeacherInfo)> {
+    let (_, model) = load_run(run).with_context(|| format!("cannot load the teacher {}", run.display()))?;
+    let ef = run.join("entropy.json");
+    let text = std::fs::read_to_string(&ef).with_context(|| format!("cannot read {}: run `uwdt entropy --teacher {}` first", ef.display(), run.display()))?;
+    let report: EntropyReport = serde_json::from_str(&text).with_context(|| format!("{} is not an entropy report", ef.display()))?;
+    let range = EntropyRange { h_min: report.h_min, h_max: report.h_max };
+    let weights = EntropyWeights::new(&range, student.r, student.w_max, student.h_floor).with_context(|| format!("teacher entropy range from {}", ef.display()))?;
+    eprintln!("teacher {}: H_min {:.4}, H_max {:.4} → β = {:.4}", run.display(), range.h_min, range.h_max, weights.beta);
+    Ok((Teacher { model, weights: weights.clone() }, TeacherInfo { run: run.to_path_buf(), range, weights }))
+}
+
+#[derive(Args)]
+pub struct EntropyArgs {
+    /// The teacher's run folder.
+    #[arg(long)]
+    teacher: PathBuf,
+    /// Episodes of greedy deployment (the paper: 400).
+    #[arg(long, default_value_t = 400)]
+    episodes: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[command(flatten)]
+    scenario: ScenarioOpts,
+    /// Report file (default: <teacher>/entropy.json, which `uwdt train uwdt` reads).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+/// The teacher's entropy under deployment (eq. 8): range, distribution, episode metrics.
+#[derive(Serialize, Deserialize)]
+pub struct EntropyReport {
+    pub teacher: PathBuf,
+    pub episodes: usize,
+    pub seed: u64,
+    pub steps: usize,
+    pub h_min: f64,
+    pub h_max: f64,
+    pub mean: f64,
+    pub std: f64,
+    /// 1, 5, 25, 50, 75, 95, 99 % quantiles.
+    pub quantiles: Vec<(f64, f64)>,
+    /// Histogram over [0, ln 5] in 50 bins.
+    pub histogram_edges: Vec<f64>,
+    pub histogram_counts: Vec<usize>,
+    pub summary: serde_json::Value,
+}
+
+pub fn entropy(a: EntropyArgs) -> Result<()> {
+    let net = Arc::new(RoadNetwork::roundabout());
+    let factory = crate::policies::run_policy(&a.teacher, &crate::policies::DtOpts::default())?;
+    if a.episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let scenario = load_scenario(&a.scenario, &net)?;
+    let out = a.out.clone().unwrap_or_else(|| a.teacher.join("entropy.json"));
+    files::check_writable(&out)?;
+    eprintln!("uwdt entropy: teacher {} | {} greedy episodes | seed {}", a.teacher.display(), a.episodes, a.seed);
+    let opts = EvalOptions { episodes: a.episodes, seed: a.seed, density: a.scenario.density, scenario };
+    let bar = ProgressBar::new(a.episodes as u64);
+    bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} episodes  {per_sec}  eta {eta}").expect("template"));
+    let pool = thread_pool(a.threads)?;
+    let records = pool.install(|| evaluate(&opts, &net, factory.as_ref(), &|_| bar.inc(1)))?;
+    bar.finish_and_clear();
+    let mut h: Vec<f64> = records.iter().flat_map(|r| r.steps.iter().filter_map(|s| s.entropy)).collect();
+    if h.is_empty() {
+        bail!("the teacher made no decision");
+    }
+    h.sort_by(f64::total_cmp);
+    let n = h.len() as f64;
+    let mean = h.iter().sum::<f64>() / n;
+    let std = (h.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
+    let q = |p: f64| h[((p * (n - 1.0)).round() as usize).min(h.len() - 1)];
+    let top = 5f64.ln();
+    let bins = 50;
+    let mut counts = vec![0usize; bins];
+    for x in &h {
+        counts[((x / top * bins as f64) as usize).min(bins - 1)] += 1;
+    }
+    let summary = EvalSummary::of(&factory.name(), a.seed, a.scenario.density, &records);
+    crate::print_summary(&summary);
+    let report = EntropyReport {
+        teacher: a.teacher.clone(),
+        episodes: a.episodes,
+        seed: a.seed,
+        steps: h.len(),
+        h_min: h[0],
+        h_max: h[h.len() - 1],
+        mean,
+        std,
+        quantiles: [0.01, 0.05, 0.25, 0.5, 0.75, 0.95, 0.99].iter().map(|p| (*p, q(*p))).collect(),
+        histogram_edges: (0..=bins).map(|i| top * i as f64 / bins as f64).collect(),
+        histogram_counts: counts,
+        summary: serde_json::to_value(&summary)?,
+    };
+    println!("teacher entropy over {} decisions: H_min {:.5}  H_max {:.5}  mean {:.4} ± {:.4} (nats)", report.steps, report.h_min, report.h_max, mean, std);
+    files::write_atomic(&out, serde_json::to_string_pretty(&report)?.as_bytes())?;
+    eprintln!("wrote {}", out.display());
+    Ok(())
+}
