@@ -119,7 +119,9 @@ fn time_ours(batch: usize, runs: usize) -> Result<(f64, f64, usize)> {
     let (k, [c, h, w]) = (cfg.context, cfg.grid);
     let n = batch * k;
     let mut rng = ChaCha20Rng::seed_from_u64(0);
-    let states: Vec<f32> = (0..n * c * h * w).map(|_| rng.gen_range(-1.0..1.0)).collect();
+    let states: Vec<f32> = (0..n * c * h * w)
+        .map(|_| rng.gen_range(-1.0..1.0))
+        .collect();
     let b = Batch {
         states: Tensor::from_vec(states, (n, h, w, c), &Device::Cpu)?,
         slots: (1..=n as u32).collect(),
@@ -138,15 +140,29 @@ fn time_ours(batch: usize, runs: usize) -> Result<(f64, f64, usize)> {
     let weights = vec![1.0f32; n];
     let mut step = || -> Result<f64> {
         let t0 = Instant::now();
-        uwdt_train::trainer::train_step(&mut model, &mut opt, &b, &weights, 1e-5, tc.grad_clip, &mut rng)?;
+        uwdt_train::trainer::train_step(
+            &mut model,
+            &mut opt,
+            &b,
+            &weights,
+            1e-5,
+            tc.grad_clip,
+            &mut rng,
+        )?;
         Ok(t0.elapsed().as_secs_f64() * 1e3)
     };
     step()?;
     let train_ms = median((0..runs).map(|_| step()).collect::<Result<Vec<_>>>()?);
     let params = model.n_params();
     // a decision with the context full: K − 1 cached steps + the new one
-    let settings = uwdt_nn::PlaySettings { target_return: 15.0, rtg_scale: tc.rtg_scale, gamma: tc.gamma, sample: false };
-    let mut policy = uwdt_nn::DtPolicy::new(Arc::new(model), settings);
+    let settings = uwdt_nn::PlaySettings {
+        target_return: 15.0,
+        rtg_scale: tc.rtg_scale,
+        gamma: tc.gamma,
+        sample: false,
+    };
+    let mut policy =
+        uwdt_nn::DtPolicy::new(Arc::new(uwdt_nn::infer::Inference::new(&model)?), settings);
     let grid: Vec<f32> = (0..c * h * w).map(|_| rng.gen_range(-1.0..1.0)).collect();
     for _ in 0..k {
         policy.distribution(&grid)?;
@@ -164,21 +180,44 @@ fn train(a: TrainBenchArgs) -> Result<()> {
     if a.batch == 0 || a.runs == 0 || a.threads == 0 {
         bail!("--batch, --runs and --threads must be at least 1");
     }
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(a.threads).build()?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(a.threads)
+        .build()?;
     let reference = |label: &str| -> Result<Option<serde_json::Value>> {
-        let Some(py) = &a.reference_python else { return Ok(None) };
+        let Some(py) = &a.reference_python else {
+            return Ok(None);
+        };
         eprintln!("timing PyTorch ({label}) ...");
         let out = std::process::Command::new(py)
             .arg(&a.reference_script)
-            .args(["--threads", &a.threads.to_string(), "--batch", &a.batch.to_string(), "--runs", &a.runs.to_string()])
+            .args([
+                "--threads",
+                &a.threads.to_string(),
+                "--batch",
+                &a.batch.to_string(),
+                "--runs",
+                &a.runs.to_string(),
+            ])
             .output()
-            .with_context(|| format!("cannot run {} {}", py.display(), a.reference_script.display()))?;
+            .with_context(|| {
+                format!(
+                    "cannot run {} {}",
+                    py.display(),
+                    a.reference_script.display()
+                )
+            })?;
         if !out.status.success() {
-            bail!("{} failed: {}", a.reference_script.display(), String::from_utf8_lossy(&out.stderr));
+            bail!(
+                "{} failed: {}",
+                a.reference_script.display(),
+                String::from_utf8_lossy(&out.stderr)
+            );
         }
         let text = String::from_utf8_lossy(&out.stdout);
         let line = text.lines().last().unwrap_or("");
-        Ok(Some(serde_json::from_str(line).with_context(|| format!("unexpected output of the reference: {text}"))?))
+        Ok(Some(serde_json::from_str(line).with_context(|| {
+            format!("unexpected output of the reference: {text}")
+        })?))
     };
     // alternate: reference, ours, reference, ours (the machine's speed drifts)
     let mut rounds = Vec::new();
@@ -191,7 +230,10 @@ fn train(a: TrainBenchArgs) -> Result<()> {
     let train_ms = median(rounds.iter().map(|r| r.1 .0).collect());
     let decision_ms = median(rounds.iter().map(|r| r.1 .1).collect());
     let ref_of = |key: &str| -> Option<f64> {
-        let v: Vec<f64> = rounds.iter().filter_map(|r| r.0.as_ref()?.get(key)?.as_f64()).collect();
+        let v: Vec<f64> = rounds
+            .iter()
+            .filter_map(|r| r.0.as_ref()?.get(key)?.as_f64())
+            .collect();
         (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
     };
     let (rt, rd) = (ref_of("train_step_ms"), ref_of("decision_ms"));
@@ -208,11 +250,29 @@ fn train(a: TrainBenchArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&result)?);
         return Ok(());
     }
-    println!("uwdt bench train: B={} K=20, {} threads, medians of {} steps per round, 2 rounds", a.batch, a.threads, a.runs);
-    println!("{:<28} {:>14} {:>14} {:>10}", "", "uwdt (ms)", "PyTorch (ms)", "ratio");
+    println!(
+        "uwdt bench train: B={} K=20, {} threads, medians of {} steps per round, 2 rounds",
+        a.batch, a.threads, a.runs
+    );
+    println!(
+        "{:<28} {:>14} {:>14} {:>10}",
+        "", "uwdt (ms)", "PyTorch (ms)", "ratio"
+    );
     let fmt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
-    println!("{:<28} {:>14.2} {:>14} {:>10}", "training step", train_ms, fmt(rt), fmt(rt.map(|r| train_ms / r)));
-    println!("{:<28} {:>14.3} {:>14} {:>10}", "decision (B=1, K=20)", decision_ms, fmt(rd), fmt(rd.map(|r| decision_ms / r)));
+    println!(
+        "{:<28} {:>14.2} {:>14} {:>10}",
+        "training step",
+        train_ms,
+        fmt(rt),
+        fmt(rt.map(|r| train_ms / r))
+    );
+    println!(
+        "{:<28} {:>14.3} {:>14} {:>10}",
+        "decision (B=1, K=20)",
+        decision_ms,
+        fmt(rd),
+        fmt(rd.map(|r| decision_ms / r))
+    );
     Ok(())
 }
 

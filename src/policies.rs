@@ -1,10 +1,10 @@
 //! Policy names accepted on the command line, and the expert's options.
 
 use anyhow::{bail, Context, Result};
-use std::path::Path;
-use uwdt_nn::{DtPolicyFactory, PlaySettings};
 use clap::Args;
+use std::path::Path;
 use uwdt_expert::{MctsConfig, MctsPolicy, RolloutPolicy};
+use uwdt_nn::{DtPolicyFactory, PlaySettings};
 use uwdt_policy::{PolicyFactory, ScriptedKind, ScriptedPolicy};
 
 /// Options of `--policy mcts` (defaults: the expert's; see docs/expert.md).
@@ -89,8 +89,13 @@ pub fn run_policy(run: &Path, opts: &DtOpts) -> Result<Box<dyn PolicyFactory>> {
         gamma: cfg.train.gamma,
         sample: opts.sample,
     };
-    let name = run.file_name().map_or("run".into(), |n| n.to_string_lossy().into_owned());
-    Ok(Box::new(DtPolicyFactory::new(name, model, settings).with_context(|| format!("cannot play {}", run.display()))?))
+    let name = run
+        .file_name()
+        .map_or("run".into(), |n| n.to_string_lossy().into_owned());
+    Ok(Box::new(
+        DtPolicyFactory::new(name, model, settings)
+            .with_context(|| format!("cannot play {}", run.display()))?,
+    ))
 }
 
 /// The policy a `--policy` argument names: a scripted policy, `mcts`, or a run folder.

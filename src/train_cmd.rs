@@ -12,7 +12,10 @@ use uwdt_eval::{evaluate, EvalOptions, EvalSummary};
 use uwdt_nn::{Model, ModelConfig};
 use uwdt_sim::RoadNetwork;
 use uwdt_train::trainer::{read_run_config, DataInfo, EpochLog, StepLog, TeacherInfo};
-use uwdt_train::{EntropyRange, EntropyWeights, Objective, RunConfig, Sequences, StudentConfig, Teacher, TrainConfig, TrainObserver};
+use uwdt_train::{
+    EntropyRange, EntropyWeights, Objective, RunConfig, Sequences, StudentConfig, Teacher,
+    TrainConfig, TrainObserver,
+};
 
 /// Everything a training run can be configured with (TOML; `uwdt train defaults`).
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
@@ -83,8 +86,14 @@ fn read_train_file(p: &Option<PathBuf>) -> Result<TrainFile> {
     match p {
         None => Ok(TrainFile::default()),
         Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read config file {}", p.display()))?;
-            toml::from_str(&text).with_context(|| format!("config file {} is not a valid training configuration", p.display()))
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("cannot read config file {}", p.display()))?;
+            toml::from_str(&text).with_context(|| {
+                format!(
+                    "config file {} is not a valid training configuration",
+                    p.display()
+                )
+            })
         }
     }
 }
@@ -115,8 +124,15 @@ impl TrainObserver for Bar {
     }
     fn step(&mut self, l: &StepLog) {
         self.bar.set_position(l.step as u64 + 1);
-        let rate = (l.step + 1 - self.start_step) as f64 / self.t0.elapsed().as_secs_f64().max(1e-9);
-        self.bar.set_message(format!("epoch {} loss {:.4} lr {:.2e} {:.2} steps/s", l.epoch + 1, l.loss, l.lr, rate));
+        let rate =
+            (l.step + 1 - self.start_step) as f64 / self.t0.elapsed().as_secs_f64().max(1e-9);
+        self.bar.set_message(format!(
+            "epoch {} loss {:.4} lr {:.2e} {:.2} steps/s",
+            l.epoch + 1,
+            l.loss,
+            l.lr,
+            rate
+        ));
     }
     fn epoch(&mut self, e: &EpochLog) {
         let line = format!(
@@ -162,16 +178,40 @@ fn train(a: &TrainArgs, student: Option<&UwdtArgs>) -> Result<()> {
     file.model.validate()?;
     file.train.validate()?;
     let pool = thread_pool(a.threads)?;
-    let dataset = Arc::new(Dataset::open(&a.data).with_context(|| format!("cannot open dataset {}", a.data.display()))?);
-    let seqs = Sequences::new(dataset.clone(), file.train.gamma, file.train.validation_fraction, file.train.seed, &file.model)?;
+    let dataset = Arc::new(
+        Dataset::open(&a.data)
+            .with_context(|| format!("cannot open dataset {}", a.data.display()))?,
+    );
+    let seqs = Sequences::new(
+        dataset.clone(),
+        file.train.gamma,
+        file.train.validation_fraction,
+        file.train.seed,
+        &file.model,
+    )?;
     let (objective, teacher) = match student {
         None => (Objective::Dt, None),
         Some(s) => {
             let (t, info) = load_teacher(&s.teacher, &file.student)?;
-            if t.model.config.grid != file.model.grid || t.model.config.context != file.model.context {
-                bail!("the teacher in {} has grid {:?} and context {}, the student {:?} and {}", s.teacher.display(), t.model.config.grid, t.model.config.context, file.model.grid, file.model.context);
+            if t.model.config.grid != file.model.grid
+                || t.model.config.context != file.model.context
+            {
+                bail!(
+                    "the teacher in {} has grid {:?} and context {}, the student {:?} and {}",
+                    s.teacher.display(),
+                    t.model.config.grid,
+                    t.model.config.context,
+                    file.model.grid,
+                    file.model.context
+                );
             }
-            (Objective::Uwdt { student: file.student.clone(), teacher: info }, Some(t))
+            (
+                Objective::Uwdt {
+                    student: file.student.clone(),
+                    teacher: info,
+                },
+                Some(t),
+            )
         }
     };
     let config = RunConfig {
@@ -199,16 +239,27 @@ fn train(a: &TrainArgs, student: Option<&UwdtArgs>) -> Result<()> {
     );
     eprintln!("configuration:\n{}", toml::to_string(&file)?);
     let bar = ProgressBar::new(0);
-    bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} updates  {msg}  eta {eta}").expect("template"));
-    let mut obs = Bar { bar, t0: std::time::Instant::now(), start_step: 0 };
-    let summary = pool.install(|| uwdt_train::train(&seqs, config, teacher.as_ref(), &a.out, a.resume, &mut obs))?;
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} updates  {msg}  eta {eta}")
+            .expect("template"),
+    );
+    let mut obs = Bar {
+        bar,
+        t0: std::time::Instant::now(),
+        start_step: 0,
+    };
+    let summary = pool.install(|| {
+        uwdt_train::train(&seqs, config, teacher.as_ref(), &a.out, a.resume, &mut obs)
+    })?;
     obs.bar.finish_and_clear();
     eprintln!(
         "done: {} epochs, {} updates in {:.0} s; final validation loss {}; wrote {}",
         summary.epochs,
         summary.steps,
         summary.seconds,
-        summary.final_validation_loss.map_or("-".into(), |v| format!("{v:.4}")),
+        summary
+            .final_validation_loss
+            .map_or("-".into(), |v| format!("{v:.4}")),
         a.out.join("model.safetensors").display()
     );
     Ok(())
@@ -219,21 +270,52 @@ pub fn load_run(run: &Path) -> Result<(RunConfig, Model)> {
     let cfg = read_run_config(run)?;
     let f = run.join("model.safetensors");
     if !f.exists() {
-        bail!("{} has no model.safetensors yet: no epoch of that run has finished", run.display());
+        bail!(
+            "{} has no model.safetensors yet: no epoch of that run has finished",
+            run.display()
+        );
     }
     let model = Model::load(cfg.model.clone(), &f)?;
     Ok((cfg, model))
 }
 
 fn load_teacher(run: &Path, student: &StudentConfig) -> Result<(Teacher, TeacherInfo)> {
-    let (_, model) = load_run(run).with_context(|| format!("cannot load the teacher {}", run.display()))?;
+    let (_, model) =
+        load_run(run).with_context(|| format!("cannot load the teacher {}", run.display()))?;
     let ef = run.join("entropy.json");
-    let text = std::fs::read_to_string(&ef).with_context(|| format!("cannot read {}: run `uwdt entropy --teacher {}` first", ef.display(), run.display()))?;
-    let report: EntropyReport = serde_json::from_str(&text).with_context(|| format!("{} is not an entropy report", ef.display()))?;
-    let range = EntropyRange { h_min: report.h_min, h_max: report.h_max };
-    let weights = EntropyWeights::new(&range, student.r, student.w_max, student.h_floor).with_context(|| format!("teacher entropy range from {}", ef.display()))?;
-    eprintln!("teacher {}: H_min {:.4}, H_max {:.4} → β = {:.4}", run.display(), range.h_min, range.h_max, weights.beta);
-    Ok((Teacher { model, weights: weights.clone() }, TeacherInfo { run: run.to_path_buf(), range, weights }))
+    let text = std::fs::read_to_string(&ef).with_context(|| {
+        format!(
+            "cannot read {}: run `uwdt entropy --teacher {}` first",
+            ef.display(),
+            run.display()
+        )
+    })?;
+    let report: EntropyReport = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not an entropy report", ef.display()))?;
+    let range = EntropyRange {
+        h_min: report.h_min,
+        h_max: report.h_max,
+    };
+    let weights = EntropyWeights::new(&range, student.r, student.w_max, student.h_floor)
+        .with_context(|| format!("teacher entropy range from {}", ef.display()))?;
+    eprintln!(
+        "teacher {}: H_min {:.4}, H_max {:.4} → β = {:.4}",
+        run.display(),
+        range.h_min,
+        range.h_max,
+        weights.beta
+    );
+    Ok((
+        Teacher {
+            model,
+            weights: weights.clone(),
+        },
+        TeacherInfo {
+            run: run.to_path_buf(),
+            range,
+            weights,
+        },
+    ))
 }
 
 #[derive(Args)]
@@ -281,16 +363,35 @@ pub fn entropy(a: EntropyArgs) -> Result<()> {
         bail!("--episodes must be at least 1");
     }
     let scenario = load_scenario(&a.scenario, &net)?;
-    let out = a.out.clone().unwrap_or_else(|| a.teacher.join("entropy.json"));
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| a.teacher.join("entropy.json"));
     files::check_writable(&out)?;
-    eprintln!("uwdt entropy: teacher {} | {} greedy episodes | seed {}", a.teacher.display(), a.episodes, a.seed);
-    let opts = EvalOptions { episodes: a.episodes, seed: a.seed, density: a.scenario.density, scenario };
+    eprintln!(
+        "uwdt entropy: teacher {} | {} greedy episodes | seed {}",
+        a.teacher.display(),
+        a.episodes,
+        a.seed
+    );
+    let opts = EvalOptions {
+        episodes: a.episodes,
+        seed: a.seed,
+        density: a.scenario.density,
+        scenario,
+    };
     let bar = ProgressBar::new(a.episodes as u64);
-    bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} episodes  {per_sec}  eta {eta}").expect("template"));
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} episodes  {per_sec}  eta {eta}")
+            .expect("template"),
+    );
     let pool = thread_pool(a.threads)?;
     let records = pool.install(|| evaluate(&opts, &net, factory.as_ref(), &|_| bar.inc(1)))?;
     bar.finish_and_clear();
-    let mut h: Vec<f64> = records.iter().flat_map(|r| r.steps.iter().filter_map(|s| s.entropy)).collect();
+    let mut h: Vec<f64> = records
+        .iter()
+        .flat_map(|r| r.steps.iter().filter_map(|s| s.entropy))
+        .collect();
     if h.is_empty() {
         bail!("the teacher made no decision");
     }
@@ -316,12 +417,18 @@ pub fn entropy(a: EntropyArgs) -> Result<()> {
         h_max: h[h.len() - 1],
         mean,
         std,
-        quantiles: [0.01, 0.05, 0.25, 0.5, 0.75, 0.95, 0.99].iter().map(|p| (*p, q(*p))).collect(),
+        quantiles: [0.01, 0.05, 0.25, 0.5, 0.75, 0.95, 0.99]
+            .iter()
+            .map(|p| (*p, q(*p)))
+            .collect(),
         histogram_edges: (0..=bins).map(|i| top * i as f64 / bins as f64).collect(),
         histogram_counts: counts,
         summary: serde_json::to_value(&summary)?,
     };
-    println!("teacher entropy over {} decisions: H_min {:.5}  H_max {:.5}  mean {:.4} ± {:.4} (nats)", report.steps, report.h_min, report.h_max, mean, std);
+    println!(
+        "teacher entropy over {} decisions: H_min {:.5}  H_max {:.5}  mean {:.4} ± {:.4} (nats)",
+        report.steps, report.h_min, report.h_max, mean, std
+    );
     files::write_atomic(&out, serde_json::to_string_pretty(&report)?.as_bytes())?;
     eprintln!("wrote {}", out.display());
     Ok(())

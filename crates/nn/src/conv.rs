@@ -225,15 +225,17 @@ impl CustomOp2 for Conv2d {
 pub(crate) fn forward(g: &Geom, x: &[f32], w: &[f32]) -> Vec<f32> {
     let (kkc, o) = (g.kkc(), g.o);
     let mut out = vec![0f32; g.rows() * o];
-    out.par_chunks_mut(BLOCK_ROWS * o).enumerate().for_each_init(
-        || vec![0f32; BLOCK_ROWS * kkc],
-        |cols, (b, out_b)| {
-            let rows = out_b.len() / o;
-            let cols = &mut cols[..rows * kkc];
-            im2col(g, x, b * BLOCK_ROWS, cols);
-            matmul((rows, o, kkc), out_b, false, cols, (kkc, 1), w, (o, 1));
-        },
-    );
+    out.par_chunks_mut(BLOCK_ROWS * o)
+        .enumerate()
+        .for_each_init(
+            || vec![0f32; BLOCK_ROWS * kkc],
+            |cols, (b, out_b)| {
+                let rows = out_b.len() / o;
+                let cols = &mut cols[..rows * kkc];
+                im2col(g, x, b * BLOCK_ROWS, cols);
+                matmul((rows, o, kkc), out_b, false, cols, (kkc, 1), w, (o, 1));
+            },
+        );
     out
 }
 
@@ -301,6 +303,83 @@ pub(crate) fn grad_input(g: &Geom, w: &[f32], gy: &[f32]) -> Vec<f32> {
             }
         });
     gx
+}
+
+/// Both gradients of a convolution in one pass over blocks of whole images, with the
+/// output gradient produced block by block by `make_gy(first_row, rows_out)` — so a
+/// preceding element-wise backward (batch norm) never materialises it. Returns dL/dW and,
+/// if `need_x`, dL/dx. Tasks cover fixed groups of images and their weight-gradient
+/// partials are reduced in order: the bytes do not depend on the thread count.
+pub(crate) fn backward_fused(
+    g: &Geom,
+    x: &[f32],
+    w: &[f32],
+    need_x: bool,
+    make_gy: &(dyn Fn(usize, &mut [f32]) + Sync),
+) -> (Vec<f32>, Option<Vec<f32>>) {
+    let (kkc, o, c, px, img) = (g.kkc(), g.o, g.c, g.pixels(), g.image());
+    // images per sub-block (≈ BLOCK_ROWS rows) and per task (≈ WGRAD_ROWS rows)
+    let ipb = (BLOCK_ROWS / px).max(1);
+    let ipt = ((WGRAD_ROWS / px).max(1)).div_ceil(ipb) * ipb;
+    let tasks = g.n.div_ceil(ipt);
+    let mut gx = if need_x {
+        vec![0f32; g.n * img]
+    } else {
+        Vec::new()
+    };
+    let mut gx_chunks: Vec<&mut [f32]> = if need_x {
+        gx.chunks_mut(ipt * img).collect()
+    } else {
+        (0..tasks).map(|_| <&mut [f32]>::default()).collect()
+    };
+    let partials: Vec<Vec<f32>> = gx_chunks
+        .par_iter_mut()
+        .enumerate()
+        .map(|(t, gx_t)| {
+            let mut acc = vec![0f32; kkc * o];
+            let mut cols = vec![0f32; ipb * px * kkc];
+            let mut gy = vec![0f32; ipb * px * o];
+            let (n0, n1) = (t * ipt, ((t + 1) * ipt).min(g.n));
+            let mut n = n0;
+            while n < n1 {
+                let m = ipb.min(n1 - n);
+                let (r0, rows) = (n * px, m * px);
+                let gy = &mut gy[..rows * o];
+                make_gy(r0, gy);
+                let cols = &mut cols[..rows * kkc];
+                im2col(g, x, r0, cols);
+                // acc (kkc × o) += colsᵀ (kkc × rows) · gy (rows × o)
+                matmul((kkc, o, rows), &mut acc, true, cols, (1, kkc), gy, (o, 1));
+                if need_x {
+                    // gcols (rows × kkc) = gy (rows × o) · Wᵀ (o × kkc), scattered onto x
+                    matmul((rows, kkc, o), cols, false, gy, (o, 1), w, (1, o));
+                    let base = n0 * img;
+                    for (i, row) in cols.chunks_exact(kkc).enumerate() {
+                        for ki in 0..g.k {
+                            for kj in 0..g.k {
+                                if let Some(at) = g.tap(r0 + i, ki, kj) {
+                                    let src = &row[(ki * g.k + kj) * c..][..c];
+                                    for (d, s) in gx_t[at - base..at - base + c].iter_mut().zip(src)
+                                    {
+                                        *d += s;
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+                n += m;
+            }
+            acc
+        })
+        .collect();
+    let mut gw = vec![0f32; kkc * o];
+    for p in &partials {
+        for (a, v) in gw.iter_mut().zip(p) {
+            *a += v;
+        }
+    }
+    (gw, need_x.then_some(gx))
 }
 
 /// `conv2d(x, w)`: x `[N, H, W, C]`, w `[k, k, C, O]` → `[N, Ho, Wo, O]`, with a backward

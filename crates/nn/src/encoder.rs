@@ -10,8 +10,13 @@
 //! [`crate::conv`]'s and [`crate::norm`]'s; the test below checks the op against the
 //! same network composed from those ops and candle's.
 
-use crate::conv::{contiguous, forward, grad_input, grad_weight, matmul, with_slice, Geom};
-use crate::norm::{batch_stats, bn_backward, bn_forward, BatchNormMode, BatchStats, MeanRstd};
+use crate::conv::{
+    backward_fused, contiguous, forward, grad_input, grad_weight, matmul, with_slice, Geom,
+};
+use crate::norm::{
+    apply_coefficients, batch_stats, bn_backward, bn_forward, bn_grad_pre, bn_input_coefficients,
+    BatchNormMode, BatchStats, MeanRstd,
+};
 use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
 use std::sync::{Arc, Mutex};
 
@@ -43,7 +48,12 @@ impl EncoderShape {
         let (mut h, mut w, _) = self.input;
         let mut out = Vec::new();
         for (c, o) in self.blocks() {
-            let g = Geom::new(&[n, h, w, c], &[self.kernel, self.kernel, c, o], self.stride, self.padding)?;
+            let g = Geom::new(
+                &[n, h, w, c],
+                &[self.kernel, self.kernel, c, o],
+                self.stride,
+                self.padding,
+            )?;
             (h, w) = (g.ho, g.wo);
             out.push(g);
         }
@@ -91,46 +101,131 @@ fn split<'a>(p: &'a [f32], lens: &[usize]) -> Vec<&'a [f32]> {
     out
 }
 
+/// The encoder's forward pass on raw slices: embeddings `[n, d]` and what the backward
+/// pass needs.
+fn forward_raw(
+    x: &[f32],
+    packed: &[f32],
+    sh: &EncoderShape,
+    modes: &[BatchNormMode],
+    n: usize,
+) -> Result<(Vec<f32>, Saved)> {
+    let lens = sh.param_lens()?;
+    if packed.len() != lens.iter().sum::<usize>() {
+        candle_core::bail!(
+            "encoder: {} packed parameters, the shape needs {}",
+            packed.len(),
+            lens.iter().sum::<usize>()
+        );
+    }
+    let p = split(packed, &lens);
+    let geoms = sh.geoms(n)?;
+    let mut saved = Saved {
+        pre: Vec::new(),
+        out: Vec::new(),
+        stats: Vec::new(),
+    };
+    for (i, g) in geoms.iter().enumerate() {
+        let input = if i == 0 { x } else { &saved.out[i - 1] };
+        let pre = forward(g, input, p[3 * i]);
+        let (y, st) = bn_forward(
+            &pre,
+            g.o,
+            g.pixels(),
+            p[3 * i + 1],
+            p[3 * i + 2],
+            &modes[i],
+            sh.eps,
+        )?;
+        saved.pre.push(pre);
+        saved.out.push(y);
+        saved.stats.push(st);
+    }
+    let (flat, d) = (sh.flat()?, sh.d);
+    let nb = geoms.len();
+    let mut e: Vec<f32> = p[3 * nb + 1].iter().copied().cycle().take(n * d).collect();
+    matmul(
+        (n, d, flat),
+        &mut e,
+        true,
+        saved.out.last().expect("a block"),
+        (flat, 1),
+        p[3 * nb],
+        (d, 1),
+    );
+    Ok((e, saved))
+}
+
+/// Embeddings `[n, d]` of `n` channels-last observations in evaluation mode (running
+/// statistics `(mean, var)` per block), without autograd: the decision path.
+pub fn embed_eval(
+    x: &[f32],
+    packed: &[f32],
+    sh: &EncoderShape,
+    running: &[(Vec<f32>, Vec<f32>)],
+) -> Result<Vec<f32>> {
+    let (h, w, c) = sh.input;
+    let n = x.len() / (h * w * c).max(1);
+    let modes: Vec<BatchNormMode> = running
+        .iter()
+        .map(|(m, v)| BatchNormMode::Eval {
+            mean: m.clone(),
+            var: v.clone(),
+        })
+        .collect();
+    Ok(forward_raw(x, packed, sh, &modes, n)?.0)
+}
+
 impl CustomOp2 for Encoder {
     fn name(&self) -> &'static str {
         "uwdt-cnn-encoder"
     }
 
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
         let sh = &self.shape;
         let n = match l1.dims() {
             [n, h, w, c] if (*h, *w, *c) == sh.input => *n,
-            d => candle_core::bail!("encoder: observations must be [n, {}, {}, {}] (channels last), got {d:?}", sh.input.0, sh.input.1, sh.input.2),
+            d => candle_core::bail!(
+                "encoder: observations must be [n, {}, {}, {}] (channels last), got {d:?}",
+                sh.input.0,
+                sh.input.1,
+                sh.input.2
+            ),
         };
-        let lens = sh.param_lens()?;
-        let (x, packed) = (contiguous(s1, l1, "encoder input")?, contiguous(s2, l2, "encoder parameters")?);
-        if packed.len() != lens.iter().sum::<usize>() {
-            candle_core::bail!("encoder: {} packed parameters, the shape needs {}", packed.len(), lens.iter().sum::<usize>());
-        }
-        let p = split(packed, &lens);
-        let geoms = sh.geoms(n)?;
-        let mut saved = Saved { pre: Vec::new(), out: Vec::new(), stats: Vec::new() };
-        for (i, g) in geoms.iter().enumerate() {
-            let input = if i == 0 { x } else { &saved.out[i - 1] };
-            let pre = forward(g, input, p[3 * i]);
-            let (y, st) = bn_forward(&pre, g.o, g.pixels(), p[3 * i + 1], p[3 * i + 2], &self.modes[i], sh.eps)?;
-            saved.pre.push(pre);
-            saved.out.push(y);
-            saved.stats.push(st);
-        }
-        let (flat, d) = (sh.flat()?, sh.d);
-        let nb = geoms.len();
-        let mut e: Vec<f32> = p[3 * nb + 1].iter().copied().cycle().take(n * d).collect();
-        matmul((n, d, flat), &mut e, true, saved.out.last().expect("a block"), (flat, 1), p[3 * nb], (d, 1));
+        let (x, packed) = (
+            contiguous(s1, l1, "encoder input")?,
+            contiguous(s2, l2, "encoder parameters")?,
+        );
+        let (e, saved) = forward_raw(x, packed, sh, &self.modes, n)?;
+        let d = sh.d;
         *self.saved.lock().expect("encoder state") = Some(saved);
         Ok((CpuStorage::F32(e), Shape::from((n, d))))
     }
 
-    fn bwd(&self, x: &Tensor, packed: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
+    fn bwd(
+        &self,
+        x: &Tensor,
+        packed: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
         if x.track_op() {
             candle_core::bail!("encoder: the observations must be data (no gradient through them)");
         }
-        let saved = self.saved.lock().expect("encoder state").take().ok_or_else(|| candle_core::Error::Msg("encoder backward before forward (or twice)".into()))?;
+        let saved = self
+            .saved
+            .lock()
+            .expect("encoder state")
+            .take()
+            .ok_or_else(|| {
+                candle_core::Error::Msg("encoder backward before forward (or twice)".into())
+            })?;
         let sh = &self.shape;
         let n = x.dims()[0];
         let geoms = sh.geoms(n)?;
@@ -143,7 +238,15 @@ impl CustomOp2 for Encoder {
         let gy = with_slice(grad, |g| {
             let last = saved.out.last().expect("a block");
             // projection: gW = yᵀ g, gb = Σ g, gy = g Wᵀ
-            matmul((flat, d, n), &mut grads[3 * nb], false, last, (1, flat), g, (d, 1));
+            matmul(
+                (flat, d, n),
+                &mut grads[3 * nb],
+                false,
+                last,
+                (1, flat),
+                g,
+                (d, 1),
+            );
             for row in g.chunks_exact(d) {
                 for (a, v) in grads[3 * nb + 1].iter_mut().zip(row) {
                     *a += v;
@@ -161,32 +264,82 @@ impl CustomOp2 for Encoder {
                     BatchNormMode::Train { keep } => Some(keep.as_slice()),
                     BatchNormMode::Eval { .. } => None,
                 };
-                let (gpre, gg, gb) = bn_backward(&saved.pre[i], &saved.out[i], &gy, g.o, g.pixels(), p[3 * i + 1], &saved.stats[i], keep, true);
-                let gpre = gpre.expect("asked for");
+                let (gbuf, sg, sgxh) = bn_grad_pre(
+                    &saved.pre[i],
+                    &saved.out[i],
+                    &gy,
+                    g.o,
+                    g.pixels(),
+                    &saved.stats[i],
+                    keep,
+                );
+                let coef = bn_input_coefficients(
+                    p[3 * i + 1],
+                    &saved.stats[i],
+                    &sg,
+                    &sgxh,
+                    g.n * g.pixels(),
+                    keep.is_some(),
+                );
+                let pre = &saved.pre[i];
+                let o = g.o;
+                let make = |r0: usize, out: &mut [f32]| {
+                    let r = out.len();
+                    apply_coefficients(
+                        &coef,
+                        &gbuf[r0 * o..r0 * o + r],
+                        &pre[r0 * o..r0 * o + r],
+                        out,
+                    );
+                };
                 let input = if i == 0 { xs } else { &saved.out[i - 1] };
-                grads[3 * i] = grad_weight(g, input, &gpre);
-                grads[3 * i + 1] = gg;
-                grads[3 * i + 2] = gb;
-                if i > 0 {
-                    gy = grad_input(g, p[3 * i], &gpre);
+                let (gw, gx) = backward_fused(g, input, p[3 * i], i > 0, &make);
+                grads[3 * i] = gw;
+                grads[3 * i + 1] = sgxh.iter().map(|v| *v as f32).collect();
+                grads[3 * i + 2] = sg.iter().map(|v| *v as f32).collect();
+                if let Some(gx) = gx {
+                    gy = gx;
                 }
             }
         })?;
         let flat_grads: Vec<f32> = grads.into_iter().flatten().collect();
-        Ok((None, Some(Tensor::from_vec(flat_grads, packed.dims(), packed.device())?)))
+        Ok((
+            None,
+            Some(Tensor::from_vec(
+                flat_grads,
+                packed.dims(),
+                packed.device(),
+            )?),
+        ))
     }
 }
 
 /// Runs the encoder on observations `[n, H, W, C]` with the packed parameters
 /// ([`EncoderShape::param_lens`]) and one batch-norm mode per block: embeddings `[n, d]`
 /// and, in training mode, each block's batch statistics.
-pub fn encode(x: &Tensor, packed: &Tensor, shape: &EncoderShape, modes: Vec<BatchNormMode>) -> Result<(Tensor, Vec<BatchStats>)> {
+pub fn encode(
+    x: &Tensor,
+    packed: &Tensor,
+    shape: &EncoderShape,
+    modes: Vec<BatchNormMode>,
+) -> Result<(Tensor, Vec<BatchStats>)> {
     if modes.len() != shape.channels.len() {
-        candle_core::bail!("encoder: {} batch-norm modes for {} blocks", modes.len(), shape.channels.len());
+        candle_core::bail!(
+            "encoder: {} batch-norm modes for {} blocks",
+            modes.len(),
+            shape.channels.len()
+        );
     }
-    let train: Vec<bool> = modes.iter().map(|m| matches!(m, BatchNormMode::Train { .. })).collect();
+    let train: Vec<bool> = modes
+        .iter()
+        .map(|m| matches!(m, BatchNormMode::Train { .. }))
+        .collect();
     let saved = Arc::new(Mutex::new(None));
-    let op = Encoder { shape: shape.clone(), modes, saved: saved.clone() };
+    let op = Encoder {
+        shape: shape.clone(),
+        modes,
+        saved: saved.clone(),
+    };
     let e = x.contiguous()?.apply_op2(&packed.contiguous()?, op)?;
     let n = x.dims()[0];
     let mut stats = Vec::new();
@@ -210,15 +363,22 @@ pub fn phase_timings(batch: usize, runs: usize) -> Result<Vec<(String, f64)>> {
     let mut out = Vec::new();
     let mut shape = [batch, 50, 41, 4];
     for (i, o) in [32usize, 64, 128].into_iter().enumerate() {
-        let x: Vec<f32> = (0..shape.iter().product()).map(|_| rng.gen_range(-1.0..1.0)).collect();
-        let w: Vec<f32> = (0..9 * shape[3] * o).map(|_| rng.gen_range(-0.1..0.1)).collect();
+        let x: Vec<f32> = (0..shape.iter().product())
+            .map(|_| rng.gen_range(-1.0..1.0))
+            .collect();
+        let w: Vec<f32> = (0..9 * shape[3] * o)
+            .map(|_| rng.gen_range(-0.1..0.1))
+            .collect();
         let g = Geom::new(&shape, &[3, 3, shape[3], o], 2, 1)?;
         let keep = vec![1.0f32; batch * o];
         let (gamma, beta) = (vec![1.0f32; o], vec![0.0f32; o]);
         let mode = BatchNormMode::Train { keep: keep.clone() };
         let (mut pre, mut y, mut st) = (Vec::new(), Vec::new(), (Vec::new(), Vec::new()));
         let mut time = |name: &str, f: &mut dyn FnMut() -> Result<()>| -> Result<()> {
-            out.push((format!("block {i} {name}"), crate::conv::median_ms(&mut *f, runs)?));
+            out.push((
+                format!("block {i} {name}"),
+                crate::conv::median_ms(&mut *f, runs)?,
+            ));
             Ok(())
         };
         time("conv forward", &mut || {
@@ -232,7 +392,9 @@ pub fn phase_timings(batch: usize, runs: usize) -> Result<Vec<(String, f64)>> {
         let dy = y.clone();
         let mut gpre = Vec::new();
         time("batch-norm backward", &mut || {
-            gpre = bn_backward(&pre, &y, &dy, o, g.pixels(), &gamma, &st, Some(&keep), true).0.expect("asked for");
+            gpre = bn_backward(&pre, &y, &dy, o, g.pixels(), &gamma, &st, Some(&keep), true)
+                .0
+                .expect("asked for");
             Ok(())
         })?;
         time("conv weight gradient", &mut || {
@@ -260,27 +422,70 @@ mod tests {
     fn random(shape: &[usize], seed: u64, scale: f32) -> Tensor {
         let mut rng = rand_chacha::ChaCha20Rng::seed_from_u64(seed);
         let n: usize = shape.iter().product();
-        Tensor::from_vec((0..n).map(|_| rng.gen_range(-scale..scale)).collect::<Vec<_>>(), shape, &Device::Cpu).unwrap()
+        Tensor::from_vec(
+            (0..n)
+                .map(|_| rng.gen_range(-scale..scale))
+                .collect::<Vec<_>>(),
+            shape,
+            &Device::Cpu,
+        )
+        .unwrap()
     }
 
     #[test]
     fn the_fused_encoder_equals_its_composition() {
-        let sh = EncoderShape { input: (11, 9, 3), channels: vec![6, 8], kernel: 3, stride: 2, padding: 1, d: 5, eps: 1e-5 };
+        let sh = EncoderShape {
+            input: (11, 9, 3),
+            channels: vec![6, 8],
+            kernel: 3,
+            stride: 2,
+            padding: 1,
+            d: 5,
+            eps: 1e-5,
+        };
         let n = 9;
         let x = random(&[n, 11, 9, 3], 1, 1.0);
         let lens = sh.param_lens().unwrap();
-        let params: Vec<Var> = lens.iter().enumerate().map(|(i, l)| Var::from_tensor(&(random(&[*l], 10 + i as u64, 0.5) + if i % 3 == 1 && i < 6 { 1.0 } else { 0.0 }).unwrap()).unwrap()).collect();
+        let params: Vec<Var> = lens
+            .iter()
+            .enumerate()
+            .map(|(i, l)| {
+                Var::from_tensor(
+                    &(random(&[*l], 10 + i as u64, 0.5)
+                        + if i % 3 == 1 && i < 6 { 1.0 } else { 0.0 })
+                    .unwrap(),
+                )
+                .unwrap()
+            })
+            .collect();
         let r = random(&[n, 5], 2, 1.0);
-        let keeps: Vec<Vec<f32>> = [6usize, 8].iter().map(|o| (0..n * o).map(|i| if i % 7 == 3 { 0.0 } else { 1.1 }).collect()).collect();
+        let keeps: Vec<Vec<f32>> = [6usize, 8]
+            .iter()
+            .map(|o| {
+                (0..n * o)
+                    .map(|i| if i % 7 == 3 { 0.0 } else { 1.1 })
+                    .collect()
+            })
+            .collect();
         for eval in [false, true] {
             let modes = || -> Vec<BatchNormMode> {
                 [6usize, 8]
                     .iter()
                     .zip(&keeps)
-                    .map(|(o, k)| if eval { BatchNormMode::Eval { mean: vec![0.05; *o], var: vec![0.8; *o] } } else { BatchNormMode::Train { keep: k.clone() } })
+                    .map(|(o, k)| {
+                        if eval {
+                            BatchNormMode::Eval {
+                                mean: vec![0.05; *o],
+                                var: vec![0.8; *o],
+                            }
+                        } else {
+                            BatchNormMode::Train { keep: k.clone() }
+                        }
+                    })
                     .collect()
             };
-            let packed = Tensor::cat(&params.iter().map(|v| v.as_tensor()).collect::<Vec<_>>(), 0).unwrap();
+            let packed =
+                Tensor::cat(&params.iter().map(|v| v.as_tensor()).collect::<Vec<_>>(), 0).unwrap();
             let (e1, s1) = encode(&x, &packed, &sh, modes()).unwrap();
             let g1 = (&e1 * &r).unwrap().sum_all().unwrap().backward().unwrap();
             // the same network from the separate ops
@@ -291,24 +496,45 @@ mod tests {
                 let w = params[3 * i].as_tensor().reshape((3, 3, c, *o)).unwrap();
                 let y = conv2d(&h, &w, 2, 1).unwrap();
                 let (nn, ho, wo, _) = y.dims4().unwrap();
-                let (z, st) = bn_relu_dropout(&y.reshape((nn * ho * wo, *o)).unwrap(), params[3 * i + 1].as_tensor(), params[3 * i + 2].as_tensor(), mode, 1e-5, ho * wo).unwrap();
+                let (z, st) = bn_relu_dropout(
+                    &y.reshape((nn * ho * wo, *o)).unwrap(),
+                    params[3 * i + 1].as_tensor(),
+                    params[3 * i + 2].as_tensor(),
+                    mode,
+                    1e-5,
+                    ho * wo,
+                )
+                .unwrap();
                 s2.extend(st);
                 h = z.reshape((nn, ho, wo, *o)).unwrap();
             }
             let flat = sh.flat().unwrap();
-            let e2 = h.flatten_from(1).unwrap().matmul(&params[6].as_tensor().reshape((flat, 5)).unwrap()).unwrap().broadcast_add(params[7].as_tensor()).unwrap();
+            let e2 = h
+                .flatten_from(1)
+                .unwrap()
+                .matmul(&params[6].as_tensor().reshape((flat, 5)).unwrap())
+                .unwrap()
+                .broadcast_add(params[7].as_tensor())
+                .unwrap();
             let g2 = (&e2 * &r).unwrap().sum_all().unwrap().backward().unwrap();
             assert_eq!(s1, s2);
             let v = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
             let close = |a: Vec<f32>, b: Vec<f32>, what: &str| {
                 assert_eq!(a.len(), b.len());
                 for (p, q) in a.iter().zip(&b) {
-                    assert!((p - q).abs() < 1e-4 * (1.0 + q.abs()), "eval {eval} {what}: {p} vs {q}");
+                    assert!(
+                        (p - q).abs() < 1e-4 * (1.0 + q.abs()),
+                        "eval {eval} {what}: {p} vs {q}"
+                    );
                 }
             };
             close(v(&e1), v(&e2), "embedding");
             for (i, var) in params.iter().enumerate() {
-                close(v(g1.get(var.as_tensor()).unwrap()), v(g2.get(var.as_tensor()).unwrap()), &format!("parameter {i}"));
+                close(
+                    v(g1.get(var.as_tensor()).unwrap()),
+                    v(g2.get(var.as_tensor()).unwrap()),
+                    &format!("parameter {i}"),
+                );
             }
         }
     }

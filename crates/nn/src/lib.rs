@@ -10,6 +10,7 @@
 pub mod conv;
 pub mod dense;
 pub mod encoder;
+pub mod infer;
 pub mod norm;
 
 pub use conv::conv2d;

@@ -11,8 +11,8 @@
 //! `docs/method.md` for every choice the paper leaves open.
 
 use crate::dense::layer_norm_rows;
-use crate::norm::{log_softmax, softmax, BatchNormMode, BatchStats};
-use candle_core::{DType, Device, Result, Tensor, Var, D};
+use crate::norm::{log_softmax, BatchNormMode, BatchStats};
+use candle_core::{DType, Device, Result, Tensor, Var};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha20Rng;
 use serde::{Deserialize, Serialize};
@@ -342,6 +342,11 @@ impl Model {
         &self.params
     }
 
+    /// Batch-norm running statistics by name (sorted).
+    pub fn running_stats(&self) -> &BTreeMap<String, Vec<f32>> {
+        &self.buffers
+    }
+
     /// Number of trainable values.
     pub fn n_params(&self) -> usize {
         self.params.values().map(|v| v.elem_count()).sum()
@@ -384,7 +389,10 @@ impl Model {
                 },
             });
             for p in ["conv{i}.weight", "bn{i}.weight", "bn{i}.bias"] {
-                parts.push(self.p(&format!("encoder.{}", p.replace("{i}", &i.to_string()))).flatten_all()?);
+                parts.push(
+                    self.p(&format!("encoder.{}", p.replace("{i}", &i.to_string())))
+                        .flatten_all()?,
+                );
             }
         }
         for p in ["encoder.proj.weight", "encoder.proj.bias"] {
@@ -467,37 +475,27 @@ impl Model {
         let x = Tensor::stack(&[r, s, a], 1)?.reshape((b, t, d))?;
         let x = layer_norm_rows(&x, self.p("embed.ln.weight"), self.p("embed.ln.bias"), 1e-5)?;
         let mut x = self.dropout(&x, c.dropout, mode)?;
-        // additive mask: causal, and no attention to padding keys (left padding)
-        let mut mask = vec![0f32; b * t * t];
-        for bi in 0..b {
-            for i in 0..t {
-                for j in 0..t {
-                    if j > i || !steps.valid[bi * k + j / 3] {
-                        mask[(bi * t + i) * t + j] = -1e9;
-                    }
-                }
-            }
-        }
-        let mask = Tensor::from_vec(mask, (b, 1, t, t), dev)?;
-        let (h, dh) = (c.heads, d / c.heads);
+        // causal attention that also skips padding keys (left padding)
+        let valid: Vec<bool> = (0..b * t)
+            .map(|i| steps.valid[(i / t) * k + (i % t) / 3])
+            .collect();
+        let h = c.heads;
         for l in 0..c.layers {
             let p = |s: &str| format!("block{l}.{s}");
             let y = layer_norm_rows(&x, self.p(&p("ln1.weight")), self.p(&p("ln1.bias")), 1e-5)?;
             let qkv = self.linear(&y, &p("attn.qkv"))?;
-            let heads = |i: usize| {
-                qkv.narrow(D::Minus1, i * d, d)?
-                    .reshape((b, t, h, dh))?
-                    .transpose(1, 2)?
-                    .contiguous()
+            let drop = match mode.rng() {
+                Some(rng) if c.dropout > 0.0 => Some(dropout_mask(rng, b * h * t * t, c.dropout)),
+                _ => None,
             };
-            let (q, kk, v) = (heads(0)?, heads(1)?, heads(2)?);
-            let att = (q.matmul(&kk.t()?)? * (1.0 / (dh as f64).sqrt()))?.broadcast_add(&mask)?;
-            let att = self.dropout(&softmax(&att)?, c.dropout, mode)?;
-            let y = att.matmul(&v)?.transpose(1, 2)?.reshape((b, t, d))?;
+            let y = crate::dense::attention(&qkv, h, valid.clone(), drop)?;
             let y = self.dropout(&self.linear(&y, &p("attn.proj"))?, c.dropout, mode)?;
             x = (x + y)?;
             let y = layer_norm_rows(&x, self.p(&p("ln2.weight")), self.p(&p("ln2.bias")), 1e-5)?;
-            let y = self.linear(&crate::dense::gelu(&self.linear(&y, &p("mlp.fc"))?)?, &p("mlp.proj"))?;
+            let y = self.linear(
+                &crate::dense::gelu(&self.linear(&y, &p("mlp.fc"))?)?,
+                &p("mlp.proj"),
+            )?;
             x = (x + self.dropout(&y, c.dropout, mode)?)?;
         }
         let x = layer_norm_rows(&x, self.p("ln_f.weight"), self.p("ln_f.bias"), 1e-5)?;

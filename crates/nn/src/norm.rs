@@ -76,8 +76,16 @@ pub(crate) fn bn_forward(
     eps: f32,
 ) -> Result<(Vec<f32>, MeanRstd)> {
     let rows = x.len() / c.max(1);
-    if gamma.len() != c || beta.len() != c || rows == 0 || rows * c != x.len() || !rows.is_multiple_of(per) {
-        candle_core::bail!("batch norm: {rows}x{c} input, {} weights, {per} rows per image", gamma.len());
+    if gamma.len() != c
+        || beta.len() != c
+        || rows == 0
+        || rows * c != x.len()
+        || !rows.is_multiple_of(per)
+    {
+        candle_core::bail!(
+            "batch norm: {rows}x{c} input, {} weights, {per} rows per image",
+            gamma.len()
+        );
     }
     let (mean, rstd, keep): (Vec<f32>, Vec<f32>, Option<&[f32]>) = match mode {
         BatchNormMode::Train { keep } => {
@@ -99,59 +107,84 @@ pub(crate) fn bn_forward(
         }
         BatchNormMode::Eval { mean, var } => {
             if mean.len() != c || var.len() != c {
-                candle_core::bail!("batch norm: running statistics of {} / {} for {c} channels", mean.len(), var.len());
+                candle_core::bail!(
+                    "batch norm: running statistics of {} / {} for {c} channels",
+                    mean.len(),
+                    var.len()
+                );
             }
-            (mean.clone(), var.iter().map(|v| 1.0 / (v + eps).sqrt()).collect(), None)
+            (
+                mean.clone(),
+                var.iter().map(|v| 1.0 / (v + eps).sqrt()).collect(),
+                None,
+            )
         }
     };
     // y = relu(a·x + b) · keep with a = γ/σ, b = β − a·μ
     let a: Vec<f32> = (0..c).map(|j| gamma[j] * rstd[j]).collect();
     let b: Vec<f32> = (0..c).map(|j| beta[j] - a[j] * mean[j]).collect();
     let mut y = vec![0f32; rows * c];
-    y.par_chunks_mut(per * c).zip(x.par_chunks(per * c)).enumerate().for_each(|(n, (yi, xi))| {
-        // fold the dropout mask into the affine map: relu(a x + b)·k = relu(a k x + b k), k ≥ 0
-        let (ak, bk): (Vec<f32>, Vec<f32>) = match keep {
-            Some(k) => (0..c).map(|j| (a[j] * k[n * c + j], b[j] * k[n * c + j])).unzip(),
-            None => (a.clone(), b.clone()),
-        };
-        for (yr, xr) in yi.chunks_exact_mut(c).zip(xi.chunks_exact(c)) {
-            for (((y, x), a), b) in yr.iter_mut().zip(xr).zip(&ak).zip(&bk) {
-                *y = (a * x + b).max(0.0);
+    y.par_chunks_mut(per * c)
+        .zip(x.par_chunks(per * c))
+        .enumerate()
+        .for_each(|(n, (yi, xi))| {
+            // fold the dropout mask into the affine map: relu(a x + b)·k = relu(a k x + b k), k ≥ 0
+            let (ak, bk): (Vec<f32>, Vec<f32>) = match keep {
+                Some(k) => (0..c)
+                    .map(|j| (a[j] * k[n * c + j], b[j] * k[n * c + j]))
+                    .unzip(),
+                None => (a.clone(), b.clone()),
+            };
+            for (yr, xr) in yi.chunks_exact_mut(c).zip(xi.chunks_exact(c)) {
+                for (((y, x), a), b) in yr.iter_mut().zip(xr).zip(&ak).zip(&bk) {
+                    *y = (a * x + b).max(0.0);
+                }
             }
-        }
-    });
+        });
     Ok((y, (mean, rstd)))
 }
 
-/// Backward of [`bn_forward`]: (dL/dx if `need_x`, dL/dγ, dL/dβ) from the input `x`, the
-/// output `y` and dL/dy. `keep` is the training mode's dropout mask (None: evaluation).
+/// First half of the batch-norm backward: g = dL/d(γx̂ + β) = dy · keep · [y > 0] per
+/// element, and per channel Σg (= dL/dβ) and Σg·x̂ (= dL/dγ). Sums are f32 within an image
+/// and f64 across images, in order.
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn bn_backward(
+pub(crate) fn bn_grad_pre(
     x: &[f32],
     y: &[f32],
     dy: &[f32],
     c: usize,
     per: usize,
-    gamma: &[f32],
     (mean, rstd): &MeanRstd,
     keep: Option<&[f32]>,
-    need_x: bool,
-) -> (Option<Vec<f32>>, Vec<f32>, Vec<f32>) {
+) -> (Vec<f32>, Vec<f64>, Vec<f64>) {
     let rows = x.len() / c;
     let blk = per * c;
-    // g = dL/d(γ x̂ + β) = dy · keep · [y > 0]; per-image partial sums of g and g·x (in f32,
-    // then f64 across images in order)
     let mut g = vec![0f32; rows * c];
     let sums: Vec<(Vec<f32>, Vec<f32>)> = g
         .par_chunks_mut(blk)
-        .zip(x.par_chunks(blk).zip(y.par_chunks(blk).zip(dy.par_chunks(blk))))
+        .zip(
+            x.par_chunks(blk)
+                .zip(y.par_chunks(blk).zip(dy.par_chunks(blk))),
+        )
         .enumerate()
         .map(|(n, (gi, (xi, (yi, di))))| {
             let (mut sg, mut sgx) = (vec![0f32; c], vec![0f32; c]);
             let ones = vec![1f32; c];
             let k = keep.map_or(ones.as_slice(), |k| &k[n * c..(n + 1) * c]);
-            for (((gr, xr), yr), dr) in gi.chunks_exact_mut(c).zip(xi.chunks_exact(c)).zip(yi.chunks_exact(c)).zip(di.chunks_exact(c)) {
-                for (((((g, x), y), d), k), (s, sx)) in gr.iter_mut().zip(xr).zip(yr).zip(dr).zip(k).zip(sg.iter_mut().zip(sgx.iter_mut())) {
+            for (((gr, xr), yr), dr) in gi
+                .chunks_exact_mut(c)
+                .zip(xi.chunks_exact(c))
+                .zip(yi.chunks_exact(c))
+                .zip(di.chunks_exact(c))
+            {
+                for (((((g, x), y), d), k), (s, sx)) in gr
+                    .iter_mut()
+                    .zip(xr)
+                    .zip(yr)
+                    .zip(dr)
+                    .zip(k)
+                    .zip(sg.iter_mut().zip(sgx.iter_mut()))
+                {
                     let v = if *y > 0.0 { d * k } else { 0.0 };
                     *g = v;
                     *s += v;
@@ -169,37 +202,92 @@ pub(crate) fn bn_backward(
         }
     }
     // Σ g·x̂ = rstd (Σ g·x − μ Σ g)
-    let sgxh: Vec<f64> = (0..c).map(|j| rstd[j] as f64 * (sgx[j] - mean[j] as f64 * sg[j])).collect();
-    let gx = need_x.then(|| {
-        // training: dx = γσ⁻¹/n (n g − Σg − x̂ Σgx̂) = A g + B x + C; evaluation: dx = A g
-        let n = rows as f64;
-        let (mut am, mut bm, mut cm) = (vec![0f32; c], vec![0f32; c], vec![0f32; c]);
-        for j in 0..c {
-            let gr = gamma[j] as f64 * rstd[j] as f64;
-            am[j] = gr as f32;
-            if keep.is_some() {
-                let r = rstd[j] as f64;
-                bm[j] = (-gr * r * sgxh[j] / n) as f32;
-                cm[j] = (-gr * sg[j] / n + gr * r * mean[j] as f64 * sgxh[j] / n) as f32;
-            }
+    let sgxh = (0..c)
+        .map(|j| rstd[j] as f64 * (sgx[j] - mean[j] as f64 * sg[j]))
+        .collect();
+    (g, sg, sgxh)
+}
+
+/// Second half: dL/dx = A·g + B·x + C per channel. Training (batch statistics depend on
+/// x): dx = γσ⁻¹/n (n g − Σg − x̂ Σgx̂); evaluation: dx = γσ⁻¹ g.
+pub(crate) fn bn_input_coefficients(
+    gamma: &[f32],
+    (mean, rstd): &MeanRstd,
+    sg: &[f64],
+    sgxh: &[f64],
+    rows: usize,
+    train: bool,
+) -> [Vec<f32>; 3] {
+    let c = gamma.len();
+    let n = rows as f64;
+    let (mut a, mut b, mut cc) = (vec![0f32; c], vec![0f32; c], vec![0f32; c]);
+    for j in 0..c {
+        let gr = gamma[j] as f64 * rstd[j] as f64;
+        a[j] = gr as f32;
+        if train {
+            let r = rstd[j] as f64;
+            b[j] = (-gr * r * sgxh[j] / n) as f32;
+            cc[j] = (-gr * sg[j] / n + gr * r * mean[j] as f64 * sgxh[j] / n) as f32;
         }
-        g.par_chunks_mut(blk).zip(x.par_chunks(blk)).for_each(|(gi, xi)| {
-            for (gr, xr) in gi.chunks_exact_mut(c).zip(xi.chunks_exact(c)) {
-                for ((((g, x), a), b), cc) in gr.iter_mut().zip(xr).zip(&am).zip(&bm).zip(&cm) {
-                    *g = a * *g + b * x + cc;
-                }
-            }
-        });
+    }
+    [a, b, cc]
+}
+
+/// Writes A·g + B·x + C into `out` for rows of `g` and `x` (same length).
+pub(crate) fn apply_coefficients([a, b, c]: &[Vec<f32>; 3], g: &[f32], x: &[f32], out: &mut [f32]) {
+    let ch = a.len();
+    for ((o, g), x) in out
+        .chunks_exact_mut(ch)
+        .zip(g.chunks_exact(ch))
+        .zip(x.chunks_exact(ch))
+    {
+        for (((((o, g), x), a), b), c) in o.iter_mut().zip(g).zip(x).zip(a).zip(b).zip(c) {
+            *o = a * g + b * x + c;
+        }
+    }
+}
+
+/// Backward of [`bn_forward`]: (dL/dx if `need_x`, dL/dγ, dL/dβ) from the input `x`, the
+/// output `y` and dL/dy. `keep` is the training mode's dropout mask (None: evaluation).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn bn_backward(
+    x: &[f32],
+    y: &[f32],
+    dy: &[f32],
+    c: usize,
+    per: usize,
+    gamma: &[f32],
+    stats: &MeanRstd,
+    keep: Option<&[f32]>,
+    need_x: bool,
+) -> (Option<Vec<f32>>, Vec<f32>, Vec<f32>) {
+    let (mut g, sg, sgxh) = bn_grad_pre(x, y, dy, c, per, stats, keep);
+    let to32 = |v: &[f64]| v.iter().map(|v| *v as f32).collect::<Vec<f32>>();
+    let (gg, gb) = (to32(&sgxh), to32(&sg));
+    let gx = need_x.then(|| {
+        let coef = bn_input_coefficients(gamma, stats, &sg, &sgxh, x.len() / c, keep.is_some());
+        g.par_chunks_mut(per * c)
+            .zip(x.par_chunks(per * c))
+            .for_each(|(gi, xi)| {
+                let gi_in = gi.to_vec();
+                apply_coefficients(&coef, &gi_in, xi, gi);
+            });
         g
     });
-    let to32 = |v: &[f64]| v.iter().map(|v| *v as f32).collect::<Vec<f32>>();
-    (gx, to32(&sgxh), to32(&sg))
+    (gx, gg, gb)
 }
 
 /// Batch statistics from the (mean, 1/std) of a training forward pass.
 pub(crate) fn batch_stats((mean, rstd): &MeanRstd, eps: f32, rows: usize) -> BatchStats {
-    let var = rstd.iter().map(|r| (1.0 / (r * r) - eps).max(0.0)).collect();
-    BatchStats { mean: mean.clone(), var, rows }
+    let var = rstd
+        .iter()
+        .map(|r| (1.0 / (r * r) - eps).max(0.0))
+        .collect();
+    BatchStats {
+        mean: mean.clone(),
+        var,
+        rows,
+    }
 }
 
 struct BnReluDropout {
@@ -215,9 +303,20 @@ impl CustomOp3 for BnReluDropout {
         "uwdt-bn-relu-dropout"
     }
 
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout, s3: &CpuStorage, l3: &Layout) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
         let x = contiguous(s1, l1, "batch norm input")?;
-        let (gamma, beta) = (contiguous(s2, l2, "batch norm weight")?, contiguous(s3, l3, "batch norm bias")?);
+        let (gamma, beta) = (
+            contiguous(s2, l2, "batch norm weight")?,
+            contiguous(s3, l3, "batch norm bias")?,
+        );
         let [rows, c] = match l1.dims() {
             [r, c] => [*r, *c],
             d => candle_core::bail!("batch norm: input must be [rows, channels], got {d:?}"),
@@ -227,8 +326,20 @@ impl CustomOp3 for BnReluDropout {
         Ok((CpuStorage::F32(y), Shape::from((rows, c))))
     }
 
-    fn bwd(&self, x: &Tensor, gamma: &Tensor, _beta: &Tensor, res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let used = self.used.lock().expect("batch norm state").clone().ok_or_else(|| candle_core::Error::Msg("batch norm backward before forward".into()))?;
+    fn bwd(
+        &self,
+        x: &Tensor,
+        gamma: &Tensor,
+        _beta: &Tensor,
+        res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let used = self
+            .used
+            .lock()
+            .expect("batch norm state")
+            .clone()
+            .ok_or_else(|| candle_core::Error::Msg("batch norm backward before forward".into()))?;
         let (rows, c) = x.dims2()?;
         let gm: Vec<f32> = gamma.to_vec1()?;
         let keep = match &self.mode {
@@ -236,10 +347,29 @@ impl CustomOp3 for BnReluDropout {
             BatchNormMode::Eval { .. } => None,
         };
         let (gx, gg, gb) = with_slice(x, |xs| {
-            with_slice(res, |ys| with_slice(grad, |dy| bn_backward(xs, ys, dy, c, self.rows_per_image, &gm, &used, keep, x.track_op())))
+            with_slice(res, |ys| {
+                with_slice(grad, |dy| {
+                    bn_backward(
+                        xs,
+                        ys,
+                        dy,
+                        c,
+                        self.rows_per_image,
+                        &gm,
+                        &used,
+                        keep,
+                        x.track_op(),
+                    )
+                })
+            })
         })???;
         let dev = x.device();
-        Ok((gx.map(|v| Tensor::from_vec(v, (rows, c), dev)).transpose()?, Some(Tensor::from_vec(gg, c, dev)?), Some(Tensor::from_vec(gb, c, dev)?)))
+        Ok((
+            gx.map(|v| Tensor::from_vec(v, (rows, c), dev))
+                .transpose()?,
+            Some(Tensor::from_vec(gg, c, dev)?),
+            Some(Tensor::from_vec(gb, c, dev)?),
+        ))
     }
 }
 
@@ -256,10 +386,19 @@ pub fn bn_relu_dropout(
 ) -> Result<(Tensor, Option<BatchStats>)> {
     let train = matches!(mode, BatchNormMode::Train { .. });
     let used = Arc::new(Mutex::new(None));
-    let op = BnReluDropout { mode, eps, rows_per_image, used: used.clone() };
+    let op = BnReluDropout {
+        mode,
+        eps,
+        rows_per_image,
+        used: used.clone(),
+    };
     let y = x.contiguous()?.apply_op3(gamma, beta, op)?;
     let stats = if train {
-        let u = used.lock().expect("batch norm state").clone().expect("set by forward");
+        let u = used
+            .lock()
+            .expect("batch norm state")
+            .clone()
+            .expect("set by forward");
         Some(batch_stats(&u, eps, x.dims()[0]))
     } else {
         None

@@ -2,9 +2,8 @@
 //! each state encoded once (its embedding is cached), so a decision costs one encoder pass
 //! and one transformer pass over at most K steps.
 
-use crate::model::distributions;
-use crate::{ActionToken, Mode, Model, Steps};
-use candle_core::Tensor;
+use crate::infer::Inference;
+use crate::{ActionToken, Model, Steps};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha20Rng;
 use std::collections::VecDeque;
@@ -26,29 +25,70 @@ pub struct PlaySettings {
     pub sample: bool,
 }
 
+/// Probabilities (f64) and entropy (nats) of one vector of logits.
+fn softmax_entropy(l: &[f32]) -> (Vec<f64>, f64) {
+    let mx = l.iter().fold(f32::NEG_INFINITY, |m, x| m.max(*x)) as f64;
+    let e: Vec<f64> = l.iter().map(|x| (*x as f64 - mx).exp()).collect();
+    let z: f64 = e.iter().sum();
+    let p: Vec<f64> = e.iter().map(|e| e / z).collect();
+    let h = -p
+        .iter()
+        .filter(|p| **p > 0.0)
+        .map(|p| p * p.ln())
+        .sum::<f64>();
+    (p, h.max(0.0))
+}
+
 /// Builds [`DtPolicy`]s sharing one set of weights.
 pub struct DtPolicyFactory {
     pub name: String,
-    model: Arc<Model>,
+    model: Arc<Inference>,
     settings: PlaySettings,
 }
 
 impl DtPolicyFactory {
     /// Checks that the model plays this simulator: its grid is the occupancy grid's shape
     /// and it has one logit per meta-action.
-    pub fn new(name: String, model: Model, settings: PlaySettings) -> Result<Self, crate::ModelError> {
+    pub fn new(
+        name: String,
+        model: Model,
+        settings: PlaySettings,
+    ) -> Result<Self, crate::ModelError> {
         let grid = OccupancyGrid::new(GridConfig::default()).shape();
         let bad = |field, message: String| Err(crate::ModelError::Config { field, message });
         if model.config.grid != grid {
-            return bad("grid", format!("{:?}, but the simulator's occupancy grid is {grid:?}", model.config.grid));
+            return bad(
+                "grid",
+                format!(
+                    "{:?}, but the simulator's occupancy grid is {grid:?}",
+                    model.config.grid
+                ),
+            );
         }
         if model.config.actions != MetaAction::ALL.len() {
-            return bad("actions", format!("{}, but the simulator has {} meta-actions", model.config.actions, MetaAction::ALL.len()));
+            return bad(
+                "actions",
+                format!(
+                    "{}, but the simulator has {} meta-actions",
+                    model.config.actions,
+                    MetaAction::ALL.len()
+                ),
+            );
         }
-        if !(settings.rtg_scale > 0.0 && settings.gamma > 0.0 && settings.target_return.is_finite()) {
-            return bad("context", format!("play settings {settings:?} need rtg_scale > 0, gamma > 0 and a finite target"));
+        if !(settings.rtg_scale > 0.0 && settings.gamma > 0.0 && settings.target_return.is_finite())
+        {
+            return bad(
+                "context",
+                format!(
+                    "play settings {settings:?} need rtg_scale > 0, gamma > 0 and a finite target"
+                ),
+            );
         }
-        Ok(Self { name, model: Arc::new(model), settings })
+        Ok(Self {
+            name,
+            model: Arc::new(Inference::new(&model)?),
+            settings,
+        })
     }
 }
 
@@ -74,7 +114,7 @@ struct Slot {
 
 /// One episode's player of a checkpoint.
 pub struct DtPolicy {
-    model: Arc<Model>,
+    model: Arc<Inference>,
     settings: PlaySettings,
     context: VecDeque<Slot>,
     rtg: f64,
@@ -84,9 +124,17 @@ pub struct DtPolicy {
 }
 
 impl DtPolicy {
-    pub fn new(model: Arc<Model>, settings: PlaySettings) -> Self {
+    pub fn new(model: Arc<Inference>, settings: PlaySettings) -> Self {
         let rtg = settings.target_return;
-        Self { model, settings, context: VecDeque::new(), rtg, t: 0, previous: None, rng: ChaCha20Rng::seed_from_u64(0) }
+        Self {
+            model,
+            settings,
+            context: VecDeque::new(),
+            rtg,
+            t: 0,
+            previous: None,
+            rng: ChaCha20Rng::seed_from_u64(0),
+        }
     }
 
     /// The action distribution for the next step of the current episode, given its
@@ -95,7 +143,10 @@ impl DtPolicy {
         let cfg = &self.model.config;
         let [c, h, w] = cfg.grid;
         if grid_chw.len() != c * h * w {
-            candle_core::bail!("observation has {} values, the model expects {c}x{h}x{w}", grid_chw.len());
+            candle_core::bail!(
+                "observation has {} values, the model expects {c}x{h}x{w}",
+                grid_chw.len()
+            );
         }
         let mut hwc = vec![0f32; grid_chw.len()];
         for ch in 0..c {
@@ -103,14 +154,13 @@ impl DtPolicy {
                 hwc[p * c + ch] = grid_chw[ch * h * w + p];
             }
         }
-        let x = Tensor::from_vec(hwc, (1, h, w, c), self.model.device())?;
-        let (emb, _) = self.model.encode(&x, &mut Mode::Eval)?;
+        let emb = self.model.embed(&hwc)?;
         if self.context.len() == cfg.context {
             self.context.pop_front();
         }
         self.context.push_back(Slot {
             rtg: (self.rtg / self.settings.rtg_scale) as f32,
-            emb: emb.flatten_all()?.to_vec1()?,
+            emb,
             timestep: self.t,
             action: None,
             previous: self.previous,
@@ -134,11 +184,13 @@ impl DtPolicy {
             timestep: self.context.iter().map(|s| s.timestep).collect(),
             valid: vec![true; k],
         };
-        let d = cfg.d_model;
-        let embs: Vec<f32> = self.context.iter().flat_map(|s| s.emb.iter().copied()).collect();
-        let logits = self.model.logits(&Tensor::from_vec(embs, (k, d), self.model.device())?, &steps, &mut Mode::Eval)?;
-        let last = logits.narrow(1, k - 1, 1)?;
-        Ok(distributions(&last)?.remove(0))
+        let embs: Vec<f32> = self
+            .context
+            .iter()
+            .flat_map(|s| s.emb.iter().copied())
+            .collect();
+        let logits = self.model.last_logits(&embs, &steps)?;
+        Ok(softmax_entropy(&logits))
     }
 
     fn choose(&mut self, p: &[f64]) -> usize {
@@ -176,14 +228,19 @@ impl Policy for DtPolicy {
         let obs = observation.expect("the runner computes the grid this policy asks for");
         // the factory checked the grid shape and the action count: the forward pass of a
         // loaded model on a grid of its own shape cannot fail
-        let (p, h) = self.distribution(&obs.data).expect("decision transformer forward pass");
+        let (p, h) = self
+            .distribution(&obs.data)
+            .expect("decision transformer forward pass");
         let a = self.choose(&p);
         self.previous = Some(a as u32);
         if let Some(s) = self.context.back_mut() {
             s.action = Some(a as u32);
         }
         self.t += 1;
-        Decision { action: MetaAction::from_id(a).expect("actions = 5"), entropy: Some(h) }
+        Decision {
+            action: MetaAction::from_id(a).expect("actions = 5"),
+            entropy: Some(h),
+        }
     }
 
     fn observe_reward(&mut self, reward: f64) {

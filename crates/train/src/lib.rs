@@ -12,7 +12,9 @@ pub mod trainer;
 pub mod weights;
 
 pub use sequence::{returns_to_go, Sequences};
-pub use trainer::{train, Objective, RunConfig, StudentConfig, Summary, Teacher, TrainConfig, TrainObserver};
+pub use trainer::{
+    train, Objective, RunConfig, StudentConfig, Summary, Teacher, TrainConfig, TrainObserver,
+};
 pub use weights::{EntropyRange, EntropyWeights, WeightError};
 
 use std::path::PathBuf;

@@ -19,12 +19,25 @@ pub struct AdamW {
 
 impl AdamW {
     pub fn new(betas: [f64; 2], eps: f64, weight_decay: f64) -> Self {
-        Self { betas, eps, weight_decay, t: 0, m: BTreeMap::new(), v: BTreeMap::new() }
+        Self {
+            betas,
+            eps,
+            weight_decay,
+            t: 0,
+            m: BTreeMap::new(),
+            v: BTreeMap::new(),
+        }
     }
 
     /// One update with learning rate `lr`, the gradients scaled by `scale` (the clip).
     /// Parameters without a gradient are left alone (as PyTorch does).
-    pub fn step(&mut self, params: &BTreeMap<String, Var>, grads: &GradStore, lr: f64, scale: f64) -> Result<(), TrainError> {
+    pub fn step(
+        &mut self,
+        params: &BTreeMap<String, Var>,
+        grads: &GradStore,
+        lr: f64,
+        scale: f64,
+    ) -> Result<(), TrainError> {
         self.t += 1;
         let [b1, b2] = self.betas;
         let bc1 = 1.0 - b1.powi(self.t as i32);
@@ -33,11 +46,19 @@ impl AdamW {
         let decay = (1.0 - lr * self.weight_decay) as f32;
         let (b1, b2, eps, scale) = (b1 as f32, b2 as f32, self.eps as f32, scale as f32);
         for (name, var) in params {
-            let Some(g) = grads.get(var.as_tensor()) else { continue };
+            let Some(g) = grads.get(var.as_tensor()) else {
+                continue;
+            };
             let g: Vec<f32> = g.flatten_all()?.to_vec1()?;
             let mut p: Vec<f32> = var.as_tensor().flatten_all()?.to_vec1()?;
-            let m = self.m.entry(name.clone()).or_insert_with(|| vec![0.0; p.len()]);
-            let v = self.v.entry(name.clone()).or_insert_with(|| vec![0.0; p.len()]);
+            let m = self
+                .m
+                .entry(name.clone())
+                .or_insert_with(|| vec![0.0; p.len()]);
+            let v = self
+                .v
+                .entry(name.clone())
+                .or_insert_with(|| vec![0.0; p.len()]);
             for i in 0..p.len() {
                 let gi = g[i] * scale;
                 m[i] = b1 * m[i] + (1.0 - b1) * gi;
@@ -54,7 +75,10 @@ impl AdamW {
         let mut out = HashMap::new();
         for (prefix, map) in [("m", &self.m), ("v", &self.v)] {
             for (k, v) in map {
-                out.insert(format!("{prefix}.{k}"), Tensor::from_vec(v.clone(), v.len(), &Device::Cpu)?);
+                out.insert(
+                    format!("{prefix}.{k}"),
+                    Tensor::from_vec(v.clone(), v.len(), &Device::Cpu)?,
+                );
             }
         }
         Ok(out)
@@ -68,7 +92,11 @@ impl AdamW {
             match k.split_once('.') {
                 Some(("m", name)) => self.m.insert(name.to_string(), vals),
                 Some(("v", name)) => self.v.insert(name.to_string(), vals),
-                _ => return Err(TrainError::Config(format!("optimizer state has an unexpected tensor {k}"))),
+                _ => {
+                    return Err(TrainError::Config(format!(
+                        "optimizer state has an unexpected tensor {k}"
+                    )))
+                }
             };
         }
         Ok(())
@@ -77,7 +105,11 @@ impl AdamW {
 
 /// The global L2 norm of the gradients and the factor that clips it to `max_norm`
 /// (PyTorch's `clip_grad_norm_`: max_norm / (norm + 1e-6), at most 1).
-pub fn clip_scale(params: &BTreeMap<String, Var>, grads: &GradStore, max_norm: f64) -> Result<(f64, f64), TrainError> {
+pub fn clip_scale(
+    params: &BTreeMap<String, Var>,
+    grads: &GradStore,
+    max_norm: f64,
+) -> Result<(f64, f64), TrainError> {
     let mut sq = 0f64;
     for var in params.values() {
         if let Some(g) = grads.get(var.as_tensor()) {
@@ -112,7 +144,10 @@ mod tests {
         let dev = Device::Cpu;
         let w = Var::from_vec(vec![1.0f32, -2.0, 0.5], 3, &dev).unwrap();
         let params: BTreeMap<String, Var> = [("w".to_string(), w.clone())].into();
-        let loss = (w.as_tensor() * Tensor::new(&[3.0f32, -1.0, 0.25], &dev).unwrap()).unwrap().sum_all().unwrap();
+        let loss = (w.as_tensor() * Tensor::new(&[3.0f32, -1.0, 0.25], &dev).unwrap())
+            .unwrap()
+            .sum_all()
+            .unwrap();
         let g = loss.backward().unwrap();
         let mut opt = AdamW::new([0.9, 0.999], 1e-8, 0.1);
         opt.step(&params, &g, 0.01, 1.0).unwrap();
@@ -127,10 +162,16 @@ mod tests {
         opt2.restore(opt.t, state).unwrap();
         let w2 = Var::from_tensor(&w.as_tensor().copy().unwrap()).unwrap();
         let p2: BTreeMap<String, Var> = [("w".to_string(), w2.clone())].into();
-        let l2 = (w2.as_tensor() * Tensor::new(&[3.0f32, -1.0, 0.25], &dev).unwrap()).unwrap().sum_all().unwrap();
+        let l2 = (w2.as_tensor() * Tensor::new(&[3.0f32, -1.0, 0.25], &dev).unwrap())
+            .unwrap()
+            .sum_all()
+            .unwrap();
         opt.step(&params, &g, 0.01, 1.0).unwrap();
         opt2.step(&p2, &l2.backward().unwrap(), 0.01, 1.0).unwrap();
-        assert_eq!(w.as_tensor().to_vec1::<f32>().unwrap(), w2.as_tensor().to_vec1::<f32>().unwrap());
+        assert_eq!(
+            w.as_tensor().to_vec1::<f32>().unwrap(),
+            w2.as_tensor().to_vec1::<f32>().unwrap()
+        );
     }
 
     #[test]
@@ -138,7 +179,12 @@ mod tests {
         let dev = Device::Cpu;
         let w = Var::from_vec(vec![0f32; 2], 2, &dev).unwrap();
         let params: BTreeMap<String, Var> = [("w".to_string(), w.clone())].into();
-        let g = (w.as_tensor() * Tensor::new(&[3.0f32, 4.0], &dev).unwrap()).unwrap().sum_all().unwrap().backward().unwrap();
+        let g = (w.as_tensor() * Tensor::new(&[3.0f32, 4.0], &dev).unwrap())
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
         let (norm, s) = clip_scale(&params, &g, 0.25).unwrap();
         assert!((norm - 5.0).abs() < 1e-9 && (s - 0.25 / (5.0 + 1e-6)).abs() < 1e-12);
         assert_eq!(clip_scale(&params, &g, 100.0).unwrap().1, 1.0);

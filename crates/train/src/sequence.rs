@@ -67,10 +67,20 @@ pub struct Sequences {
 impl Sequences {
     /// Prepares every episode (RTG with `gamma`), and holds out `val_fraction` of them
     /// (at least one when there are two or more), chosen by `seed`.
-    pub fn new(dataset: Arc<Dataset>, gamma: f64, val_fraction: f64, seed: u64, model: &ModelConfig) -> Result<Self, TrainError> {
+    pub fn new(
+        dataset: Arc<Dataset>,
+        gamma: f64,
+        val_fraction: f64,
+        seed: u64,
+        model: &ModelConfig,
+    ) -> Result<Self, TrainError> {
         let grid = OccupancyGrid::new(GridConfig::default());
         if grid.shape() != model.grid {
-            return Err(TrainError::Config(format!("model.grid is {:?} but the dataset's occupancy grid is {:?}", model.grid, grid.shape())));
+            return Err(TrainError::Config(format!(
+                "model.grid is {:?} but the dataset's occupancy grid is {:?}",
+                model.grid,
+                grid.shape()
+            )));
         }
         let all: Vec<Sequence> = dataset
             .episodes
@@ -78,7 +88,11 @@ impl Sequences {
             .enumerate()
             .map(|(i, e)| {
                 let rewards: Vec<f64> = e.steps.iter().map(|s| s.reward).collect();
-                Sequence { episode: i, actions: e.steps.iter().map(|s| s.action).collect(), rtg: returns_to_go(&rewards, gamma) }
+                Sequence {
+                    episode: i,
+                    actions: e.steps.iter().map(|s| s.action).collect(),
+                    rtg: returns_to_go(&rewards, gamma),
+                }
             })
             .collect();
         if let Some(e) = all.iter().find(|s| s.len() > model.max_timestep) {
@@ -91,14 +105,28 @@ impl Sequences {
         }
         let mut ids: Vec<usize> = (0..all.len()).filter(|i| !all[*i].is_empty()).collect();
         ids.shuffle(&mut ChaCha20Rng::seed_from_u64(seed ^ 0x5EED_0F_5B17));
-        let n_val = if ids.len() >= 2 { ((ids.len() as f64 * val_fraction).round() as usize).clamp(usize::from(val_fraction > 0.0), ids.len() - 1) } else { 0 };
+        let n_val = if ids.len() >= 2 {
+            ((ids.len() as f64 * val_fraction).round() as usize)
+                .clamp(usize::from(val_fraction > 0.0), ids.len() - 1)
+        } else {
+            0
+        };
         let mut validation = ids.split_off(ids.len() - n_val);
         ids.sort_unstable();
         validation.sort_unstable();
         if ids.is_empty() {
-            return Err(TrainError::Config("the dataset has no episode with a step".into()));
+            return Err(TrainError::Config(
+                "the dataset has no episode with a step".into(),
+            ));
         }
-        Ok(Self { dataset, all, train: ids, validation, net: Arc::new(RoadNetwork::roundabout()), grid })
+        Ok(Self {
+            dataset,
+            all,
+            train: ids,
+            validation,
+            net: Arc::new(RoadNetwork::roundabout()),
+            grid,
+        })
     }
 
     /// One epoch's windows: every training episode once, in an order drawn from `rng`, each
@@ -111,7 +139,11 @@ impl Sequences {
             .map(|seq| {
                 let n = self.all[seq].len();
                 let start = if n > k { rng.gen_range(0..=n - k) } else { 0 };
-                Window { seq, start, len: n.min(k) }
+                Window {
+                    seq,
+                    start,
+                    len: n.min(k),
+                }
             })
             .collect()
     }
@@ -125,7 +157,11 @@ impl Sequences {
             let mut start = 0;
             loop {
                 let s = start.min(n.saturating_sub(k));
-                out.push(Window { seq, start: s, len: n.min(k) });
+                out.push(Window {
+                    seq,
+                    start: s,
+                    len: n.min(k),
+                });
                 if s + k >= n {
                     break;
                 }
@@ -138,7 +174,10 @@ impl Sequences {
     /// The largest return-to-go at the first step of a training episode (the default
     /// target return at evaluation).
     pub fn max_initial_rtg(&self) -> f64 {
-        self.train.iter().map(|&i| self.all[i].rtg[0]).fold(f64::NEG_INFINITY, f64::max)
+        self.train
+            .iter()
+            .map(|&i| self.all[i].rtg[0])
+            .fold(f64::NEG_INFINITY, f64::max)
     }
 
     fn episode(&self, seq: usize) -> &EpisodeData {
@@ -147,10 +186,24 @@ impl Sequences {
 
     /// Builds the batch of `windows` (each left-padded to `k` slots), computing the
     /// occupancy grid of every valid step in parallel.
-    pub fn batch(&self, windows: &[Window], k: usize, rtg_scale: f64, token: ActionToken, actions: usize) -> Result<Batch, TrainError> {
+    pub fn batch(
+        &self,
+        windows: &[Window],
+        k: usize,
+        rtg_scale: f64,
+        token: ActionToken,
+        actions: usize,
+    ) -> Result<Batch, TrainError> {
         let b = windows.len();
         let n = b * k;
-        let mut steps = Steps { b, k, rtg: vec![0.0; n], action_in: vec![actions as u32; n], timestep: vec![0; n], valid: vec![false; n] };
+        let mut steps = Steps {
+            b,
+            k,
+            rtg: vec![0.0; n],
+            action_in: vec![actions as u32; n],
+            timestep: vec![0; n],
+            valid: vec![false; n],
+        };
         let mut targets = vec![0u32; n];
         let mut slots = vec![0u32; n];
         let mut refs = Vec::new(); // (seq, step) of each state row
@@ -175,15 +228,23 @@ impl Sequences {
         let [c, h, wd] = self.grid.shape();
         let len = c * h * wd;
         let mut states = vec![0f32; refs.len() * len];
-        states.par_chunks_mut(len).zip(refs.par_iter()).for_each_init(
-            || vec![0f32; len],
-            |chw, (out, &(seq, t))| {
-                self.episode(seq).observation(&self.net, &self.grid, t, chw);
-                to_channels_last(chw, c, h * wd, out);
-            },
-        );
+        states
+            .par_chunks_mut(len)
+            .zip(refs.par_iter())
+            .for_each_init(
+                || vec![0f32; len],
+                |chw, (out, &(seq, t))| {
+                    self.episode(seq).observation(&self.net, &self.grid, t, chw);
+                    to_channels_last(chw, c, h * wd, out);
+                },
+            );
         let states = Tensor::from_vec(states, (refs.len(), h, wd, c), &Device::Cpu)?;
-        Ok(Batch { states, slots, steps, targets })
+        Ok(Batch {
+            states,
+            slots,
+            steps,
+            targets,
+        })
     }
 }
 

@@ -78,13 +78,19 @@ impl TrainConfig {
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
             return bad("learning_rate", "must be > 0");
         }
-        if !(self.weight_decay >= 0.0) || !(self.adam_eps > 0.0) || self.betas.iter().any(|b| !(0.0..1.0).contains(b)) {
-            return bad("weight_decay", "weight_decay ≥ 0, adam_eps > 0 and betas in [0, 1) required");
+        if !(self.weight_decay >= 0.0 && self.weight_decay.is_finite())
+            || !(self.adam_eps > 0.0 && self.adam_eps.is_finite())
+            || self.betas.iter().any(|b| !(0.0..1.0).contains(b))
+        {
+            return bad(
+                "weight_decay",
+                "weight_decay ≥ 0, adam_eps > 0 and betas in [0, 1) required",
+            );
         }
         if !(0.0..=1.0).contains(&self.warmup_ratio) {
             return bad("warmup_ratio", "must be in [0, 1]");
         }
-        if !(self.grad_clip > 0.0) {
+        if !(self.grad_clip > 0.0 && self.grad_clip.is_finite()) {
             return bad("grad_clip", "must be > 0");
         }
         if !(self.gamma > 0.0 && self.gamma <= 1.0) {
@@ -114,7 +120,11 @@ pub struct StudentConfig {
 
 impl Default for StudentConfig {
     fn default() -> Self {
-        Self { r: 1.3, w_max: 1.5, h_floor: 1e-6 }
+        Self {
+            r: 1.3,
+            w_max: 1.5,
+            h_floor: 1e-6,
+        }
     }
 }
 
@@ -133,7 +143,10 @@ pub enum Objective {
     /// Masked cross-entropy (eq. 6): the teacher, and the DT baseline.
     Dt,
     /// Entropy-weighted cross-entropy (eq. 7): the UWDT student.
-    Uwdt { student: StudentConfig, teacher: TeacherInfo },
+    Uwdt {
+        student: StudentConfig,
+        teacher: TeacherInfo,
+    },
 }
 
 /// Where the training data came from.
@@ -162,8 +175,14 @@ pub struct RunConfig {
 /// Reads a run's `config.json`.
 pub fn read_run_config(run: &Path) -> Result<RunConfig, TrainError> {
     let f = run.join("config.json");
-    let text = std::fs::read_to_string(&f).map_err(|e| TrainError::Io { file: f.clone(), message: e.to_string() })?;
-    serde_json::from_str(&text).map_err(|e| TrainError::Io { file: f, message: format!("not a uwdt run config: {e}") })
+    let text = std::fs::read_to_string(&f).map_err(|e| TrainError::Io {
+        file: f.clone(),
+        message: e.to_string(),
+    })?;
+    serde_json::from_str(&text).map_err(|e| TrainError::Io {
+        file: f,
+        message: format!("not a uwdt run config: {e}"),
+    })
 }
 
 /// One update, as logged.
@@ -227,7 +246,10 @@ pub struct Summary {
 }
 
 fn io(file: &Path) -> impl Fn(std::io::Error) -> TrainError + '_ {
-    move |e| TrainError::Io { file: file.to_path_buf(), message: e.to_string() }
+    move |e| TrainError::Io {
+        file: file.to_path_buf(),
+        message: e.to_string(),
+    }
 }
 
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TrainError> {
@@ -246,24 +268,46 @@ impl Teacher {
     /// Per-slot weights of a batch from the teacher's entropies (evaluation mode), with the
     /// batch's mean entropy and largest weight.
     pub fn weigh(&self, batch: &Batch) -> Result<(Vec<f32>, f64, f64), TrainError> {
-        let (emb, _) = self.model.embed_slots(&batch.states, &batch.slots, &mut Mode::Eval)?;
+        let (emb, _) = self
+            .model
+            .embed_slots(&batch.states, &batch.slots, &mut Mode::Eval)?;
         let logits = self.model.logits(&emb, &batch.steps, &mut Mode::Eval)?;
-        let h: Vec<f64> = distributions(&logits)?.into_iter().map(|(_, h)| h).collect();
+        let h: Vec<f64> = distributions(&logits)?
+            .into_iter()
+            .map(|(_, h)| h)
+            .collect();
         let w = self.weights.weights(&h, &batch.steps.valid)?;
         let valid = &batch.steps.valid;
         let m = valid.iter().filter(|v| **v).count().max(1) as f64;
-        let mean_h = h.iter().zip(valid).filter(|(_, v)| **v).map(|(h, _)| h).sum::<f64>() / m;
+        let mean_h = h
+            .iter()
+            .zip(valid)
+            .filter(|(_, v)| **v)
+            .map(|(h, _)| h)
+            .sum::<f64>()
+            / m;
         let max_w = w.iter().fold(0f32, |a, b| a.max(*b)) as f64;
         Ok((w, mean_h, max_w))
     }
 }
 
 /// Mean unweighted cross-entropy and accuracy over windows (evaluation mode).
-pub fn evaluate_loss(model: &Model, seqs: &Sequences, windows: &[Window], rtg_scale: f64) -> Result<(f64, f64), TrainError> {
+pub fn evaluate_loss(
+    model: &Model,
+    seqs: &Sequences,
+    windows: &[Window],
+    rtg_scale: f64,
+) -> Result<(f64, f64), TrainError> {
     let (mut nll, mut hits, mut n) = (0f64, 0usize, 0usize);
     let k = model.config.context;
     for chunk in windows.chunks(64) {
-        let batch = seqs.batch(chunk, k, rtg_scale, model.config.action_token, model.config.actions)?;
+        let batch = seqs.batch(
+            chunk,
+            k,
+            rtg_scale,
+            model.config.action_token,
+            model.config.actions,
+        )?;
         let (emb, _) = model.embed_slots(&batch.states, &batch.slots, &mut Mode::Eval)?;
         let logits = model.logits(&emb, &batch.steps, &mut Mode::Eval)?;
         for (i, (p, _)) in distributions(&logits)?.into_iter().enumerate() {
@@ -331,10 +375,18 @@ pub fn train(
         }
     } else {
         if out.exists() && std::fs::read_dir(out).map_err(io(out))?.next().is_some() {
-            return Err(TrainError::Resume(format!("{} exists and is not empty: pass --resume to continue it, or choose another --out", out.display())));
+            return Err(TrainError::Resume(format!(
+                "{} exists and is not empty: pass --resume to continue it, or choose another --out",
+                out.display()
+            )));
         }
         std::fs::create_dir_all(out).map_err(io(out))?;
-        write_atomic(&cfg_file, serde_json::to_string_pretty(&config).expect("serialisable").as_bytes())?;
+        write_atomic(
+            &cfg_file,
+            serde_json::to_string_pretty(&config)
+                .expect("serialisable")
+                .as_bytes(),
+        )?;
     }
     let tc = &config.train;
     let k = config.model.context;
@@ -343,26 +395,52 @@ pub fn train(
     let steps_per_epoch = seqs.train.len().div_ceil(tc.batch_size);
     let total = steps_per_epoch * tc.epochs;
     let warmup = (tc.warmup_ratio * total as f64).ceil() as usize;
-    let mut progress = Progress { epochs_done: 0, steps_done: 0, optimizer_t: 0, log_bytes: 0, seconds: 0.0 };
+    let mut progress = Progress {
+        epochs_done: 0,
+        steps_done: 0,
+        optimizer_t: 0,
+        log_bytes: 0,
+        seconds: 0.0,
+    };
     if resume {
-        let dir = if ckpt.exists() { ckpt.clone() } else { out.join("checkpoint.old") };
+        let dir = if ckpt.exists() {
+            ckpt.clone()
+        } else {
+            out.join("checkpoint.old")
+        };
         if dir.exists() {
             let pf = dir.join("progress.json");
             let text = std::fs::read_to_string(&pf).map_err(io(&pf))?;
-            progress = serde_json::from_str(&text).map_err(|e| TrainError::Io { file: pf.clone(), message: e.to_string() })?;
+            progress = serde_json::from_str(&text).map_err(|e| TrainError::Io {
+                file: pf.clone(),
+                message: e.to_string(),
+            })?;
             model = Model::load(config.model.clone(), &dir.join("model.safetensors"))?;
             let of = dir.join("optimizer.safetensors");
-            let state = candle_core::safetensors::load(&of, &candle_core::Device::Cpu).map_err(|e| TrainError::Io { file: of.clone(), message: e.to_string() })?;
+            let state =
+                candle_core::safetensors::load(&of, &candle_core::Device::Cpu).map_err(|e| {
+                    TrainError::Io {
+                        file: of.clone(),
+                        message: e.to_string(),
+                    }
+                })?;
             opt.restore(progress.optimizer_t, state)?;
         }
     }
     // the log keeps exactly what the checkpoint covers
     {
-        let f = std::fs::OpenOptions::new().create(true).append(true).open(&log_file).map_err(io(&log_file))?;
+        let f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&log_file)
+            .map_err(io(&log_file))?;
         f.set_len(progress.log_bytes).map_err(io(&log_file))?;
     }
     let mut log = Log {
-        file: std::fs::OpenOptions::new().append(true).open(&log_file).map_err(io(&log_file))?,
+        file: std::fs::OpenOptions::new()
+            .append(true)
+            .open(&log_file)
+            .map_err(io(&log_file))?,
         path: log_file.clone(),
         bytes: progress.log_bytes,
     };
@@ -379,7 +457,13 @@ pub fn train(
         let windows = seqs.epoch_windows(k, &mut data_rng);
         let (mut loss_sum, mut n_steps) = (0f64, 0usize);
         for chunk in windows.chunks(tc.batch_size) {
-            let batch = seqs.batch(chunk, k, tc.rtg_scale, config.model.action_token, config.model.actions)?;
+            let batch = seqs.batch(
+                chunk,
+                k,
+                tc.rtg_scale,
+                config.model.action_token,
+                config.model.actions,
+            )?;
             let (weights, h_mean, w_top) = match teacher {
                 Some(t) => {
                     let (w, h, m) = t.weigh(&batch)?;
@@ -388,11 +472,29 @@ pub fn train(
                 None => (vec![1.0; batch.targets.len()], None, None),
             };
             let lr = learning_rate(tc.learning_rate, warmup, step);
-            let (lv, norm) = train_step(&mut model, &mut opt, &batch, &weights, lr, tc.grad_clip, &mut drop_rng)?;
+            let (lv, norm) = train_step(
+                &mut model,
+                &mut opt,
+                &batch,
+                &weights,
+                lr,
+                tc.grad_clip,
+                &mut drop_rng,
+            )?;
             if !lv.is_finite() {
-                return Err(TrainError::Diverged(format!("loss is {lv} at update {step}")));
+                return Err(TrainError::Diverged(format!(
+                    "loss is {lv} at update {step}"
+                )));
             }
-            let sl = StepLog { epoch, step, loss: lv, lr, grad_norm: norm, teacher_entropy: h_mean, max_weight: w_top };
+            let sl = StepLog {
+                epoch,
+                step,
+                loss: lv,
+                lr,
+                grad_norm: norm,
+                teacher_entropy: h_mean,
+                max_weight: w_top,
+            };
             let mut v = serde_json::to_value(&sl).expect("serialisable");
             v["kind"] = "step".into();
             log.write(&v)?;
@@ -421,7 +523,13 @@ pub fn train(
         v["kind"] = "epoch".into();
         log.write(&v)?;
         log.file.sync_data().map_err(io(&log_file))?;
-        progress = Progress { epochs_done: epoch + 1, steps_done: step, optimizer_t: opt.t, log_bytes: log.bytes, seconds: progress.seconds + secs };
+        progress = Progress {
+            epochs_done: epoch + 1,
+            steps_done: step,
+            optimizer_t: opt.t,
+            log_bytes: log.bytes,
+            seconds: progress.seconds + secs,
+        };
         save_checkpoint(out, &model, &opt, &progress)?;
         observer.epoch(&el);
         last_epoch = Some(el);
@@ -431,8 +539,17 @@ pub fn train(
         None => {
             // resumed a finished run: report from the log's last epoch line
             let text = std::fs::read_to_string(&log_file).map_err(io(&log_file))?;
-            let line = text.lines().rev().find(|l| l.contains("\"kind\":\"epoch\"")).ok_or_else(|| TrainError::Resume(format!("{} has no finished epoch", log_file.display())))?;
-            serde_json::from_str(line).map_err(|e| TrainError::Io { file: log_file.clone(), message: e.to_string() })?
+            let line = text
+                .lines()
+                .rev()
+                .find(|l| l.contains("\"kind\":\"epoch\""))
+                .ok_or_else(|| {
+                    TrainError::Resume(format!("{} has no finished epoch", log_file.display()))
+                })?;
+            serde_json::from_str(line).map_err(|e| TrainError::Io {
+                file: log_file.clone(),
+                message: e.to_string(),
+            })?
         }
     };
     let summary = Summary {
@@ -444,7 +561,12 @@ pub fn train(
         final_validation_accuracy: last.validation_accuracy,
         parameters: model.n_params(),
     };
-    write_atomic(&out.join("summary.json"), serde_json::to_string_pretty(&summary).expect("serialisable").as_bytes())?;
+    write_atomic(
+        &out.join("summary.json"),
+        serde_json::to_string_pretty(&summary)
+            .expect("serialisable")
+            .as_bytes(),
+    )?;
     Ok(summary)
 }
 
@@ -458,13 +580,20 @@ struct Log {
 impl Log {
     fn write(&mut self, v: &serde_json::Value) -> Result<(), TrainError> {
         let line = format!("{v}\n");
-        self.file.write_all(line.as_bytes()).map_err(io(&self.path))?;
+        self.file
+            .write_all(line.as_bytes())
+            .map_err(io(&self.path))?;
         self.bytes += line.len() as u64;
         Ok(())
     }
 }
 
-fn save_checkpoint(out: &Path, model: &Model, opt: &AdamW, progress: &Progress) -> Result<(), TrainError> {
+fn save_checkpoint(
+    out: &Path,
+    model: &Model,
+    opt: &AdamW,
+    progress: &Progress,
+) -> Result<(), TrainError> {
     let tmp = out.join("checkpoint.tmp");
     let (cur, old) = (out.join("checkpoint"), out.join("checkpoint.old"));
     if tmp.exists() {
@@ -473,8 +602,15 @@ fn save_checkpoint(out: &Path, model: &Model, opt: &AdamW, progress: &Progress) 
     std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
     model.save(&tmp.join("model.safetensors"))?;
     let of = tmp.join("optimizer.safetensors");
-    candle_core::safetensors::save(&opt.state()?, &of).map_err(|e| TrainError::Io { file: of, message: e.to_string() })?;
-    std::fs::write(tmp.join("progress.json"), serde_json::to_string_pretty(progress).expect("serialisable")).map_err(io(&tmp))?;
+    candle_core::safetensors::save(&opt.state()?, &of).map_err(|e| TrainError::Io {
+        file: of,
+        message: e.to_string(),
+    })?;
+    std::fs::write(
+        tmp.join("progress.json"),
+        serde_json::to_string_pretty(progress).expect("serialisable"),
+    )
+    .map_err(io(&tmp))?;
     if old.exists() {
         std::fs::remove_dir_all(&old).map_err(io(&old))?;
     }

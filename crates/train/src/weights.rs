@@ -38,11 +38,16 @@ pub struct EntropyWeights {
 
 impl EntropyWeights {
     /// β from the deployment range and the desired max/min weight ratio `r`.
-    pub fn new(range: &EntropyRange, r: f64, w_max: f64, h_floor: f64) -> Result<Self, WeightError> {
+    pub fn new(
+        range: &EntropyRange,
+        r: f64,
+        w_max: f64,
+        h_floor: f64,
+    ) -> Result<Self, WeightError> {
         if !(r > 1.0 && r.is_finite()) {
             return Err(WeightError::Ratio(r));
         }
-        if !(w_max >= 1.0) {
+        if !(w_max >= 1.0 && w_max.is_finite()) {
             return Err(WeightError::Ceiling(w_max));
         }
         if !(h_floor > 0.0 && h_floor.is_finite()) {
@@ -55,9 +60,16 @@ impl EntropyWeights {
         }
         let (lo, hi) = (range.h_min.max(h_floor), range.h_max.max(h_floor));
         if hi <= lo {
-            return Err(WeightError::FlatEntropy { h_min: range.h_min, h_max: range.h_max });
+            return Err(WeightError::FlatEntropy {
+                h_min: range.h_min,
+                h_max: range.h_max,
+            });
         }
-        Ok(Self { beta: r.ln() / (hi / lo).ln(), w_max, h_floor })
+        Ok(Self {
+            beta: r.ln() / (hi / lo).ln(),
+            w_max,
+            h_floor,
+        })
     }
 
     /// Per-token weights w̄_t from the teacher's entropies; 0 at invalid tokens.
@@ -78,7 +90,17 @@ impl EntropyWeights {
             return Ok(vec![0.0; entropy.len()]);
         }
         let mean = sum / m as f64;
-        Ok(raw.iter().zip(valid).map(|(w, v)| if *v { (w / mean).min(self.w_max) as f32 } else { 0.0 }).collect())
+        Ok(raw
+            .iter()
+            .zip(valid)
+            .map(|(w, v)| {
+                if *v {
+                    (w / mean).min(self.w_max) as f32
+                } else {
+                    0.0
+                }
+            })
+            .collect())
     }
 }
 
@@ -89,10 +111,21 @@ mod tests {
     #[test]
     fn beta_and_weights_match_a_hand_computation() {
         // H_min = 0.1, H_max = 0.4, r = 2 → β = ln 2 / ln 4 = 0.5
-        let w = EntropyWeights::new(&EntropyRange { h_min: 0.1, h_max: 0.4 }, 2.0, 1.5, 1e-6).unwrap();
+        let w = EntropyWeights::new(
+            &EntropyRange {
+                h_min: 0.1,
+                h_max: 0.4,
+            },
+            2.0,
+            1.5,
+            1e-6,
+        )
+        .unwrap();
         assert!((w.beta - 0.5).abs() < 1e-12);
         // tokens H = 0.1, 0.4, (padding), 1.6: w̃ = 0.316, 0.632, 1.265; mean 0.738
-        let got = w.weights(&[0.1, 0.4, 7.0, 1.6], &[true, true, false, true]).unwrap();
+        let got = w
+            .weights(&[0.1, 0.4, 7.0, 1.6], &[true, true, false, true])
+            .unwrap();
         let raw = [0.1f64.sqrt(), 0.4f64.sqrt(), 1.6f64.sqrt()];
         let mean = raw.iter().sum::<f64>() / 3.0;
         let want = [raw[0] / mean, raw[1] / mean, 0.0, (raw[2] / mean).min(1.5)];
@@ -100,16 +133,34 @@ mod tests {
             assert!((*g as f64 - w).abs() < 1e-6, "{g} vs {w}");
         }
         assert_eq!(got[3], 1.5); // 1.265 / 0.738 = 1.71 → clipped
-        // the paper's r = 1.3: the dynamic range over [H_min, H_max] is r
-        let w = EntropyWeights::new(&EntropyRange { h_min: 0.05, h_max: 1.2 }, 1.3, 10.0, 1e-6).unwrap();
+                                 // the paper's r = 1.3: the dynamic range over [H_min, H_max] is r
+        let w = EntropyWeights::new(
+            &EntropyRange {
+                h_min: 0.05,
+                h_max: 1.2,
+            },
+            1.3,
+            10.0,
+            1e-6,
+        )
+        .unwrap();
         assert!(((1.2f64 / 0.05).powf(w.beta) - 1.3).abs() < 1e-12);
     }
 
     #[test]
     fn degenerate_ranges_are_errors_or_floored_never_nan() {
-        let r = |lo, hi| EntropyRange { h_min: lo, h_max: hi };
-        assert!(matches!(EntropyWeights::new(&r(0.3, 0.3), 1.3, 1.5, 1e-6), Err(WeightError::FlatEntropy { .. })));
-        assert!(matches!(EntropyWeights::new(&r(0.0, 0.0), 1.3, 1.5, 1e-6), Err(WeightError::FlatEntropy { .. })));
+        let r = |lo, hi| EntropyRange {
+            h_min: lo,
+            h_max: hi,
+        };
+        assert!(matches!(
+            EntropyWeights::new(&r(0.3, 0.3), 1.3, 1.5, 1e-6),
+            Err(WeightError::FlatEntropy { .. })
+        ));
+        assert!(matches!(
+            EntropyWeights::new(&r(0.0, 0.0), 1.3, 1.5, 1e-6),
+            Err(WeightError::FlatEntropy { .. })
+        ));
         assert!(EntropyWeights::new(&r(0.1, 0.5), 1.0, 1.5, 1e-6).is_err());
         assert!(EntropyWeights::new(&r(0.1, 0.5), 1.3, 0.9, 1e-6).is_err());
         assert!(EntropyWeights::new(&r(f64::NAN, 0.5), 1.3, 1.5, 1e-6).is_err());
@@ -119,6 +170,9 @@ mod tests {
         let got = w.weights(&[0.0, 1.0, 0.5], &[true; 3]).unwrap();
         assert!(got.iter().all(|v| v.is_finite() && *v > 0.0));
         assert!(w.weights(&[f64::NAN], &[true]).is_err());
-        assert_eq!(w.weights(&[0.2, 0.3], &[false, false]).unwrap(), vec![0.0, 0.0]);
+        assert_eq!(
+            w.weights(&[0.2, 0.3], &[false, false]).unwrap(),
+            vec![0.0, 0.0]
+        );
     }
 }

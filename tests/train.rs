@@ -1,0 +1,322 @@
+//! Training end to end through the CLI: a tiny dataset is overfitted; the same seed gives
+//! the same bytes whatever the thread count; a killed run resumes to the same bytes; the
+//! entropy report and the student run; a run folder is a policy; bad input is named.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+fn uwdt(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_uwdt"))
+        .args(args)
+        .output()
+        .expect("run uwdt")
+}
+
+fn ok(o: Output) -> Output {
+    assert!(
+        o.status.success(),
+        "uwdt failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    o
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("uwdt-train-test-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    let p = d.join(name);
+    let _ = std::fs::remove_dir_all(&p);
+    p
+}
+
+/// A 12-episode expert dataset, made once per test process.
+fn dataset() -> &'static Path {
+    static D: OnceLock<PathBuf> = OnceLock::new();
+    D.get_or_init(|| {
+        let d = tmp("data");
+        ok(uwdt(&[
+            "generate",
+            "--episodes",
+            "12",
+            "--seed",
+            "3",
+            "--budget",
+            "4",
+            "--shard-size",
+            "6",
+            "--out",
+            d.to_str().unwrap(),
+        ]));
+        d
+    })
+}
+
+/// A small model (the paper's grid, fewer channels and layers) so the tests run fast.
+fn config(name: &str, extra: &str) -> PathBuf {
+    let p = tmp(name).with_extension("toml");
+    std::fs::write(
+        &p,
+        format!(
+            "[model]\nconv_channels = [8, 8, 16]\nd_model = 16\ncontext = 8\nlayers = 2\n{extra}\n[train]\nbatch_size = 4\nlearning_rate = 1e-3\nvalidation_fraction = 0.2\n"
+        ),
+    )
+    .unwrap();
+    p
+}
+
+fn train(kind: &str, out: &Path, cfg: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "train",
+        kind,
+        "--data",
+        dataset().to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--config",
+        cfg.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    uwdt(&args)
+}
+
+fn bytes(p: &Path) -> Vec<u8> {
+    std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+fn log_lines(run: &Path, kind: &str) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(run.join("log.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|v| v["kind"] == kind)
+        .collect()
+}
+
+#[test]
+fn a_tiny_dataset_is_overfitted() {
+    let cfg = config("overfit", "dropout = 0.0\nspatial_dropout = 0.0");
+    let run = tmp("overfit");
+    ok(train(
+        "dt",
+        &run,
+        &cfg,
+        &["--epochs", "60", "--learning-rate", "3e-3"],
+    ));
+    let epochs = log_lines(&run, "epoch");
+    assert_eq!(epochs.len(), 60);
+    let first = epochs[0]["train_loss"].as_f64().unwrap();
+    let last = epochs[59]["train_loss"].as_f64().unwrap();
+    // from about ln 5 to a memorised training set
+    assert!(first > 1.2, "first epoch loss {first}");
+    assert!(
+        last < 0.25,
+        "after 60 epochs the training loss is still {last}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_slice(&bytes(&run.join("summary.json"))).unwrap();
+    assert_eq!(summary["epochs"], 60);
+}
+
+#[test]
+fn the_same_seed_gives_the_same_bytes_whatever_the_thread_count() {
+    let cfg = config("same", "");
+    let (a, b) = (tmp("same-a"), tmp("same-b"));
+    ok(train("dt", &a, &cfg, &["--epochs", "2", "--threads", "2"]));
+    ok(train("dt", &b, &cfg, &["--epochs", "2", "--threads", "1"]));
+    assert!(bytes(&a.join("model.safetensors")) == bytes(&b.join("model.safetensors")));
+    assert_eq!(log_lines(&a, "step"), log_lines(&b, "step"));
+    let c = tmp("same-c");
+    ok(train("dt", &c, &cfg, &["--epochs", "2", "--seed", "9"]));
+    assert!(bytes(&a.join("model.safetensors")) != bytes(&c.join("model.safetensors")));
+}
+
+#[test]
+fn a_killed_run_resumes_to_the_same_bytes() {
+    // the paper-size network, so that an epoch lasts long enough to be interrupted
+    let cfg = tmp("resume").with_extension("toml");
+    std::fs::write(
+        &cfg,
+        "[train]\nbatch_size = 4\nlearning_rate = 1e-3\nvalidation_fraction = 0.2\n",
+    )
+    .unwrap();
+    let whole = tmp("resume-whole");
+    ok(train("dt", &whole, &cfg, &["--epochs", "4"]));
+    let run = tmp("resume-killed");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_uwdt"))
+        .args([
+            "train",
+            "dt",
+            "--data",
+            dataset().to_str().unwrap(),
+            "--out",
+            run.to_str().unwrap(),
+            "--config",
+            cfg.to_str().unwrap(),
+            "--epochs",
+            "4",
+        ])
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // kill it once the first epoch's checkpoint is on disk and some of the second is logged
+    let t0 = std::time::Instant::now();
+    loop {
+        let done = run.join("checkpoint/progress.json").exists();
+        let steps = std::fs::read_to_string(run.join("log.jsonl"))
+            .map(|s| s.matches("\"step\"").count())
+            .unwrap_or(0);
+        if done && steps > 3 {
+            break;
+        }
+        assert!(
+            t0.elapsed().as_secs() < 600,
+            "no checkpoint after 10 minutes"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    assert!(
+        !run.join("summary.json").exists(),
+        "the run was to be killed part-way"
+    );
+    // without --resume the folder is refused; with other settings, resume is refused
+    let o = train("dt", &run, &cfg, &["--epochs", "4"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--resume"));
+    let o = train("dt", &run, &cfg, &["--epochs", "5", "--resume"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("other settings"));
+    ok(train("dt", &run, &cfg, &["--epochs", "4", "--resume"]));
+    assert!(bytes(&whole.join("model.safetensors")) == bytes(&run.join("model.safetensors")));
+    assert_eq!(log_lines(&whole, "step"), log_lines(&run, "step"));
+    assert_eq!(log_lines(&run, "epoch").len(), 4);
+}
+
+#[test]
+fn the_teacher_gives_an_entropy_report_and_trains_a_student_and_both_play() {
+    let cfg = config("student", "");
+    let teacher = tmp("teacher");
+    ok(train("dt", &teacher, &cfg, &["--epochs", "2"]));
+    // the student needs the entropy report first
+    let student = tmp("student");
+    let o = uwdt(&[
+        "train",
+        "uwdt",
+        "--data",
+        dataset().to_str().unwrap(),
+        "--teacher",
+        teacher.to_str().unwrap(),
+        "--out",
+        student.to_str().unwrap(),
+        "--config",
+        cfg.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("uwdt entropy"));
+    ok(uwdt(&[
+        "entropy",
+        "--teacher",
+        teacher.to_str().unwrap(),
+        "--episodes",
+        "6",
+    ]));
+    let rep: serde_json::Value =
+        serde_json::from_slice(&bytes(&teacher.join("entropy.json"))).unwrap();
+    let (lo, hi) = (
+        rep["h_min"].as_f64().unwrap(),
+        rep["h_max"].as_f64().unwrap(),
+    );
+    assert!(
+        0.0 <= lo && lo < hi && hi <= 5f64.ln() + 1e-9,
+        "entropy range {lo}..{hi}"
+    );
+    assert_eq!(
+        rep["histogram_counts"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_u64().unwrap())
+            .sum::<u64>(),
+        rep["steps"].as_u64().unwrap()
+    );
+    ok(uwdt(&[
+        "train",
+        "uwdt",
+        "--data",
+        dataset().to_str().unwrap(),
+        "--teacher",
+        teacher.to_str().unwrap(),
+        "--out",
+        student.to_str().unwrap(),
+        "--config",
+        cfg.to_str().unwrap(),
+        "--epochs",
+        "2",
+    ]));
+    let steps = log_lines(&student, "step");
+    assert!(!steps.is_empty());
+    for s in &steps {
+        let w = s["max_weight"].as_f64().unwrap();
+        assert!(w > 0.0 && w <= 1.5 + 1e-6, "max weight {w}");
+        assert!(s["teacher_entropy"].as_f64().unwrap() > 0.0);
+    }
+    let rc: serde_json::Value =
+        serde_json::from_slice(&bytes(&student.join("config.json"))).unwrap();
+    let beta = rc["objective"]["uwdt"]["teacher"]["weights"]["beta"]
+        .as_f64()
+        .unwrap();
+    assert!((beta - 1.3f64.ln() / (hi.max(1e-6) / lo.max(1e-6)).ln()).abs() < 1e-9);
+    // both runs are policies; greedy play is deterministic and reports the entropy
+    for run in [&teacher, &student] {
+        let j = tmp("eval.json");
+        ok(uwdt(&[
+            "eval",
+            "--policy",
+            run.to_str().unwrap(),
+            "--episodes",
+            "3",
+            "--seed",
+            "5",
+            "--json",
+            j.to_str().unwrap(),
+        ]));
+        let v: serde_json::Value = serde_json::from_slice(&bytes(&j)).unwrap();
+        assert!(v["overall"]["action_entropy"]["max"].as_f64().unwrap() > 0.0);
+    }
+    let o = uwdt(&[
+        "eval",
+        "--policy",
+        teacher.to_str().unwrap(),
+        "--episodes",
+        "2",
+        "--budget",
+        "5",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+}
+
+#[test]
+fn bad_training_input_is_named() {
+    let o = uwdt(&[
+        "train",
+        "dt",
+        "--data",
+        "/nonexistent/data",
+        "--out",
+        tmp("bad").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent/data"));
+    let cfg = tmp("bad-config").with_extension("toml");
+    std::fs::write(&cfg, "[model]\nlayerz = 3\n").unwrap();
+    let o = train("dt", &tmp("bad2"), &cfg, &[]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("bad-config.toml") && e.contains("layerz"), "{e}");
+    let cfg = config("bad-heads", "heads = 3");
+    let o = train("dt", &tmp("bad3"), &cfg, &[]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("heads"));
+}
