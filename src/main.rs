@@ -156,7 +156,28 @@ impl std::fmt::Display for CheckFailed {
 
 impl std::error::Error for CheckFailed {}
 
+/// Keeps freed activation buffers in the heap for reuse (glibc): by default blocks over
+/// the mmap threshold go back to the system on free and every training step page-faults
+/// ~150 MB of fresh memory in again (`docs/performance.md`).
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn keep_freed_memory() {
+    extern "C" {
+        fn mallopt(param: std::ffi::c_int, value: std::ffi::c_int) -> std::ffi::c_int;
+    }
+    const M_TRIM_THRESHOLD: std::ffi::c_int = -1;
+    const M_MMAP_THRESHOLD: std::ffi::c_int = -3;
+    // SAFETY: mallopt only changes allocator parameters; called before any other thread.
+    unsafe {
+        mallopt(M_MMAP_THRESHOLD, 32 << 20); // glibc's maximum on 64-bit
+        mallopt(M_TRIM_THRESHOLD, 1 << 30);
+    }
+}
+
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+fn keep_freed_memory() {}
+
 fn main() -> ExitCode {
+    keep_freed_memory();
     // candle's element-wise thread pool spins 25,000 times after each op by default, taking
     // a core from rayon's convolution workers; measured in `uwdt bench train`
     if std::env::var_os("CANDLE_BARRIER_POOL_SPIN_LIMIT").is_none() {

@@ -79,14 +79,38 @@ impl Geom {
         self.h * self.w * self.c
     }
 
-    /// Input offset of tap (ki, kj) for output row `r`, if inside the image.
+    /// Where the taps of output row `r` read (divisions done once per row).
     #[inline]
-    fn tap(&self, r: usize, ki: usize, kj: usize) -> Option<usize> {
+    fn taps(&self, r: usize) -> Taps {
         let (n, p) = (r / self.pixels(), r % self.pixels());
         let (oh, ow) = (p / self.wo, p % self.wo);
-        let ih = (oh * self.stride + ki).checked_sub(self.pad)?;
-        let iw = (ow * self.stride + kj).checked_sub(self.pad)?;
-        (ih < self.h && iw < self.w).then(|| ((n * self.h + ih) * self.w + iw) * self.c)
+        Taps {
+            ih0: (oh * self.stride) as isize - self.pad as isize,
+            iw0: (ow * self.stride) as isize - self.pad as isize,
+            image: n * self.h * self.w * self.c,
+            h: self.h as isize,
+            w: self.w as isize,
+            c: self.c,
+        }
+    }
+}
+
+/// The receptive field of one output pixel.
+struct Taps {
+    ih0: isize,
+    iw0: isize,
+    image: usize,
+    h: isize,
+    w: isize,
+    c: usize,
+}
+
+impl Taps {
+    /// Input offset of tap (ki, kj), if inside the image.
+    #[inline]
+    fn at(&self, ki: usize, kj: usize) -> Option<usize> {
+        let (ih, iw) = (self.ih0 + ki as isize, self.iw0 + kj as isize);
+        (ih >= 0 && ih < self.h && iw >= 0 && iw < self.w).then(|| self.image + ((ih * self.w + iw) as usize) * self.c)
     }
 }
 
@@ -117,12 +141,25 @@ pub(crate) fn with_slice<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> Result<R
 
 /// im2col of output rows `r0..r0+rows.len()/kkc` into `rows` (zero padding).
 fn im2col(g: &Geom, x: &[f32], r0: usize, cols: &mut [f32]) {
-    let (kkc, c) = (g.kkc(), g.c);
+    match g.c {
+        // fixed-width copies for the encoder's channel counts (no memcpy call per tap)
+        4 => im2col_c::<4>(g, x, r0, cols),
+        32 => im2col_c::<32>(g, x, r0, cols),
+        64 => im2col_c::<64>(g, x, r0, cols),
+        _ => im2col_c::<0>(g, x, r0, cols),
+    }
+}
+
+/// im2col with `C` channels known at compile time (`C` = 0: read from `g`).
+fn im2col_c<const C: usize>(g: &Geom, x: &[f32], r0: usize, cols: &mut [f32]) {
+    let c = if C == 0 { g.c } else { C };
+    let kkc = g.kkc();
     for (i, row) in cols.chunks_exact_mut(kkc).enumerate() {
+        let t = g.taps(r0 + i);
         for ki in 0..g.k {
             for kj in 0..g.k {
                 let dst = &mut row[(ki * g.k + kj) * c..][..c];
-                match g.tap(r0 + i, ki, kj) {
+                match t.at(ki, kj) {
                     Some(at) => dst.copy_from_slice(&x[at..at + c]),
                     None => dst.fill(0.0),
                 }
@@ -290,9 +327,10 @@ pub(crate) fn grad_input(g: &Geom, w: &[f32], gy: &[f32]) -> Vec<f32> {
             );
             let base = n0 * img;
             for (i, row) in gcols.chunks_exact(kkc).enumerate() {
+                let taps = g.taps(r0 + i);
                 for ki in 0..g.k {
                     for kj in 0..g.k {
-                        if let Some(at) = g.tap(r0 + i, ki, kj) {
+                        if let Some(at) = taps.at(ki, kj) {
                             let src = &row[(ki * g.k + kj) * c..][..c];
                             for (d, s) in gx_b[at - base..at - base + c].iter_mut().zip(src) {
                                 *d += s;
@@ -355,9 +393,10 @@ pub(crate) fn backward_fused(
                     matmul((rows, kkc, o), cols, false, gy, (o, 1), w, (1, o));
                     let base = n0 * img;
                     for (i, row) in cols.chunks_exact(kkc).enumerate() {
+                        let taps = g.taps(r0 + i);
                         for ki in 0..g.k {
                             for kj in 0..g.k {
-                                if let Some(at) = g.tap(r0 + i, ki, kj) {
+                                if let Some(at) = taps.at(ki, kj) {
                                     let src = &row[(ki * g.k + kj) * c..][..c];
                                     for (d, s) in gx_t[at - base..at - base + c].iter_mut().zip(src)
                                     {

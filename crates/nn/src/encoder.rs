@@ -14,7 +14,7 @@ use crate::conv::{
     backward_fused, contiguous, forward, grad_input, grad_weight, matmul, with_slice, Geom,
 };
 use crate::norm::{
-    apply_coefficients, batch_stats, bn_backward, bn_forward, bn_grad_pre, bn_input_coefficients,
+    batch_stats, bn_backward, bn_forward, bn_grad_sums, bn_input_coefficients, bn_input_grad_rows,
     BatchNormMode, BatchStats, MeanRstd,
 };
 use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
@@ -264,15 +264,8 @@ impl CustomOp2 for Encoder {
                     BatchNormMode::Train { keep } => Some(keep.as_slice()),
                     BatchNormMode::Eval { .. } => None,
                 };
-                let (gbuf, sg, sgxh) = bn_grad_pre(
-                    &saved.pre[i],
-                    &saved.out[i],
-                    &gy,
-                    g.o,
-                    g.pixels(),
-                    &saved.stats[i],
-                    keep,
-                );
+                let (pre, out) = (&saved.pre[i], &saved.out[i]);
+                let (sg, sgxh) = bn_grad_sums(pre, out, &gy, g.o, g.pixels(), &saved.stats[i], keep);
                 let coef = bn_input_coefficients(
                     p[3 * i + 1],
                     &saved.stats[i],
@@ -281,17 +274,8 @@ impl CustomOp2 for Encoder {
                     g.n * g.pixels(),
                     keep.is_some(),
                 );
-                let pre = &saved.pre[i];
-                let o = g.o;
-                let make = |r0: usize, out: &mut [f32]| {
-                    let r = out.len();
-                    apply_coefficients(
-                        &coef,
-                        &gbuf[r0 * o..r0 * o + r],
-                        &pre[r0 * o..r0 * o + r],
-                        out,
-                    );
-                };
+                let (gyr, px) = (&gy, g.pixels());
+                let make = |r0: usize, o: &mut [f32]| bn_input_grad_rows(&coef, pre, out, gyr, keep, px, r0, o);
                 let input = if i == 0 { xs } else { &saved.out[i - 1] };
                 let (gw, gx) = backward_fused(g, input, p[3 * i], i > 0, &make);
                 grads[3 * i] = gw;

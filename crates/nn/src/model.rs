@@ -357,8 +357,11 @@ impl Model {
     }
 
     fn linear(&self, x: &Tensor, name: &str) -> Result<Tensor> {
-        x.broadcast_matmul(self.p(&format!("{name}.weight")))?
-            .broadcast_add(self.p(&format!("{name}.bias")))
+        crate::dense::linear(
+            x,
+            self.p(&format!("{name}.weight")),
+            self.p(&format!("{name}.bias")),
+        )
     }
 
     fn dropout(&self, x: &Tensor, p: f32, mode: &mut Mode) -> Result<Tensor> {

@@ -144,11 +144,11 @@ pub(crate) fn bn_forward(
     Ok((y, (mean, rstd)))
 }
 
-/// First half of the batch-norm backward: g = dL/d(γx̂ + β) = dy · keep · [y > 0] per
-/// element, and per channel Σg (= dL/dβ) and Σg·x̂ (= dL/dγ). Sums are f32 within an image
-/// and f64 across images, in order.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn bn_grad_pre(
+/// First half of the batch-norm backward: with g = dL/d(γx̂ + β) = dy · keep · [y > 0],
+/// per channel Σg (= dL/dβ) and Σg·x̂ (= dL/dγ). g itself is not stored: the second half
+/// ([`bn_input_grad_rows`]) recomputes it row by row. Sums are f32 within an image and
+/// f64 across images, in order.
+pub(crate) fn bn_grad_sums(
     x: &[f32],
     y: &[f32],
     dy: &[f32],
@@ -156,37 +156,19 @@ pub(crate) fn bn_grad_pre(
     per: usize,
     (mean, rstd): &MeanRstd,
     keep: Option<&[f32]>,
-) -> (Vec<f32>, Vec<f64>, Vec<f64>) {
-    let rows = x.len() / c;
+) -> (Vec<f64>, Vec<f64>) {
     let blk = per * c;
-    let mut g = vec![0f32; rows * c];
-    let sums: Vec<(Vec<f32>, Vec<f32>)> = g
-        .par_chunks_mut(blk)
-        .zip(
-            x.par_chunks(blk)
-                .zip(y.par_chunks(blk).zip(dy.par_chunks(blk))),
-        )
+    let sums: Vec<(Vec<f32>, Vec<f32>)> = x
+        .par_chunks(blk)
+        .zip(y.par_chunks(blk).zip(dy.par_chunks(blk)))
         .enumerate()
-        .map(|(n, (gi, (xi, (yi, di))))| {
+        .map(|(n, (xi, (yi, di)))| {
             let (mut sg, mut sgx) = (vec![0f32; c], vec![0f32; c]);
             let ones = vec![1f32; c];
             let k = keep.map_or(ones.as_slice(), |k| &k[n * c..(n + 1) * c]);
-            for (((gr, xr), yr), dr) in gi
-                .chunks_exact_mut(c)
-                .zip(xi.chunks_exact(c))
-                .zip(yi.chunks_exact(c))
-                .zip(di.chunks_exact(c))
-            {
-                for (((((g, x), y), d), k), (s, sx)) in gr
-                    .iter_mut()
-                    .zip(xr)
-                    .zip(yr)
-                    .zip(dr)
-                    .zip(k)
-                    .zip(sg.iter_mut().zip(sgx.iter_mut()))
-                {
+            for ((xr, yr), dr) in xi.chunks_exact(c).zip(yi.chunks_exact(c)).zip(di.chunks_exact(c)) {
+                for ((((x, y), d), k), (s, sx)) in xr.iter().zip(yr).zip(dr).zip(k).zip(sg.iter_mut().zip(sgx.iter_mut())) {
                     let v = if *y > 0.0 { d * k } else { 0.0 };
-                    *g = v;
                     *s += v;
                     *sx += v * x;
                 }
@@ -201,11 +183,27 @@ pub(crate) fn bn_grad_pre(
             sgx[j] += b[j] as f64;
         }
     }
-    // Σ g·x̂ = rstd (Σ g·x − μ Σ g)
-    let sgxh = (0..c)
-        .map(|j| rstd[j] as f64 * (sgx[j] - mean[j] as f64 * sg[j]))
-        .collect();
-    (g, sg, sgxh)
+    let sgxh = (0..c).map(|j| rstd[j] as f64 * (sgx[j] - mean[j] as f64 * sg[j])).collect();
+    (sg, sgxh)
+}
+
+/// dL/dx for rows `r0..` (as many as `out` holds): A·g + B·x + C with g = dy · keep ·
+/// [y > 0] recomputed on the fly (`per` rows per image, for the dropout mask).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn bn_input_grad_rows(coef: &[Vec<f32>; 3], x: &[f32], y: &[f32], dy: &[f32], keep: Option<&[f32]>, per: usize, r0: usize, out: &mut [f32]) {
+    let [a, b, cc] = coef;
+    let c = a.len();
+    let ones = vec![1f32; c];
+    for (i, o) in out.chunks_exact_mut(c).enumerate() {
+        let r = r0 + i;
+        let k = keep.map_or(ones.as_slice(), |k| &k[(r / per) * c..(r / per + 1) * c]);
+        let at = r * c;
+        let (xr, yr, dr) = (&x[at..at + c], &y[at..at + c], &dy[at..at + c]);
+        for j in 0..c {
+            let g = if yr[j] > 0.0 { dr[j] * k[j] } else { 0.0 };
+            o[j] = a[j] * g + b[j] * xr[j] + cc[j];
+        }
+    }
 }
 
 /// Second half: dL/dx = A·g + B·x + C per channel. Training (batch statistics depend on
@@ -233,20 +231,6 @@ pub(crate) fn bn_input_coefficients(
     [a, b, cc]
 }
 
-/// Writes A·g + B·x + C into `out` for rows of `g` and `x` (same length).
-pub(crate) fn apply_coefficients([a, b, c]: &[Vec<f32>; 3], g: &[f32], x: &[f32], out: &mut [f32]) {
-    let ch = a.len();
-    for ((o, g), x) in out
-        .chunks_exact_mut(ch)
-        .zip(g.chunks_exact(ch))
-        .zip(x.chunks_exact(ch))
-    {
-        for (((((o, g), x), a), b), c) in o.iter_mut().zip(g).zip(x).zip(a).zip(b).zip(c) {
-            *o = a * g + b * x + c;
-        }
-    }
-}
-
 /// Backward of [`bn_forward`]: (dL/dx if `need_x`, dL/dγ, dL/dβ) from the input `x`, the
 /// output `y` and dL/dy. `keep` is the training mode's dropout mask (None: evaluation).
 #[allow(clippy::too_many_arguments)]
@@ -261,18 +245,14 @@ pub(crate) fn bn_backward(
     keep: Option<&[f32]>,
     need_x: bool,
 ) -> (Option<Vec<f32>>, Vec<f32>, Vec<f32>) {
-    let (mut g, sg, sgxh) = bn_grad_pre(x, y, dy, c, per, stats, keep);
+    let (sg, sgxh) = bn_grad_sums(x, y, dy, c, per, stats, keep);
     let to32 = |v: &[f64]| v.iter().map(|v| *v as f32).collect::<Vec<f32>>();
     let (gg, gb) = (to32(&sgxh), to32(&sg));
     let gx = need_x.then(|| {
         let coef = bn_input_coefficients(gamma, stats, &sg, &sgxh, x.len() / c, keep.is_some());
-        g.par_chunks_mut(per * c)
-            .zip(x.par_chunks(per * c))
-            .for_each(|(gi, xi)| {
-                let gi_in = gi.to_vec();
-                apply_coefficients(&coef, &gi_in, xi, gi);
-            });
-        g
+        let mut gx = vec![0f32; x.len()];
+        gx.par_chunks_mut(per * c).enumerate().for_each(|(n, gi)| bn_input_grad_rows(&coef, x, y, dy, keep, per, n * per, gi));
+        gx
     });
     (gx, gg, gb)
 }
