@@ -110,7 +110,8 @@ impl Taps {
     #[inline]
     fn at(&self, ki: usize, kj: usize) -> Option<usize> {
         let (ih, iw) = (self.ih0 + ki as isize, self.iw0 + kj as isize);
-        (ih >= 0 && ih < self.h && iw >= 0 && iw < self.w).then(|| self.image + ((ih * self.w + iw) as usize) * self.c)
+        (ih >= 0 && ih < self.h && iw >= 0 && iw < self.w)
+            .then(|| self.image + ((ih * self.w + iw) as usize) * self.c)
     }
 }
 

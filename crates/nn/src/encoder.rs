@@ -265,7 +265,8 @@ impl CustomOp2 for Encoder {
                     BatchNormMode::Eval { .. } => None,
                 };
                 let (pre, out) = (&saved.pre[i], &saved.out[i]);
-                let (sg, sgxh) = bn_grad_sums(pre, out, &gy, g.o, g.pixels(), &saved.stats[i], keep);
+                let (sg, sgxh) =
+                    bn_grad_sums(pre, out, &gy, g.o, g.pixels(), &saved.stats[i], keep);
                 let coef = bn_input_coefficients(
                     p[3 * i + 1],
                     &saved.stats[i],
@@ -275,7 +276,9 @@ impl CustomOp2 for Encoder {
                     keep.is_some(),
                 );
                 let (gyr, px) = (&gy, g.pixels());
-                let make = |r0: usize, o: &mut [f32]| bn_input_grad_rows(&coef, pre, out, gyr, keep, px, r0, o);
+                let make = |r0: usize, o: &mut [f32]| {
+                    bn_input_grad_rows(&coef, pre, out, gyr, keep, px, r0, o)
+                };
                 let input = if i == 0 { xs } else { &saved.out[i - 1] };
                 let (gw, gx) = backward_fused(g, input, p[3 * i], i > 0, &make);
                 grads[3 * i] = gw;

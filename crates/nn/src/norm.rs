@@ -166,8 +166,18 @@ pub(crate) fn bn_grad_sums(
             let (mut sg, mut sgx) = (vec![0f32; c], vec![0f32; c]);
             let ones = vec![1f32; c];
             let k = keep.map_or(ones.as_slice(), |k| &k[n * c..(n + 1) * c]);
-            for ((xr, yr), dr) in xi.chunks_exact(c).zip(yi.chunks_exact(c)).zip(di.chunks_exact(c)) {
-                for ((((x, y), d), k), (s, sx)) in xr.iter().zip(yr).zip(dr).zip(k).zip(sg.iter_mut().zip(sgx.iter_mut())) {
+            for ((xr, yr), dr) in xi
+                .chunks_exact(c)
+                .zip(yi.chunks_exact(c))
+                .zip(di.chunks_exact(c))
+            {
+                for ((((x, y), d), k), (s, sx)) in xr
+                    .iter()
+                    .zip(yr)
+                    .zip(dr)
+                    .zip(k)
+                    .zip(sg.iter_mut().zip(sgx.iter_mut()))
+                {
                     let v = if *y > 0.0 { d * k } else { 0.0 };
                     *s += v;
                     *sx += v * x;
@@ -183,14 +193,25 @@ pub(crate) fn bn_grad_sums(
             sgx[j] += b[j] as f64;
         }
     }
-    let sgxh = (0..c).map(|j| rstd[j] as f64 * (sgx[j] - mean[j] as f64 * sg[j])).collect();
+    let sgxh = (0..c)
+        .map(|j| rstd[j] as f64 * (sgx[j] - mean[j] as f64 * sg[j]))
+        .collect();
     (sg, sgxh)
 }
 
 /// dL/dx for rows `r0..` (as many as `out` holds): A·g + B·x + C with g = dy · keep ·
 /// [y > 0] recomputed on the fly (`per` rows per image, for the dropout mask).
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn bn_input_grad_rows(coef: &[Vec<f32>; 3], x: &[f32], y: &[f32], dy: &[f32], keep: Option<&[f32]>, per: usize, r0: usize, out: &mut [f32]) {
+pub(crate) fn bn_input_grad_rows(
+    coef: &[Vec<f32>; 3],
+    x: &[f32],
+    y: &[f32],
+    dy: &[f32],
+    keep: Option<&[f32]>,
+    per: usize,
+    r0: usize,
+    out: &mut [f32],
+) {
     let [a, b, cc] = coef;
     let c = a.len();
     let ones = vec![1f32; c];
@@ -251,7 +272,9 @@ pub(crate) fn bn_backward(
     let gx = need_x.then(|| {
         let coef = bn_input_coefficients(gamma, stats, &sg, &sgxh, x.len() / c, keep.is_some());
         let mut gx = vec![0f32; x.len()];
-        gx.par_chunks_mut(per * c).enumerate().for_each(|(n, gi)| bn_input_grad_rows(&coef, x, y, dy, keep, per, n * per, gi));
+        gx.par_chunks_mut(per * c)
+            .enumerate()
+            .for_each(|(n, gi)| bn_input_grad_rows(&coef, x, y, dy, keep, per, n * per, gi));
         gx
     });
     (gx, gg, gb)

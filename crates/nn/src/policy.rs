@@ -217,7 +217,7 @@ impl Policy for DtPolicy {
         self.rtg = self.settings.target_return;
         self.t = 0;
         self.previous = None;
-        self.rng = ChaCha20Rng::seed_from_u64(seed ^ 0xD7_5A3B_1E);
+        self.rng = ChaCha20Rng::seed_from_u64(seed ^ 0xD75A_3B1E);
     }
 
     fn observation(&self) -> ObservationKind {

@@ -104,7 +104,7 @@ impl Sequences {
             )));
         }
         let mut ids: Vec<usize> = (0..all.len()).filter(|i| !all[*i].is_empty()).collect();
-        ids.shuffle(&mut ChaCha20Rng::seed_from_u64(seed ^ 0x5EED_0F_5B17));
+        ids.shuffle(&mut ChaCha20Rng::seed_from_u64(seed ^ 0x5E_ED0F_5B17));
         let n_val = if ids.len() >= 2 {
             ((ids.len() as f64 * val_fraction).round() as usize)
                 .clamp(usize::from(val_fraction > 0.0), ids.len() - 1)

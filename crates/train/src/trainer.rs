@@ -78,9 +78,12 @@ impl TrainConfig {
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
             return bad("learning_rate", "must be > 0");
         }
-        if !(self.weight_decay >= 0.0 && self.weight_decay.is_finite())
-            || !(self.adam_eps > 0.0 && self.adam_eps.is_finite())
-            || self.betas.iter().any(|b| !(0.0..1.0).contains(b))
+        let finite_nonneg = |v: f64| v >= 0.0 && v.is_finite();
+        let betas_ok = self.betas.iter().all(|b| (0.0..1.0).contains(b));
+        if !(finite_nonneg(self.weight_decay)
+            && finite_nonneg(self.adam_eps)
+            && self.adam_eps > 0.0
+            && betas_ok)
         {
             return bad(
                 "weight_decay",
