@@ -47,6 +47,10 @@ pub struct TrainBenchArgs {
     /// Threads for both (PyTorch: torch.set_num_threads).
     #[arg(long, default_value_t = 2)]
     threads: usize,
+    /// Alternating rounds (PyTorch, uwdt, PyTorch, uwdt, ...); the ratio reported is the
+    /// median of the rounds' ratios (this machine's speed drifts between runs).
+    #[arg(long, default_value_t = 4)]
+    rounds: usize,
 }
 
 #[derive(Args)]
@@ -177,8 +181,8 @@ fn time_ours(batch: usize, runs: usize) -> Result<(f64, f64, usize)> {
 }
 
 fn train(a: TrainBenchArgs) -> Result<()> {
-    if a.batch == 0 || a.runs == 0 || a.threads == 0 {
-        bail!("--batch, --runs and --threads must be at least 1");
+    if a.batch == 0 || a.runs == 0 || a.threads == 0 || a.rounds == 0 {
+        bail!("--batch, --runs, --threads and --rounds must be at least 1");
     }
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(a.threads)
@@ -221,7 +225,7 @@ fn train(a: TrainBenchArgs) -> Result<()> {
     };
     // alternate: reference, ours, reference, ours (the machine's speed drifts)
     let mut rounds = Vec::new();
-    for round in 0..2 {
+    for round in 0..a.rounds {
         let r = reference(&format!("round {}", round + 1))?;
         eprintln!("timing uwdt (round {}) ...", round + 1);
         let ours = pool.install(|| time_ours(a.batch, a.runs))?;
@@ -229,22 +233,27 @@ fn train(a: TrainBenchArgs) -> Result<()> {
     }
     let train_ms = median(rounds.iter().map(|r| r.1 .0).collect());
     let decision_ms = median(rounds.iter().map(|r| r.1 .1).collect());
-    let ref_of = |key: &str| -> Option<f64> {
-        let v: Vec<f64> = rounds
-            .iter()
-            .filter_map(|r| r.0.as_ref()?.get(key)?.as_f64())
-            .collect();
-        (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+    let of = |r: &Option<serde_json::Value>, key: &str| r.as_ref().and_then(|v| v.get(key)?.as_f64());
+    let ratios = |i: usize, key: &str| -> Vec<f64> {
+        rounds.iter().filter_map(|r| Some(if i == 0 { r.1 .0 } else { r.1 .1 } / of(&r.0, key)?)).collect()
     };
-    let (rt, rd) = (ref_of("train_step_ms"), ref_of("decision_ms"));
+    let (tr, dr) = (ratios(0, "train_step_ms"), ratios(1, "decision_ms"));
+    let ref_median = |key: &str| -> Option<f64> {
+        let v: Vec<f64> = rounds.iter().filter_map(|r| of(&r.0, key)).collect();
+        (!v.is_empty()).then(|| median(v))
+    };
+    let (rt, rd) = (ref_median("train_step_ms"), ref_median("decision_ms"));
+    let (train_ratio, decision_ratio) = ((!tr.is_empty()).then(|| median(tr.clone())), (!dr.is_empty()).then(|| median(dr.clone())));
     let result = serde_json::json!({
-        "batch": a.batch, "context": 20, "threads": a.threads, "runs": a.runs,
+        "batch": a.batch, "context": 20, "threads": a.threads, "runs": a.runs, "rounds": a.rounds,
         "parameters": rounds[0].1 .2,
         "uwdt_train_step_ms": rounds.iter().map(|r| r.1 .0).collect::<Vec<_>>(),
         "uwdt_decision_ms": rounds.iter().map(|r| r.1 .1).collect::<Vec<_>>(),
         "pytorch": rounds.iter().filter_map(|r| r.0.clone()).collect::<Vec<_>>(),
-        "train_ratio": rt.map(|r| train_ms / r),
-        "decision_ratio": rd.map(|r| decision_ms / r),
+        "train_ratio_per_round": tr,
+        "decision_ratio_per_round": dr,
+        "train_ratio": train_ratio,
+        "decision_ratio": decision_ratio,
     });
     if a.json {
         println!("{}", serde_json::to_string_pretty(&result)?);
