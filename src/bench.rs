@@ -233,9 +233,13 @@ fn train(a: TrainBenchArgs) -> Result<()> {
     }
     let train_ms = median(rounds.iter().map(|r| r.1 .0).collect());
     let decision_ms = median(rounds.iter().map(|r| r.1 .1).collect());
-    let of = |r: &Option<serde_json::Value>, key: &str| r.as_ref().and_then(|v| v.get(key)?.as_f64());
+    let of =
+        |r: &Option<serde_json::Value>, key: &str| r.as_ref().and_then(|v| v.get(key)?.as_f64());
     let ratios = |i: usize, key: &str| -> Vec<f64> {
-        rounds.iter().filter_map(|r| Some(if i == 0 { r.1 .0 } else { r.1 .1 } / of(&r.0, key)?)).collect()
+        rounds
+            .iter()
+            .filter_map(|r| Some(if i == 0 { r.1 .0 } else { r.1 .1 } / of(&r.0, key)?))
+            .collect()
     };
     let (tr, dr) = (ratios(0, "train_step_ms"), ratios(1, "decision_ms"));
     let ref_median = |key: &str| -> Option<f64> {
@@ -243,7 +247,10 @@ fn train(a: TrainBenchArgs) -> Result<()> {
         (!v.is_empty()).then(|| median(v))
     };
     let (rt, rd) = (ref_median("train_step_ms"), ref_median("decision_ms"));
-    let (train_ratio, decision_ratio) = ((!tr.is_empty()).then(|| median(tr.clone())), (!dr.is_empty()).then(|| median(dr.clone())));
+    let (train_ratio, decision_ratio) = (
+        (!tr.is_empty()).then(|| median(tr.clone())),
+        (!dr.is_empty()).then(|| median(dr.clone())),
+    );
     let result = serde_json::json!({
         "batch": a.batch, "context": 20, "threads": a.threads, "runs": a.runs, "rounds": a.rounds,
         "parameters": rounds[0].1 .2,

@@ -202,7 +202,16 @@ pub(crate) fn bn_grad_sums(
 /// dL/dx for rows `r0..` (as many as `out` holds): A·g + B·x + C with g = dy · keep ·
 /// [y > 0] recomputed on the fly (`per` rows per image, for the dropout mask).
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn bn_input_grad_rows(coef: &[Vec<f32>; 3], x: &[f32], y: &[f32], dy: &[f32], keep: Option<&[f32]>, per: usize, r0: usize, out: &mut [f32]) {
+pub(crate) fn bn_input_grad_rows(
+    coef: &[Vec<f32>; 3],
+    x: &[f32],
+    y: &[f32],
+    dy: &[f32],
+    keep: Option<&[f32]>,
+    per: usize,
+    r0: usize,
+    out: &mut [f32],
+) {
     let [a, b, cc] = coef;
     let c = a.len();
     let rows = out.len() / c;
@@ -214,13 +223,30 @@ pub(crate) fn bn_input_grad_rows(coef: &[Vec<f32>; 3], x: &[f32], y: &[f32], dy:
         let n = r / per;
         let seg = ((n + 1) * per - r).min(rows - done);
         match keep {
-            Some(k) => ak.iter_mut().zip(a).zip(&k[n * c..(n + 1) * c]).for_each(|((o, a), k)| *o = a * k),
+            Some(k) => ak
+                .iter_mut()
+                .zip(a)
+                .zip(&k[n * c..(n + 1) * c])
+                .for_each(|((o, a), k)| *o = a * k),
             None => ak.copy_from_slice(a),
         }
         let (at, len) = (r * c, seg * c);
-        let rows_in = x[at..at + len].chunks_exact(c).zip(y[at..at + len].chunks_exact(c)).zip(dy[at..at + len].chunks_exact(c));
-        for (o, ((xr, yr), dr)) in out[done * c..done * c + len].chunks_exact_mut(c).zip(rows_in) {
-            for (((((o, x), y), d), ak), (b, cc)) in o.iter_mut().zip(xr).zip(yr).zip(dr).zip(&ak).zip(b.iter().zip(cc)) {
+        let rows_in = x[at..at + len]
+            .chunks_exact(c)
+            .zip(y[at..at + len].chunks_exact(c))
+            .zip(dy[at..at + len].chunks_exact(c));
+        for (o, ((xr, yr), dr)) in out[done * c..done * c + len]
+            .chunks_exact_mut(c)
+            .zip(rows_in)
+        {
+            for (((((o, x), y), d), ak), (b, cc)) in o
+                .iter_mut()
+                .zip(xr)
+                .zip(yr)
+                .zip(dr)
+                .zip(&ak)
+                .zip(b.iter().zip(cc))
+            {
                 let g = if *y > 0.0 { *d } else { 0.0 };
                 *o = ak * g + b * x + cc;
             }
