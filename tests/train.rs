@@ -320,3 +320,68 @@ fn bad_training_input_is_named() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("heads"));
 }
+
+/// Playing a checkpoint builds the same inputs as training: fed an expert episode's grids,
+/// actions and rewards with the episode's own initial return-to-go as the target, the
+/// policy's distribution at each step equals the model's on the training window ending
+/// there.
+#[test]
+fn the_policy_sees_what_training_saw() {
+    use std::sync::Arc;
+    use uwdt_nn::infer::Inference;
+    use uwdt_nn::{DtPolicy, Mode, Model, ModelConfig, PlaySettings};
+    use uwdt_train::sequence::Window;
+    let ds = Arc::new(uwdt_dataset::Dataset::open(dataset()).unwrap());
+    for token in [
+        uwdt_nn::ActionToken::Current,
+        uwdt_nn::ActionToken::Previous,
+    ] {
+        let cfg = ModelConfig {
+            conv_channels: vec![8, 8, 16],
+            d_model: 16,
+            context: 8,
+            layers: 2,
+            action_token: token,
+            ..ModelConfig::default()
+        };
+        let model = Model::new(cfg.clone(), 5).unwrap();
+        let seqs = uwdt_train::Sequences::new(ds.clone(), 0.99, 0.0, 0, &cfg).unwrap();
+        let seq = &seqs.all[0];
+        let ep = &ds.episodes[seq.episode];
+        let settings = PlaySettings {
+            target_return: seq.rtg[0],
+            rtg_scale: 20.0,
+            gamma: 0.99,
+            sample: false,
+        };
+        let mut policy = DtPolicy::new(Arc::new(Inference::new(&model).unwrap()), settings);
+        let net = uwdt_sim::RoadNetwork::roundabout();
+        let grid = uwdt_sim::observation::OccupancyGrid::new(Default::default());
+        let mut chw = vec![0f32; grid.len()];
+        for t in 0..seq.len().min(12) {
+            ep.observation(&net, &grid, t, &mut chw);
+            let (p, _) = policy.distribution(&chw).unwrap();
+            // the training window ending at step t (at most K steps)
+            let len = (t + 1).min(cfg.context);
+            let w = Window {
+                seq: 0,
+                start: t + 1 - len,
+                len,
+            };
+            let b = seqs.batch(&[w], len, 20.0, token, cfg.actions).unwrap();
+            let (e, _) = model
+                .embed_slots(&b.states, &b.slots, &mut Mode::Eval)
+                .unwrap();
+            let logits = model.logits(&e, &b.steps, &mut Mode::Eval).unwrap();
+            let (q, _) = uwdt_nn::model::distributions(&logits)
+                .unwrap()
+                .pop()
+                .unwrap();
+            for (a, b) in p.iter().zip(&q) {
+                assert!((a - b).abs() < 1e-5, "{token:?} step {t}: {p:?} vs {q:?}");
+            }
+            policy.record_action(seq.actions[t] as usize);
+            uwdt_policy::Policy::observe_reward(&mut policy, ep.steps[t].reward);
+        }
+    }
+}

@@ -193,6 +193,16 @@ impl DtPolicy {
         Ok(softmax_entropy(&logits))
     }
 
+    /// Records the action taken after the last [`DtPolicy::distribution`] and moves to the
+    /// next step (what `decide` does with its own choice).
+    pub fn record_action(&mut self, a: usize) {
+        self.previous = Some(a as u32);
+        if let Some(s) = self.context.back_mut() {
+            s.action = Some(a as u32);
+        }
+        self.t += 1;
+    }
+
     fn choose(&mut self, p: &[f64]) -> usize {
         if self.settings.sample {
             let u: f64 = self.rng.gen();
@@ -232,11 +242,7 @@ impl Policy for DtPolicy {
             .distribution(&obs.data)
             .expect("decision transformer forward pass");
         let a = self.choose(&p);
-        self.previous = Some(a as u32);
-        if let Some(s) = self.context.back_mut() {
-            s.action = Some(a as u32);
-        }
-        self.t += 1;
+        self.record_action(a);
         Decision {
             action: MetaAction::from_id(a).expect("actions = 5"),
             entropy: Some(h),
