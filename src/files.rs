@@ -54,3 +54,11 @@ pub fn write_atomic(p: &Path, bytes: &[u8]) -> Result<()> {
         .with_context(|| format!("cannot move {} to {}", tmp.display(), p.display()))?;
     Ok(())
 }
+
+/// Reads a TOML configuration file; errors name the file and what it should have been.
+pub fn read_toml<T: serde::de::DeserializeOwned>(p: &Path, what: &str) -> Result<T> {
+    let text = std::fs::read_to_string(p)
+        .with_context(|| format!("cannot read config file {}", p.display()))?;
+    toml::from_str(&text)
+        .with_context(|| format!("config file {} is not a valid {what}", p.display()))
+}

@@ -219,16 +219,7 @@ fn main() -> ExitCode {
 fn load_scenario(opts: &ScenarioOpts, net: &RoadNetwork) -> Result<ScenarioConfig> {
     let config = match &opts.config {
         None => ScenarioConfig::default(),
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("cannot read config file {}", p.display()))?;
-            toml::from_str(&text).with_context(|| {
-                format!(
-                    "config file {} is not a valid scenario configuration",
-                    p.display()
-                )
-            })?
-        }
+        Some(p) => files::read_toml(p, "scenario configuration")?,
     };
     config.validate(net).with_context(|| {
         format!(

@@ -85,16 +85,7 @@ pub struct UwdtArgs {
 fn read_train_file(p: &Option<PathBuf>) -> Result<TrainFile> {
     match p {
         None => Ok(TrainFile::default()),
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("cannot read config file {}", p.display()))?;
-            toml::from_str(&text).with_context(|| {
-                format!(
-                    "config file {} is not a valid training configuration",
-                    p.display()
-                )
-            })
-        }
+        Some(p) => files::read_toml(p, "training configuration"),
     }
 }
 

@@ -641,18 +641,19 @@ pub fn weighted_cross_entropy(
 pub fn distributions(logits: &Tensor) -> Result<Vec<(Vec<f64>, f64)>> {
     let a = *logits.dims().last().unwrap_or(&1);
     let v: Vec<f32> = logits.flatten_all()?.to_vec1()?;
-    Ok(v.chunks(a)
-        .map(|l| {
-            let mx = l.iter().fold(f32::NEG_INFINITY, |m, x| m.max(*x)) as f64;
-            let e: Vec<f64> = l.iter().map(|x| (*x as f64 - mx).exp()).collect();
-            let z: f64 = e.iter().sum();
-            let p: Vec<f64> = e.iter().map(|e| e / z).collect();
-            let h = -p
-                .iter()
-                .filter(|p| **p > 0.0)
-                .map(|p| p * p.ln())
-                .sum::<f64>();
-            (p, h.max(0.0))
-        })
-        .collect())
+    Ok(v.chunks(a).map(softmax_entropy).collect())
+}
+
+/// Probabilities (f64) and entropy (nats, eq. 8) of one vector of logits.
+pub fn softmax_entropy(l: &[f32]) -> (Vec<f64>, f64) {
+    let mx = l.iter().fold(f32::NEG_INFINITY, |m, x| m.max(*x)) as f64;
+    let e: Vec<f64> = l.iter().map(|x| (*x as f64 - mx).exp()).collect();
+    let z: f64 = e.iter().sum();
+    let p: Vec<f64> = e.iter().map(|e| e / z).collect();
+    let h = -p
+        .iter()
+        .filter(|p| **p > 0.0)
+        .map(|p| p * p.ln())
+        .sum::<f64>();
+    (p, h.max(0.0))
 }

@@ -3,6 +3,7 @@
 //! and one transformer pass over at most K steps.
 
 use crate::infer::Inference;
+use crate::model::softmax_entropy;
 use crate::{ActionToken, Model, Steps};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha20Rng;
@@ -23,20 +24,6 @@ pub struct PlaySettings {
     pub gamma: f64,
     /// Sample from the action distribution instead of taking the most likely action.
     pub sample: bool,
-}
-
-/// Probabilities (f64) and entropy (nats) of one vector of logits.
-fn softmax_entropy(l: &[f32]) -> (Vec<f64>, f64) {
-    let mx = l.iter().fold(f32::NEG_INFINITY, |m, x| m.max(*x)) as f64;
-    let e: Vec<f64> = l.iter().map(|x| (*x as f64 - mx).exp()).collect();
-    let z: f64 = e.iter().sum();
-    let p: Vec<f64> = e.iter().map(|e| e / z).collect();
-    let h = -p
-        .iter()
-        .filter(|p| **p > 0.0)
-        .map(|p| p * p.ln())
-        .sum::<f64>();
-    (p, h.max(0.0))
 }
 
 /// Builds [`DtPolicy`]s sharing one set of weights.
