@@ -318,6 +318,11 @@ fn conv(a: ConvArgs) -> Result<()> {
                 .map_or("fails".to_string(), |v| format!("{v:.2}"))
         );
     }
+    // the fused encoder's phases (what a training step spends in the encoder)
+    println!("fused encoder, phases of one training pass (ms):");
+    for (name, ms) in uwdt_nn::encoder::phase_timings(a.batch, a.runs)? {
+        println!("  {name:<34} {ms:>8.2}");
+    }
     Ok(())
 }
 

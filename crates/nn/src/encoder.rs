@@ -10,11 +10,9 @@
 //! [`crate::conv`]'s and [`crate::norm`]'s; the test below checks the op against the
 //! same network composed from those ops and candle's.
 
-use crate::conv::{
-    backward_fused, contiguous, forward, grad_input, grad_weight, matmul, with_slice, Geom,
-};
+use crate::conv::{backward_fused, contiguous, forward, matmul, with_slice, Geom};
 use crate::norm::{
-    batch_stats, bn_backward, bn_forward, bn_grad_sums, bn_input_coefficients, bn_input_grad_rows,
+    batch_stats, bn_forward, bn_grad_sums, bn_input_coefficients, bn_input_grad_rows,
     BatchNormMode, BatchStats, MeanRstd,
 };
 use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
@@ -342,7 +340,7 @@ pub fn encode(
     Ok((e, stats))
 }
 
-/// Milliseconds (median of `runs`) of each phase of the paper encoder's training pass on
+/// Milliseconds (median of `runs`) of each phase of the fused encoder's training pass on
 /// `batch` images of the 50 × 41 grid: (phase, ms).
 pub fn phase_timings(batch: usize, runs: usize) -> Result<Vec<(String, f64)>> {
     use rand::{Rng, SeedableRng};
@@ -376,24 +374,27 @@ pub fn phase_timings(batch: usize, runs: usize) -> Result<Vec<(String, f64)>> {
             (y, st) = bn_forward(&pre, o, g.pixels(), &gamma, &beta, &mode, 1e-5)?;
             Ok(())
         })?;
+        // the backward as the fused encoder runs it: the batch-norm sums, then both conv
+        // gradients with the batch-norm input gradient made block by block
         let dy = y.clone();
-        let mut gpre = Vec::new();
-        time("batch-norm backward", &mut || {
-            gpre = bn_backward(&pre, &y, &dy, o, g.pixels(), &gamma, &st, Some(&keep), true)
-                .0
-                .expect("asked for");
+        let mut sums = (Vec::new(), Vec::new());
+        time("batch-norm gradient sums", &mut || {
+            sums = bn_grad_sums(&pre, &y, &dy, o, g.pixels(), &st, Some(&keep));
             Ok(())
         })?;
-        time("conv weight gradient", &mut || {
-            grad_weight(&g, &x, &gpre);
+        let coef = bn_input_coefficients(&gamma, &st, &sums.0, &sums.1, batch * g.pixels(), true);
+        let make = |r0: usize, out: &mut [f32]| {
+            bn_input_grad_rows(&coef, &pre, &y, &dy, Some(&keep), g.pixels(), r0, out)
+        };
+        let name = if i > 0 {
+            "conv weight + input gradient"
+        } else {
+            "conv weight gradient"
+        };
+        time(name, &mut || {
+            backward_fused(&g, &x, &w, i > 0, &make);
             Ok(())
         })?;
-        if i > 0 {
-            time("conv input gradient", &mut || {
-                grad_input(&g, &w, &gpre);
-                Ok(())
-            })?;
-        }
         shape = [batch, g.ho, g.wo, o];
     }
     Ok(out)
