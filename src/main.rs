@@ -39,7 +39,7 @@ enum Command {
     Dataset(dataset_cmd::DatasetCommand),
     /// Replay traces recorded from highway-env and compare every vehicle, reward and grid.
     Parity(ParityArgs),
-    /// Benchmarks: `bench sim` (simulator steps/s), `bench expert` (MCTS latency), `bench conv` (encoder convolutions).
+    /// Benchmarks: `bench sim` (simulator steps/s), `bench expert` (MCTS latency), `bench conv` (encoder convolutions), `bench train` (training step and decision vs PyTorch).
     #[command(subcommand)]
     Bench(bench::BenchCommand),
     /// Render one episode as a top-down GIF animation (headless).
