@@ -18,6 +18,15 @@ use crate::norm::{
 use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
 use std::sync::{Arc, Mutex};
 
+/// One observation `[C, H·W]` (the simulator's layout) → `[H·W, C]` (the encoder's).
+pub fn to_channels_last(chw: &[f32], c: usize, hw: usize, out: &mut [f32]) {
+    for ch in 0..c {
+        for p in 0..hw {
+            out[p * c + ch] = chw[ch * hw + p];
+        }
+    }
+}
+
 /// Sizes of the encoder.
 #[derive(Clone, Debug, PartialEq)]
 pub struct EncoderShape {
@@ -525,5 +534,49 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn the_fused_encoder_gives_the_same_bytes_whatever_the_thread_count() {
+        // 300 images: several backward tasks per block, so partial sums really are reduced
+        let sh = EncoderShape {
+            input: (11, 9, 3),
+            channels: vec![6, 8],
+            kernel: 3,
+            stride: 2,
+            padding: 1,
+            d: 5,
+            eps: 1e-5,
+        };
+        let n = 300;
+        let x = random(&[n, 11, 9, 3], 3, 1.0);
+        let total: usize = sh.param_lens().unwrap().iter().sum();
+        let packed = Var::from_tensor(&random(&[total], 4, 0.5)).unwrap();
+        let r = random(&[n, 5], 5, 1.0);
+        let keeps: Vec<Vec<f32>> = [6usize, 8]
+            .iter()
+            .map(|o| {
+                (0..n * o)
+                    .map(|i| if i % 7 == 3 { 0.0 } else { 1.1 })
+                    .collect()
+            })
+            .collect();
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let modes = keeps
+                    .iter()
+                    .map(|k| BatchNormMode::Train { keep: k.clone() })
+                    .collect();
+                let (e, st) = encode(&x, packed.as_tensor(), &sh, modes).unwrap();
+                let g = (&e * &r).unwrap().sum_all().unwrap().backward().unwrap();
+                let v = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+                (v(&e), st, v(g.get(packed.as_tensor()).unwrap()))
+            })
+        };
+        assert!(run(1) == run(3));
     }
 }

@@ -169,11 +169,6 @@ impl ModelConfig {
         }
         (h, w, *self.conv_channels.last().expect("validated"))
     }
-
-    /// Values of one observation.
-    pub fn grid_len(&self) -> usize {
-        self.grid.iter().product()
-    }
 }
 
 /// Training (batch statistics, dropout drawn from the generator) or evaluation.
@@ -581,21 +576,6 @@ impl Model {
             )));
         }
         Ok(m)
-    }
-
-    /// A deep copy whose parameters are new variables (for a frozen teacher or a fork).
-    pub fn deep_clone(&self) -> Result<Self> {
-        let params = self
-            .params
-            .iter()
-            .map(|(k, v)| Ok((k.clone(), Var::from_tensor(&v.as_tensor().copy()?)?)))
-            .collect::<Result<_>>()?;
-        Ok(Self {
-            config: self.config.clone(),
-            params,
-            buffers: self.buffers.clone(),
-            device: self.device.clone(),
-        })
     }
 }
 

@@ -136,11 +136,7 @@ impl DtPolicy {
             );
         }
         let mut hwc = vec![0f32; grid_chw.len()];
-        for ch in 0..c {
-            for p in 0..h * w {
-                hwc[p * c + ch] = grid_chw[ch * h * w + p];
-            }
-        }
+        crate::encoder::to_channels_last(grid_chw, c, h * w, &mut hwc);
         let emb = self.model.embed(&hwc)?;
         if self.context.len() == cfg.context {
             self.context.pop_front();

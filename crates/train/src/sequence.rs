@@ -9,6 +9,7 @@ use rand_chacha::ChaCha20Rng;
 use rayon::prelude::*;
 use std::sync::Arc;
 use uwdt_dataset::{Dataset, EpisodeData};
+use uwdt_nn::encoder::to_channels_last;
 use uwdt_nn::{ActionToken, ModelConfig, Steps};
 use uwdt_sim::observation::{GridConfig, OccupancyGrid};
 use uwdt_sim::RoadNetwork;
@@ -245,15 +246,6 @@ impl Sequences {
             steps,
             targets,
         })
-    }
-}
-
-/// `[C, H·W]` → `[H·W, C]`.
-pub fn to_channels_last(chw: &[f32], c: usize, hw: usize, out: &mut [f32]) {
-    for ch in 0..c {
-        for p in 0..hw {
-            out[p * c + ch] = chw[ch * hw + p];
-        }
     }
 }
 
