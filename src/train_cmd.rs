@@ -32,6 +32,8 @@ pub enum TrainCommand {
     Dt(TrainArgs),
     /// Train the UWDT student: cross-entropy weighted by the frozen teacher's entropy.
     Uwdt(UwdtArgs),
+    /// Train the BC-Transformer baseline: the same causal transformer over (s, a) tokens, no returns.
+    Bc(TrainArgs),
     /// Print the default model and training configuration (TOML), to edit and pass with --config.
     Defaults,
 }
@@ -95,8 +97,37 @@ pub fn run(cmd: TrainCommand) -> Result<()> {
             print!("{}", toml::to_string(&TrainFile::default())?);
             Ok(())
         }
-        TrainCommand::Dt(a) => train(&a, None),
-        TrainCommand::Uwdt(a) => train(&a.common, Some(&a)),
+        TrainCommand::Dt(a) => train(&a, Learner::Dt),
+        TrainCommand::Bc(a) => train(&a, Learner::Bc),
+        TrainCommand::Uwdt(a) => train(
+            &a.common,
+            Learner::Uwdt {
+                teacher: a.teacher.clone(),
+                r: a.r,
+                w_max: a.w_max,
+            },
+        ),
+    }
+}
+
+/// Which sequence learner to train.
+pub enum Learner {
+    Dt,
+    Bc,
+    Uwdt {
+        teacher: PathBuf,
+        r: Option<f64>,
+        w_max: Option<f64>,
+    },
+}
+
+impl Learner {
+    fn name(&self) -> &'static str {
+        match self {
+            Learner::Dt => "dt",
+            Learner::Bc => "bc",
+            Learner::Uwdt { .. } => "uwdt",
+        }
     }
 }
 
@@ -144,7 +175,7 @@ impl TrainObserver for Bar {
     }
 }
 
-fn train(a: &TrainArgs, student: Option<&UwdtArgs>) -> Result<()> {
+fn train(a: &TrainArgs, learner: Learner) -> Result<()> {
     let mut file = read_train_file(&a.config)?;
     if let Some(v) = a.epochs {
         file.train.epochs = v;
@@ -158,20 +189,35 @@ fn train(a: &TrainArgs, student: Option<&UwdtArgs>) -> Result<()> {
     if let Some(v) = a.learning_rate {
         file.train.learning_rate = v;
     }
-    if let Some(s) = student {
-        if let Some(r) = s.r {
-            file.student.r = r;
+    if let Learner::Uwdt { r, w_max, .. } = &learner {
+        if let Some(r) = r {
+            file.student.r = *r;
         }
-        if let Some(w) = s.w_max {
-            file.student.w_max = w;
+        if let Some(w) = w_max {
+            file.student.w_max = *w;
         }
+    }
+    let pool = thread_pool(a.threads)?;
+    pool.install(|| train_run(&learner, file, &a.data, &a.out, a.resume))?;
+    Ok(())
+}
+
+/// Trains one sequence learner from a dataset into the run folder `out` (the library entry
+/// of `uwdt train`, used by `uwdt pipeline` too).
+pub fn train_run(
+    learner: &Learner,
+    mut file: TrainFile,
+    data: &Path,
+    out: &Path,
+    resume: bool,
+) -> Result<uwdt_train::Summary> {
+    if matches!(learner, Learner::Bc) {
+        file.model.return_token = false;
     }
     file.model.validate()?;
     file.train.validate()?;
-    let pool = thread_pool(a.threads)?;
     let dataset = Arc::new(
-        Dataset::open(&a.data)
-            .with_context(|| format!("cannot open dataset {}", a.data.display()))?,
+        Dataset::open(data).with_context(|| format!("cannot open dataset {}", data.display()))?,
     );
     let seqs = Sequences::new(
         dataset.clone(),
@@ -180,16 +226,17 @@ fn train(a: &TrainArgs, student: Option<&UwdtArgs>) -> Result<()> {
         file.train.seed,
         &file.model,
     )?;
-    let (objective, teacher) = match student {
-        None => (Objective::Dt, None),
-        Some(s) => {
-            let (t, info) = load_teacher(&s.teacher, &file.student)?;
+    let (objective, teacher) = match learner {
+        Learner::Dt => (Objective::Dt, None),
+        Learner::Bc => (Objective::Bc, None),
+        Learner::Uwdt { teacher, .. } => {
+            let (t, info) = load_teacher(teacher, &file.student)?;
             if t.model.config.grid != file.model.grid
                 || t.model.config.context != file.model.context
             {
                 bail!(
                     "the teacher in {} has grid {:?} and context {}, the student {:?} and {}",
-                    s.teacher.display(),
+                    teacher.display(),
                     t.model.config.grid,
                     t.model.config.context,
                     file.model.grid,
@@ -211,7 +258,7 @@ fn train(a: &TrainArgs, student: Option<&UwdtArgs>) -> Result<()> {
         model: file.model.clone(),
         train: file.train.clone(),
         data: DataInfo {
-            dir: a.data.clone(),
+            dir: data.to_path_buf(),
             checksum: dataset.meta.checksum.clone(),
             episodes: dataset.episodes.len(),
             train_episodes: seqs.train.len(),
@@ -219,14 +266,14 @@ fn train(a: &TrainArgs, student: Option<&UwdtArgs>) -> Result<()> {
         },
         target_return: seqs.max_initial_rtg(),
     };
-    let kind = if student.is_some() { "uwdt" } else { "dt" };
     eprintln!(
-        "uwdt train {kind}: {} training / {} validation episodes from {} | {} updates per epoch | {} threads",
+        "uwdt train {}: {} training / {} validation episodes from {} | {} updates per epoch | {} threads",
+        learner.name(),
         seqs.train.len(),
         seqs.validation.len(),
-        a.data.display(),
+        data.display(),
         seqs.train.len().div_ceil(file.train.batch_size),
-        pool.current_num_threads()
+        rayon::current_num_threads()
     );
     eprintln!("configuration:\n{}", toml::to_string(&file)?);
     let bar = ProgressBar::new(0);
@@ -239,9 +286,7 @@ fn train(a: &TrainArgs, student: Option<&UwdtArgs>) -> Result<()> {
         t0: std::time::Instant::now(),
         start_step: 0,
     };
-    let summary = pool.install(|| {
-        uwdt_train::train(&seqs, config, teacher.as_ref(), &a.out, a.resume, &mut obs)
-    })?;
+    let summary = uwdt_train::train(&seqs, config, teacher.as_ref(), out, resume, &mut obs)?;
     obs.bar.finish_and_clear();
     eprintln!(
         "done: {} epochs, {} updates in {:.0} s; final validation loss {}; wrote {}",
@@ -251,9 +296,9 @@ fn train(a: &TrainArgs, student: Option<&UwdtArgs>) -> Result<()> {
         summary
             .final_validation_loss
             .map_or("-".into(), |v| format!("{v:.4}")),
-        a.out.join("model.safetensors").display()
+        out.join("model.safetensors").display()
     );
-    Ok(())
+    Ok(summary)
 }
 
 /// A run's model and configuration.

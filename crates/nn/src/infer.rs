@@ -9,22 +9,21 @@ use crate::{Model, ModelConfig, Steps};
 use candle_core::Result;
 use std::collections::BTreeMap;
 
-/// A frozen copy of a model's weights for playing.
-pub struct Inference {
-    pub config: ModelConfig,
+/// The encoder's weights packed for the raw evaluation-mode forward pass.
+#[derive(Clone)]
+pub struct FrozenEncoder {
     shape: EncoderShape,
     packed: Vec<f32>,
     running: Vec<(Vec<f32>, Vec<f32>)>,
-    p: BTreeMap<String, Vec<f32>>,
 }
 
-impl Inference {
-    pub fn new(model: &Model) -> Result<Self> {
-        let config = model.config.clone();
-        let mut p = BTreeMap::new();
-        for (k, v) in model.params() {
-            p.insert(k.clone(), v.as_tensor().flatten_all()?.to_vec1::<f32>()?);
-        }
+impl FrozenEncoder {
+    /// From flattened parameters `encoder.*` and the batch-norm buffers.
+    pub(crate) fn new(
+        config: &ModelConfig,
+        p: &BTreeMap<String, Vec<f32>>,
+        buffers: &BTreeMap<String, Vec<f32>>,
+    ) -> Self {
         let mut packed = Vec::new();
         for i in 0..config.conv_channels.len() {
             for s in ["conv", "bn", "bn"]
@@ -38,25 +37,56 @@ impl Inference {
         packed.extend_from_slice(&p["encoder.proj.bias"]);
         let running = (0..config.conv_channels.len())
             .map(|i| {
-                let b = model.running_stats();
                 (
-                    b[&format!("encoder.bn{i}.running_mean")].clone(),
-                    b[&format!("encoder.bn{i}.running_var")].clone(),
+                    buffers[&format!("encoder.bn{i}.running_mean")].clone(),
+                    buffers[&format!("encoder.bn{i}.running_var")].clone(),
                 )
             })
             .collect();
-        Ok(Self {
-            shape: model.encoder_shape(),
-            config,
+        Self {
+            shape: crate::model::encoder_shape(config),
             packed,
             running,
+        }
+    }
+
+    /// State embeddings `[n, d]` of channels-last observations `[n, H, W, C]`.
+    pub fn embed(&self, hwc: &[f32]) -> Result<Vec<f32>> {
+        embed_eval(hwc, &self.packed, &self.shape, &self.running)
+    }
+}
+
+/// Every parameter of a map, flattened.
+pub(crate) fn flatten(
+    params: &BTreeMap<String, candle_core::Var>,
+) -> Result<BTreeMap<String, Vec<f32>>> {
+    params
+        .iter()
+        .map(|(k, v)| Ok((k.clone(), v.as_tensor().flatten_all()?.to_vec1::<f32>()?)))
+        .collect()
+}
+
+/// A frozen copy of a model's weights for playing.
+pub struct Inference {
+    pub config: ModelConfig,
+    encoder: FrozenEncoder,
+    p: BTreeMap<String, Vec<f32>>,
+}
+
+impl Inference {
+    pub fn new(model: &Model) -> Result<Self> {
+        let config = model.config.clone();
+        let p = flatten(model.params())?;
+        Ok(Self {
+            encoder: FrozenEncoder::new(&config, &p, model.running_stats()),
+            config,
             p,
         })
     }
 
     /// State embeddings `[n, d]` of channels-last observations `[n, H, W, C]`.
     pub fn embed(&self, hwc: &[f32]) -> Result<Vec<f32>> {
-        embed_eval(hwc, &self.packed, &self.shape, &self.running)
+        self.encoder.embed(hwc)
     }
 
     fn w(&self, name: &str) -> &[f32] {
@@ -98,18 +128,23 @@ impl Inference {
                 emb.len()
             );
         }
-        let t = 3 * k;
+        let (n, st) = (c.tokens_per_step(), c.state_token());
+        let t = n * k;
         let (time, act) = (self.w("embed.timestep"), self.w("embed.action"));
-        let (rw, rb) = (self.w("embed.rtg.weight"), self.w("embed.rtg.bias"));
         let mut x = vec![0f32; t * d];
         for s in 0..k {
             let ts = (steps.timestep[s] as usize).min(c.max_timestep - 1);
             let te = &time[ts * d..(ts + 1) * d];
             let a = steps.action_in[s] as usize;
+            if c.return_token {
+                let (rw, rb) = (self.w("embed.rtg.weight"), self.w("embed.rtg.bias"));
+                for j in 0..d {
+                    x[(n * s) * d + j] = steps.rtg[s] * rw[j] + rb[j] + te[j];
+                }
+            }
             for j in 0..d {
-                x[(3 * s) * d + j] = steps.rtg[s] * rw[j] + rb[j] + te[j];
-                x[(3 * s + 1) * d + j] = emb[s * d + j] + te[j];
-                x[(3 * s + 2) * d + j] = act[a * d + j] + te[j];
+                x[(n * s + st) * d + j] = emb[s * d + j] + te[j];
+                x[(n * s + st + 1) * d + j] = act[a * d + j] + te[j];
             }
         }
         let mut x = self.ln(&x, "embed.ln");
@@ -126,7 +161,7 @@ impl Inference {
             let y = self.linear(&h, &p("mlp.proj"), c.mlp_ratio * d);
             x.iter_mut().zip(&y).for_each(|(a, b)| *a += b);
         }
-        let last = &x[(t - 2) * d..(t - 1) * d];
+        let last = &x[(t - n + st) * d..(t - n + st + 1) * d];
         let last = layer_norm_fwd(last, self.w("ln_f.weight"), self.w("ln_f.bias"), d, 1e-5).0;
         Ok(self.linear(&last, "head", d))
     }
@@ -142,13 +177,19 @@ mod tests {
 
     #[test]
     fn the_decision_path_equals_the_models_forward_pass() {
-        let cfg = ModelConfig {
-            grid: [4, 12, 10],
-            conv_channels: vec![8, 16],
-            context: 6,
-            heads: 2,
-            ..ModelConfig::default()
-        };
+        for return_token in [true, false] {
+            decision_path_matches(ModelConfig {
+                grid: [4, 12, 10],
+                conv_channels: vec![8, 16],
+                context: 6,
+                heads: 2,
+                return_token,
+                ..ModelConfig::default()
+            });
+        }
+    }
+
+    fn decision_path_matches(cfg: ModelConfig) {
         let mut m = Model::new(cfg.clone(), 3).unwrap();
         let mut rng = ChaCha20Rng::seed_from_u64(4);
         let n = 6;

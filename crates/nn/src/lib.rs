@@ -19,4 +19,6 @@ pub use norm::{bn_relu_dropout, layer_norm, log_softmax, softmax, BatchNormMode,
 pub mod model;
 pub use model::{ActionToken, Mode, Model, ModelConfig, ModelError, Steps};
 pub mod policy;
+pub mod qnet;
 pub use policy::{DtPolicy, DtPolicyFactory, PlaySettings};
+pub use qnet::{ActionNet, ActionNetConfig, ActionNetPolicyFactory, FrozenActionNet, Outputs};

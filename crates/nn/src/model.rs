@@ -62,6 +62,9 @@ pub struct ModelConfig {
     /// Size of the timestep embedding table (decision steps 0..max_timestep).
     pub max_timestep: usize,
     pub action_token: ActionToken,
+    /// Whether each step starts with a return-to-go token. `false` gives the
+    /// BC-Transformer baseline: tokens (s_t, a_t), no returns.
+    pub return_token: bool,
 }
 
 impl Default for ModelConfig {
@@ -84,6 +87,7 @@ impl Default for ModelConfig {
             actions: 5,
             max_timestep: 64,
             action_token: ActionToken::Current,
+            return_token: true,
         }
     }
 }
@@ -161,6 +165,20 @@ impl ModelConfig {
     }
 
     /// Feature-map size after the convolutions: (rows, columns, channels).
+    /// Tokens per step: (R, s, a) or, without returns, (s, a).
+    pub fn tokens_per_step(&self) -> usize {
+        if self.return_token {
+            3
+        } else {
+            2
+        }
+    }
+
+    /// Position of the state token (the one the action head reads) within a step.
+    pub fn state_token(&self) -> usize {
+        usize::from(self.return_token)
+    }
+
     pub fn feature_map(&self) -> (usize, usize, usize) {
         let (mut h, mut w) = (self.grid[1], self.grid[2]);
         for _ in &self.conv_channels {
@@ -240,33 +258,14 @@ impl Model {
             params.insert(name, Var::from_vec(v, shape, &dev)?);
             Ok(())
         };
-        let (k, mut cin) = (config.kernel, config.grid[0]);
         let mut buffers = BTreeMap::new();
-        for (i, &o) in config.conv_channels.iter().enumerate() {
-            let fan_in = (k * k * cin) as f32;
-            add(
-                format!("encoder.conv{i}.weight"),
-                &[k, k, cin, o],
-                uniform(&mut rng, k * k * cin * o, 1.0 / fan_in.sqrt()),
-            )?;
-            add(format!("encoder.bn{i}.weight"), &[o], vec![1.0; o])?;
-            add(format!("encoder.bn{i}.bias"), &[o], vec![0.0; o])?;
-            buffers.insert(format!("encoder.bn{i}.running_mean"), vec![0.0; o]);
-            buffers.insert(format!("encoder.bn{i}.running_var"), vec![1.0; o]);
-            cin = o;
-        }
-        let (fh, fw, fc) = config.feature_map();
-        let (flat, d) = (fh * fw * fc, config.d_model);
-        let b = 1.0 / (flat as f32).sqrt();
-        add(
-            "encoder.proj.weight".into(),
-            &[flat, d],
-            uniform(&mut rng, flat * d, b),
-        )?;
-        add("encoder.proj.bias".into(), &[d], uniform(&mut rng, d, b))?;
+        init_encoder(&config, &mut rng, &mut add, &mut buffers)?;
+        let d = config.d_model;
         let g = |rng: &mut ChaCha20Rng, n| normal(rng, n, 0.02);
-        add("embed.rtg.weight".into(), &[1, d], g(&mut rng, d))?;
-        add("embed.rtg.bias".into(), &[d], vec![0.0; d])?;
+        if config.return_token {
+            add("embed.rtg.weight".into(), &[1, d], g(&mut rng, d))?;
+            add("embed.rtg.bias".into(), &[d], vec![0.0; d])?;
+        }
         add(
             "embed.action".into(),
             &[config.actions + 1, d],
@@ -372,73 +371,18 @@ impl Model {
     /// Encodes `n` observations `[n, rows, columns, channels]` (channels-last) into state
     /// embeddings `[n, d]`. In training mode also returns each layer's batch statistics.
     pub fn encode(&self, states: &Tensor, mode: &mut Mode) -> Result<(Tensor, Vec<BatchStats>)> {
-        let c = &self.config;
-        let n = states.dims()[0];
-        let mut modes = Vec::new();
-        let mut parts = Vec::new();
-        for (i, &o) in c.conv_channels.iter().enumerate() {
-            modes.push(match mode.rng() {
-                Some(rng) => BatchNormMode::Train {
-                    keep: dropout_mask(rng, n * o, c.spatial_dropout),
-                },
-                None => BatchNormMode::Eval {
-                    mean: self.buffers[&format!("encoder.bn{i}.running_mean")].clone(),
-                    var: self.buffers[&format!("encoder.bn{i}.running_var")].clone(),
-                },
-            });
-            for p in ["conv{i}.weight", "bn{i}.weight", "bn{i}.bias"] {
-                parts.push(
-                    self.p(&format!("encoder.{}", p.replace("{i}", &i.to_string())))
-                        .flatten_all()?,
-                );
-            }
-        }
-        for p in ["encoder.proj.weight", "encoder.proj.bias"] {
-            parts.push(self.p(p).flatten_all()?);
-        }
-        let packed = Tensor::cat(&parts, 0)?;
-        crate::encoder::encode(states, &packed, &self.encoder_shape(), modes)
+        encode_with(&self.config, &self.params, &self.buffers, states, mode)
     }
 
     /// The encoder's sizes, for the fused op.
     pub fn encoder_shape(&self) -> crate::encoder::EncoderShape {
-        let c = &self.config;
-        crate::encoder::EncoderShape {
-            input: (c.grid[1], c.grid[2], c.grid[0]),
-            channels: c.conv_channels.clone(),
-            kernel: c.kernel,
-            stride: c.stride,
-            padding: c.padding,
-            d: c.d_model,
-            eps: c.batch_norm_eps,
-        }
+        encoder_shape(&self.config)
     }
 
     /// Folds one training batch's statistics into the running averages (PyTorch's rule,
     /// unbiased variance).
     pub fn update_running_stats(&mut self, stats: &[BatchStats]) {
-        let m = self.config.batch_norm_momentum;
-        for (i, s) in stats.iter().enumerate() {
-            let unbias = if s.rows > 1 {
-                s.rows as f32 / (s.rows - 1) as f32
-            } else {
-                1.0
-            };
-            let rm = self
-                .buffers
-                .get_mut(&format!("encoder.bn{i}.running_mean"))
-                .expect("buffer");
-            for (r, v) in rm.iter_mut().zip(&s.mean) {
-                *r = (1.0 - m) * *r + m * v;
-            }
-            let rv = self
-                .buffers
-                .get_mut(&format!("encoder.bn{i}.running_var"))
-                .expect("buffer");
-            for (r, v) in rv.iter_mut().zip(&s.var) {
-                *r = (1.0 - m) * *r + m * v * unbias;
-            }
-        }
+        fold_running_stats(self.config.batch_norm_momentum, &mut self.buffers, stats);
     }
 
     /// Action logits `[b, k, actions]` at the state tokens, from state embeddings
@@ -462,20 +406,25 @@ impl Model {
         let time = self
             .p("embed.timestep")
             .index_select(&Tensor::from_vec(ts, b * k, dev)?, 0)?;
-        let rtg = Tensor::from_vec(steps.rtg.clone(), (b * k, 1), dev)?;
-        let r = (self.linear(&rtg, "embed.rtg")? + &time)?;
         let s = (emb + &time)?;
         let a = (self
             .p("embed.action")
             .index_select(&Tensor::from_vec(steps.action_in.clone(), b * k, dev)?, 0)?
             + &time)?;
-        let t = 3 * k;
-        let x = Tensor::stack(&[r, s, a], 1)?.reshape((b, t, d))?;
+        let mut tokens = Vec::with_capacity(3);
+        if c.return_token {
+            let rtg = Tensor::from_vec(steps.rtg.clone(), (b * k, 1), dev)?;
+            tokens.push((self.linear(&rtg, "embed.rtg")? + &time)?);
+        }
+        let per_step = c.tokens_per_step();
+        tokens.extend([s, a]);
+        let t = per_step * k;
+        let x = Tensor::stack(&tokens, 1)?.reshape((b, t, d))?;
         let x = layer_norm_rows(&x, self.p("embed.ln.weight"), self.p("embed.ln.bias"), 1e-5)?;
         let mut x = self.dropout(&x, c.dropout, mode)?;
         // causal attention that also skips padding keys (left padding)
         let valid: Vec<bool> = (0..b * t)
-            .map(|i| steps.valid[(i / t) * k + (i % t) / 3])
+            .map(|i| steps.valid[(i / t) * k + (i % t) / per_step])
             .collect();
         let h = c.heads;
         for l in 0..c.layers {
@@ -497,7 +446,10 @@ impl Model {
             x = (x + self.dropout(&y, c.dropout, mode)?)?;
         }
         let x = layer_norm_rows(&x, self.p("ln_f.weight"), self.p("ln_f.bias"), 1e-5)?;
-        let states = x.reshape((b, k, 3, d))?.narrow(2, 1, 1)?.squeeze(2)?;
+        let states = x
+            .reshape((b, k, per_step, d))?
+            .narrow(2, c.state_token(), 1)?
+            .squeeze(2)?;
         self.linear(&states, "head")
     }
 
@@ -518,65 +470,218 @@ impl Model {
 
     /// Saves parameters and running statistics as safetensors, atomically.
     pub fn save(&self, path: &Path) -> std::result::Result<(), ModelError> {
-        let mut map: std::collections::HashMap<String, Tensor> = self
-            .params
-            .iter()
-            .map(|(k, v)| (k.clone(), v.as_tensor().clone()))
-            .collect();
-        for (k, v) in &self.buffers {
-            map.insert(
-                k.clone(),
-                Tensor::from_vec(v.clone(), v.len(), &self.device)?,
-            );
-        }
-        let tmp = path.with_extension("safetensors.tmp");
-        candle_core::safetensors::save(&map, &tmp)?;
-        std::fs::rename(&tmp, path).map_err(|e| ModelError::Checkpoint {
-            file: path.display().to_string(),
-            message: e.to_string(),
-        })
+        save_tensors(&self.params, &self.buffers, path)
     }
 
     /// Loads a checkpoint written by [`Model::save`] for this configuration; every tensor
     /// must be present with the expected shape.
     pub fn load(config: ModelConfig, path: &Path) -> std::result::Result<Self, ModelError> {
-        let file = path.display().to_string();
-        let err = |message: String| ModelError::Checkpoint {
-            file: file.clone(),
-            message,
-        };
-        let mut map =
-            candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| err(e.to_string()))?;
         let mut m = Self::new(config, 0)?;
-        for (name, var) in &m.params {
-            let t = map
-                .remove(name)
-                .ok_or_else(|| err(format!("tensor {name} is missing")))?;
-            if t.dims() != var.dims() || t.dtype() != DType::F32 {
-                return Err(err(format!("tensor {name} is {:?} {:?}, expected f32 {:?} (was it saved with another model config?)", t.dtype(), t.dims(), var.dims())));
-            }
-            var.set(&t)?;
-        }
-        for (name, buf) in m.buffers.iter_mut() {
-            let t = map
-                .remove(name)
-                .ok_or_else(|| err(format!("tensor {name} is missing")))?;
-            if t.dims() != [buf.len()] {
-                return Err(err(format!(
-                    "tensor {name} is {:?}, expected [{}]",
-                    t.dims(),
-                    buf.len()
-                )));
-            }
-            *buf = t.to_vec1()?;
-        }
-        if let Some(extra) = map.keys().next() {
-            return Err(err(format!(
-                "unexpected tensor {extra} (saved with another model config?)"
-            )));
-        }
+        load_tensors(&m.params, &mut m.buffers, path)?;
         Ok(m)
     }
+}
+
+/// Creates the encoder's parameters (`encoder.*`, PyTorch's default initialisation) and
+/// batch-norm buffers; shared by the Decision Transformer and the Q / policy networks.
+pub(crate) fn init_encoder(
+    config: &ModelConfig,
+    rng: &mut ChaCha20Rng,
+    add: &mut dyn FnMut(String, &[usize], Vec<f32>) -> Result<()>,
+    buffers: &mut BTreeMap<String, Vec<f32>>,
+) -> Result<()> {
+    let (k, mut cin) = (config.kernel, config.grid[0]);
+    for (i, &o) in config.conv_channels.iter().enumerate() {
+        let fan_in = (k * k * cin) as f32;
+        add(
+            format!("encoder.conv{i}.weight"),
+            &[k, k, cin, o],
+            uniform(rng, k * k * cin * o, 1.0 / fan_in.sqrt()),
+        )?;
+        add(format!("encoder.bn{i}.weight"), &[o], vec![1.0; o])?;
+        add(format!("encoder.bn{i}.bias"), &[o], vec![0.0; o])?;
+        buffers.insert(format!("encoder.bn{i}.running_mean"), vec![0.0; o]);
+        buffers.insert(format!("encoder.bn{i}.running_var"), vec![1.0; o]);
+        cin = o;
+    }
+    let (fh, fw, fc) = config.feature_map();
+    let (flat, d) = (fh * fw * fc, config.d_model);
+    let b = 1.0 / (flat as f32).sqrt();
+    add(
+        "encoder.proj.weight".into(),
+        &[flat, d],
+        uniform(rng, flat * d, b),
+    )?;
+    add("encoder.proj.bias".into(), &[d], uniform(rng, d, b))?;
+    Ok(())
+}
+
+/// The encoder's forward pass over parameters named `encoder.*` (see [`Model::encode`]).
+pub(crate) fn encode_with(
+    config: &ModelConfig,
+    params: &BTreeMap<String, Var>,
+    buffers: &BTreeMap<String, Vec<f32>>,
+    states: &Tensor,
+    mode: &mut Mode,
+) -> Result<(Tensor, Vec<BatchStats>)> {
+    let c = config;
+    let p = |name: &str| params[name].as_tensor();
+    let n = states.dims()[0];
+    let mut modes = Vec::new();
+    let mut parts = Vec::new();
+    for (i, &o) in c.conv_channels.iter().enumerate() {
+        modes.push(match mode.rng() {
+            Some(rng) => BatchNormMode::Train {
+                keep: dropout_mask(rng, n * o, c.spatial_dropout),
+            },
+            None => BatchNormMode::Eval {
+                mean: buffers[&format!("encoder.bn{i}.running_mean")].clone(),
+                var: buffers[&format!("encoder.bn{i}.running_var")].clone(),
+            },
+        });
+        for name in ["conv{i}.weight", "bn{i}.weight", "bn{i}.bias"] {
+            parts.push(
+                p(&format!("encoder.{}", name.replace("{i}", &i.to_string()))).flatten_all()?,
+            );
+        }
+    }
+    for name in ["encoder.proj.weight", "encoder.proj.bias"] {
+        parts.push(p(name).flatten_all()?);
+    }
+    let packed = Tensor::cat(&parts, 0)?;
+    crate::encoder::encode(states, &packed, &encoder_shape(c), modes)
+}
+
+/// The encoder's sizes, for the fused op.
+pub(crate) fn encoder_shape(c: &ModelConfig) -> crate::encoder::EncoderShape {
+    crate::encoder::EncoderShape {
+        input: (c.grid[1], c.grid[2], c.grid[0]),
+        channels: c.conv_channels.clone(),
+        kernel: c.kernel,
+        stride: c.stride,
+        padding: c.padding,
+        d: c.d_model,
+        eps: c.batch_norm_eps,
+    }
+}
+
+/// Folds one training batch's statistics into the running averages (PyTorch's rule,
+/// unbiased variance).
+pub(crate) fn fold_running_stats(
+    momentum: f32,
+    buffers: &mut BTreeMap<String, Vec<f32>>,
+    stats: &[BatchStats],
+) {
+    let m = momentum;
+    for (i, s) in stats.iter().enumerate() {
+        let unbias = if s.rows > 1 {
+            s.rows as f32 / (s.rows - 1) as f32
+        } else {
+            1.0
+        };
+        let rm = buffers
+            .get_mut(&format!("encoder.bn{i}.running_mean"))
+            .expect("buffer");
+        for (r, v) in rm.iter_mut().zip(&s.mean) {
+            *r = (1.0 - m) * *r + m * v;
+        }
+        let rv = buffers
+            .get_mut(&format!("encoder.bn{i}.running_var"))
+            .expect("buffer");
+        for (r, v) in rv.iter_mut().zip(&s.var) {
+            *r = (1.0 - m) * *r + m * v * unbias;
+        }
+    }
+}
+
+/// Saves parameters and buffers as safetensors, atomically.
+pub(crate) fn save_tensors(
+    params: &BTreeMap<String, Var>,
+    buffers: &BTreeMap<String, Vec<f32>>,
+    path: &Path,
+) -> std::result::Result<(), ModelError> {
+    let map = tensor_map(params, buffers)?;
+    let tmp = path.with_extension("safetensors.tmp");
+    candle_core::safetensors::save(&map, &tmp)?;
+    std::fs::rename(&tmp, path).map_err(|e| ModelError::Checkpoint {
+        file: path.display().to_string(),
+        message: e.to_string(),
+    })
+}
+
+/// Parameters and buffers as one map of tensors (what a safetensors file holds).
+pub(crate) fn tensor_map(
+    params: &BTreeMap<String, Var>,
+    buffers: &BTreeMap<String, Vec<f32>>,
+) -> Result<std::collections::HashMap<String, Tensor>> {
+    let mut map: std::collections::HashMap<String, Tensor> = params
+        .iter()
+        .map(|(k, v)| (k.clone(), v.as_tensor().clone()))
+        .collect();
+    for (k, v) in buffers {
+        map.insert(
+            k.clone(),
+            Tensor::from_vec(v.clone(), v.len(), &Device::Cpu)?,
+        );
+    }
+    Ok(map)
+}
+
+/// Fills `params` and `buffers` from a checkpoint written by [`save_tensors`]; every
+/// tensor must be present with the expected shape, and no other.
+pub(crate) fn load_tensors(
+    params: &BTreeMap<String, Var>,
+    buffers: &mut BTreeMap<String, Vec<f32>>,
+    path: &Path,
+) -> std::result::Result<(), ModelError> {
+    let file = path.display().to_string();
+    let map =
+        candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| ModelError::Checkpoint {
+            file: file.clone(),
+            message: e.to_string(),
+        })?;
+    fill_tensors(params, buffers, map, &file)
+}
+
+/// Fills `params` and `buffers` from a map of tensors read from `file` (for errors).
+pub(crate) fn fill_tensors(
+    params: &BTreeMap<String, Var>,
+    buffers: &mut BTreeMap<String, Vec<f32>>,
+    mut map: std::collections::HashMap<String, Tensor>,
+    file: &str,
+) -> std::result::Result<(), ModelError> {
+    let err = |message: String| ModelError::Checkpoint {
+        file: file.to_string(),
+        message,
+    };
+    for (name, var) in params {
+        let t = map
+            .remove(name)
+            .ok_or_else(|| err(format!("tensor {name} is missing")))?;
+        if t.dims() != var.dims() || t.dtype() != DType::F32 {
+            return Err(err(format!("tensor {name} is {:?} {:?}, expected f32 {:?} (was it saved with another model config?)", t.dtype(), t.dims(), var.dims())));
+        }
+        var.set(&t)?;
+    }
+    for (name, buf) in buffers.iter_mut() {
+        let t = map
+            .remove(name)
+            .ok_or_else(|| err(format!("tensor {name} is missing")))?;
+        if t.dims() != [buf.len()] {
+            return Err(err(format!(
+                "tensor {name} is {:?}, expected [{}]",
+                t.dims(),
+                buf.len()
+            )));
+        }
+        *buf = t.to_vec1()?;
+    }
+    if let Some(extra) = map.keys().next() {
+        return Err(err(format!(
+            "unexpected tensor {extra} (saved with another model config?)"
+        )));
+    }
+    Ok(())
 }
 
 /// Masked, weighted cross-entropy (eqs. 6 and 7): −Σ w_t log p(a_t) / M over the valid

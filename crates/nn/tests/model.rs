@@ -144,7 +144,14 @@ fn batch_norm_uses_batch_statistics_only_in_training() {
 
 #[test]
 fn every_parameter_gets_a_gradient() {
-    let cfg = small();
+    every_parameter_gets_a_gradient_in(small());
+    every_parameter_gets_a_gradient_in(ModelConfig {
+        return_token: false,
+        ..small()
+    });
+}
+
+fn every_parameter_gets_a_gradient_in(cfg: ModelConfig) {
     let m = Model::new(cfg.clone(), 9).unwrap();
     let (b, k) = (3, 6);
     let mut s = steps(b, k, 10);
@@ -226,4 +233,34 @@ fn save_then_load_gives_identical_logits() {
         "{e}"
     );
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn the_bc_layout_ignores_returns_and_stays_causal() {
+    let cfg = ModelConfig {
+        return_token: false,
+        ..small()
+    };
+    let m = Model::new(cfg, 1).unwrap();
+    assert!(!m.params().contains_key("embed.rtg.weight"));
+    let (b, k, d, a) = (2, 6, 32, 5);
+    let s = steps(b, k, 2);
+    let e = emb(b * k, d, 3);
+    let base = vals(&m.logits(&e, &s, &mut Mode::Eval).unwrap());
+    let mut s2 = s.clone();
+    s2.rtg.iter_mut().for_each(|r| *r += 5.0);
+    assert_eq!(base, vals(&m.logits(&e, &s2, &mut Mode::Eval).unwrap()));
+    // a later state changes only its own and later predictions
+    let at = k + 3;
+    let mut ev = vals(&e);
+    ev[at * d] += 1.0;
+    let e2 = Tensor::from_vec(ev, (b * k, d), &Device::Cpu).unwrap();
+    let got = vals(&m.logits(&e2, &s, &mut Mode::Eval).unwrap());
+    for step in 0..k {
+        for seq in 0..b {
+            let o = (seq * k + step) * a;
+            let same = base[o..o + a] == got[o..o + a];
+            assert_eq!(same, seq == 0 || step < 3, "sequence {seq} step {step}");
+        }
+    }
 }

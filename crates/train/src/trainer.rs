@@ -145,6 +145,9 @@ pub struct TeacherInfo {
 pub enum Objective {
     /// Masked cross-entropy (eq. 6): the teacher, and the DT baseline.
     Dt,
+    /// The same cross-entropy without return tokens (`model.return_token = false`): the
+    /// BC-Transformer baseline.
+    Bc,
     /// Entropy-weighted cross-entropy (eq. 7): the UWDT student.
     Uwdt {
         student: StudentConfig,
