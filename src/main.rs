@@ -4,6 +4,7 @@
 mod bench;
 mod dataset_cmd;
 mod files;
+mod pipeline;
 mod policies;
 mod train_cmd;
 
@@ -53,6 +54,8 @@ enum Command {
     Train(train_cmd::TrainCommand),
     /// Deploy a trained teacher greedily and record its action entropy (H_min, H_max for UWDT).
     Entropy(train_cmd::EntropyArgs),
+    /// The whole study: dataset → teacher → entropy → UWDT → baselines → evaluation → report.md (resumable).
+    Pipeline(pipeline::PipelineArgs),
 }
 
 /// Options shared by commands that sample scenarios.
@@ -194,6 +197,7 @@ fn main() -> ExitCode {
         Command::Scenario(a) => cmd_scenario(a),
         Command::Train(c) => train_cmd::run(c),
         Command::Entropy(a) => train_cmd::entropy(a),
+        Command::Pipeline(a) => pipeline::run(a),
         Command::Config => {
             print!(
                 "{}",

@@ -9,8 +9,10 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use uwdt_dataset::Dataset;
 use uwdt_eval::{evaluate, EvalOptions, EvalSummary};
-use uwdt_nn::{Model, ModelConfig};
+use uwdt_nn::{ActionNetConfig, Model, ModelConfig};
 use uwdt_sim::RoadNetwork;
+use uwdt_train::cql::CqlConfig;
+use uwdt_train::sac::SacConfig;
 use uwdt_train::trainer::{read_run_config, DataInfo, EpochLog, StepLog, TeacherInfo};
 use uwdt_train::{
     EntropyRange, EntropyWeights, Objective, RunConfig, Sequences, StudentConfig, Teacher,
@@ -34,6 +36,10 @@ pub enum TrainCommand {
     Uwdt(UwdtArgs),
     /// Train the BC-Transformer baseline: the same causal transformer over (s, a) tokens, no returns.
     Bc(TrainArgs),
+    /// Train discrete CQL offline on the expert dataset (Q-network: the paper's encoder + MLP).
+    Cql(CqlArgs),
+    /// Train discrete SAC online in the simulator, many environments in parallel.
+    Sac(SacArgs),
     /// Print the default model and training configuration (TOML), to edit and pass with --config.
     Defaults,
 }
@@ -94,7 +100,43 @@ fn read_train_file(p: &Option<PathBuf>) -> Result<TrainFile> {
 pub fn run(cmd: TrainCommand) -> Result<()> {
     match cmd {
         TrainCommand::Defaults => {
+            println!("# dt, uwdt, bc (--config of those):");
             print!("{}", toml::to_string(&TrainFile::default())?);
+            println!("\n# cql, sac (--config of those):");
+            print!("{}", toml::to_string(&BaselineFile::default())?);
+            Ok(())
+        }
+        TrainCommand::Cql(a) => {
+            let mut file = read_baseline_file(&a.config)?;
+            if let Some(u) = a.updates {
+                file.cql.updates = u;
+            }
+            if let Some(s) = a.seed {
+                file.cql.seed = s;
+            }
+            let pool = thread_pool(a.threads)?;
+            pool.install(|| train_cql(&file, &a.data, &a.out, a.resume))?;
+            Ok(())
+        }
+        TrainCommand::Sac(a) => {
+            let mut file = read_baseline_file(&a.config)?;
+            if let Some(u) = a.env_steps {
+                file.sac.env_steps = u;
+            }
+            if let Some(s) = a.seed {
+                file.sac.seed = s;
+            }
+            if let Some(e) = a.envs {
+                file.sac.envs = e;
+            }
+            let net = Arc::new(RoadNetwork::roundabout());
+            let opts = ScenarioOpts {
+                config: a.scenario.clone(),
+                density: None,
+            };
+            let scenario = load_scenario(&opts, &net)?;
+            let pool = thread_pool(a.threads)?;
+            pool.install(|| train_sac(&file, scenario, &a.out))?;
             Ok(())
         }
         TrainCommand::Dt(a) => train(&a, Learner::Dt),
@@ -108,6 +150,171 @@ pub fn run(cmd: TrainCommand) -> Result<()> {
             },
         ),
     }
+}
+
+/// The value-based baselines' configuration (TOML; `uwdt train defaults` prints it too).
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BaselineFile {
+    pub net: ActionNetConfig,
+    pub cql: CqlConfig,
+    pub sac: SacConfig,
+}
+
+fn read_baseline_file(p: &Option<PathBuf>) -> Result<BaselineFile> {
+    match p {
+        None => Ok(BaselineFile::default()),
+        Some(p) => files::read_toml(p, "baseline configuration"),
+    }
+}
+
+#[derive(Args)]
+pub struct CqlArgs {
+    /// Dataset folder (made by `uwdt generate`).
+    #[arg(long)]
+    data: PathBuf,
+    /// Run folder: config, log, checkpoint, model.
+    #[arg(long)]
+    out: PathBuf,
+    /// Continue an interrupted run in --out (same arguments).
+    #[arg(long)]
+    resume: bool,
+    /// Network and CQL configuration (TOML with [net] and [cql]; see `uwdt train defaults`).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Override cql.updates.
+    #[arg(long)]
+    updates: Option<usize>,
+    /// Override cql.seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+#[derive(Args)]
+pub struct SacArgs {
+    /// Run folder: config, log, model.
+    #[arg(long)]
+    out: PathBuf,
+    /// Network and SAC configuration (TOML with [net] and [sac]; see `uwdt train defaults`).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Override sac.env_steps (environment transitions).
+    #[arg(long)]
+    env_steps: Option<usize>,
+    /// Override sac.envs (environments stepped in parallel).
+    #[arg(long)]
+    envs: Option<usize>,
+    /// Override sac.seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Scenario configuration the agent trains in (TOML; see `uwdt config`). Default: the paper's.
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+fn progress_bar(unit: &str) -> Bar {
+    let bar = ProgressBar::new(0);
+    bar.set_style(
+        ProgressStyle::with_template(&format!(
+            "{{bar:40}} {{pos}}/{{len}} {unit}  {{msg}}  eta {{eta}}"
+        ))
+        .expect("template"),
+    );
+    Bar {
+        bar,
+        t0: std::time::Instant::now(),
+        start_step: 0,
+        message: None,
+    }
+}
+
+/// Trains CQL from a dataset into `out` (library entry of `uwdt train cql`).
+pub fn train_cql(
+    file: &BaselineFile,
+    data: &Path,
+    out: &Path,
+    resume: bool,
+) -> Result<uwdt_train::cql::CqlSummary> {
+    let dataset = Arc::new(
+        Dataset::open(data).with_context(|| format!("cannot open dataset {}", data.display()))?,
+    );
+    let transitions = uwdt_train::transitions::DatasetTransitions::new(dataset.clone());
+    let config = uwdt_train::cql::CqlRunConfig {
+        uwdt_version: env!("CARGO_PKG_VERSION").into(),
+        algorithm: "cql".into(),
+        net: file.net.clone(),
+        cql: file.cql.clone(),
+        data: data.to_path_buf(),
+        data_checksum: dataset.meta.checksum.clone(),
+        transitions: transitions.len(),
+    };
+    eprintln!(
+        "uwdt train cql: {} transitions from {} | {} updates of {} | {} threads",
+        transitions.len(),
+        data.display(),
+        file.cql.updates,
+        file.cql.batch_size,
+        rayon::current_num_threads()
+    );
+    eprintln!("configuration:\n{}", toml::to_string(&config)?);
+    let mut obs = progress_bar("updates");
+    let s = uwdt_train::cql::train_cql(&transitions, config, out, resume, &mut obs)?;
+    obs.bar.finish_and_clear();
+    eprintln!(
+        "done: {} updates in {:.0} s; final loss {:.4} (TD {:.4}, conservative {:.4}, mean Q {:.3}); wrote {}",
+        s.updates,
+        s.seconds,
+        s.final_losses.loss,
+        s.final_losses.td,
+        s.final_losses.conservative,
+        s.final_losses.mean_q,
+        out.join("model.safetensors").display()
+    );
+    Ok(s)
+}
+
+/// Trains SAC online into `out` (library entry of `uwdt train sac`).
+pub fn train_sac(
+    file: &BaselineFile,
+    scenario: uwdt_sim::scenario::ScenarioConfig,
+    out: &Path,
+) -> Result<uwdt_train::sac::SacSummary> {
+    let config = uwdt_train::sac::SacRunConfig {
+        uwdt_version: env!("CARGO_PKG_VERSION").into(),
+        algorithm: "sac".into(),
+        net: file.net.clone(),
+        sac: file.sac.clone(),
+        scenario,
+    };
+    eprintln!(
+        "uwdt train sac: {} transitions from {} parallel environments | {} threads",
+        file.sac.env_steps,
+        file.sac.envs,
+        rayon::current_num_threads()
+    );
+    eprintln!(
+        "configuration:\n[net]\n{}\n[sac]\n{}",
+        toml::to_string(&file.net)?,
+        toml::to_string(&file.sac)?
+    );
+    let mut obs = progress_bar("transitions");
+    let s = uwdt_train::sac::train_sac(config, out, &mut obs)?;
+    obs.bar.finish_and_clear();
+    eprintln!(
+        "done: {} transitions, {} episodes, {} updates in {:.0} s; last 100 episodes: return {:.2}, collisions {:.0}%; wrote {}",
+        s.env_steps,
+        s.episodes,
+        s.updates,
+        s.seconds,
+        s.recent_return,
+        s.recent_collision_rate * 100.0,
+        out.join("model.safetensors").display()
+    );
+    Ok(s)
 }
 
 /// Which sequence learner to train.
@@ -135,6 +342,8 @@ struct Bar {
     bar: ProgressBar,
     t0: std::time::Instant,
     start_step: usize,
+    /// A status line that replaces the loss message (SAC).
+    message: Option<String>,
 }
 
 impl TrainObserver for Bar {
@@ -146,6 +355,10 @@ impl TrainObserver for Bar {
     }
     fn step(&mut self, l: &StepLog) {
         self.bar.set_position(l.step as u64 + 1);
+        if let Some(m) = &self.message {
+            self.bar.set_message(m.clone());
+            return;
+        }
         let rate =
             (l.step + 1 - self.start_step) as f64 / self.t0.elapsed().as_secs_f64().max(1e-9);
         self.bar.set_message(format!(
@@ -155,6 +368,9 @@ impl TrainObserver for Bar {
             l.lr,
             rate
         ));
+    }
+    fn message(&mut self, m: &str) {
+        self.message = Some(m.to_string());
     }
     fn epoch(&mut self, e: &EpochLog) {
         let line = format!(
@@ -276,16 +492,7 @@ pub fn train_run(
         rayon::current_num_threads()
     );
     eprintln!("configuration:\n{}", toml::to_string(&file)?);
-    let bar = ProgressBar::new(0);
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} updates  {msg}  eta {eta}")
-            .expect("template"),
-    );
-    let mut obs = Bar {
-        bar,
-        t0: std::time::Instant::now(),
-        start_step: 0,
-    };
+    let mut obs = progress_bar("updates");
     let summary = uwdt_train::train(&seqs, config, teacher.as_ref(), out, resume, &mut obs)?;
     obs.bar.finish_and_clear();
     eprintln!(
@@ -358,19 +565,19 @@ fn load_teacher(run: &Path, student: &StudentConfig) -> Result<(Teacher, Teacher
 pub struct EntropyArgs {
     /// The teacher's run folder.
     #[arg(long)]
-    teacher: PathBuf,
+    pub(crate) teacher: PathBuf,
     /// Episodes of greedy deployment (the paper: 400).
     #[arg(long, default_value_t = 400)]
-    episodes: usize,
+    pub(crate) episodes: usize,
     #[arg(long, default_value_t = 0)]
-    seed: u64,
+    pub(crate) seed: u64,
     #[command(flatten)]
-    scenario: ScenarioOpts,
+    pub(crate) scenario: ScenarioOpts,
     /// Report file (default: <teacher>/entropy.json, which `uwdt train uwdt` reads).
     #[arg(long)]
-    out: Option<PathBuf>,
+    pub(crate) out: Option<PathBuf>,
     #[arg(long)]
-    threads: Option<usize>,
+    pub(crate) threads: Option<usize>,
 }
 
 /// The teacher's entropy under deployment (eq. 8): range, distribution, episode metrics.

@@ -7,6 +7,7 @@
 
 pub mod metrics;
 pub mod stats;
+pub mod study;
 
 pub use metrics::{EvalSummary, GroupSummary};
 pub use stats::{Stat, Wilson};

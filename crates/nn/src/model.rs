@@ -482,12 +482,15 @@ impl Model {
     }
 }
 
+/// Registers one parameter: name, shape, initial values.
+pub(crate) type AddParam<'a> = dyn FnMut(String, &[usize], Vec<f32>) -> Result<()> + 'a;
+
 /// Creates the encoder's parameters (`encoder.*`, PyTorch's default initialisation) and
 /// batch-norm buffers; shared by the Decision Transformer and the Q / policy networks.
 pub(crate) fn init_encoder(
     config: &ModelConfig,
     rng: &mut ChaCha20Rng,
-    add: &mut dyn FnMut(String, &[usize], Vec<f32>) -> Result<()>,
+    add: &mut AddParam,
     buffers: &mut BTreeMap<String, Vec<f32>>,
 ) -> Result<()> {
     let (k, mut cin) = (config.kernel, config.grid[0]);

@@ -6,7 +6,7 @@ use uwdt_sim::scenario::{Density, ScenarioConfig, ScenarioError};
 use uwdt_sim::{Observation, ObservationKind, RoadNetwork};
 
 /// What happened at one decision step (state after the step).
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct StepRecord {
     pub action: usize,
     pub reward: f64,
@@ -19,7 +19,7 @@ pub struct StepRecord {
 }
 
 /// One finished episode.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct EpisodeRecord {
     /// Position in the run (episode `index` of seed `S` has seed `episode_seed(S, index)`).
     pub index: usize,

@@ -4,11 +4,17 @@
 //! steps ([`sequence`]), the teacher's entropy weights of the student ([`weights`]), AdamW
 //! with warm-up and gradient clipping ([`optim`]), and the training loop with its run
 //! directory — JSONL log, validation loss, per-epoch checkpoints, resumption
-//! ([`trainer`]). The network itself is `uwdt-nn`'s.
+//! ([`trainer`]). The value-based baselines learn from one-step [`transitions`]: discrete
+//! CQL offline on the dataset ([`cql`]) and discrete SAC online in the simulator
+//! ([`sac`]). The networks themselves are `uwdt-nn`'s.
 
+pub mod cql;
 pub mod optim;
+mod run_dir;
+pub mod sac;
 pub mod sequence;
 pub mod trainer;
+pub mod transitions;
 pub mod weights;
 
 pub use sequence::{returns_to_go, Sequences};

@@ -233,6 +233,8 @@ pub trait TrainObserver {
     fn start(&mut self, _steps_done: usize, _steps_total: usize) {}
     fn step(&mut self, _log: &StepLog) {}
     fn epoch(&mut self, _log: &EpochLog) {}
+    /// A free-form status line (SAC: episodes, return, collision rate).
+    fn message(&mut self, _message: &str) {}
 }
 
 /// An observer that ignores everything.

@@ -1,0 +1,202 @@
+//! The run folder of the value-based baselines (CQL, SAC): `config.json` written first and
+//! checked on resume, an append-only `log.jsonl` cut back to the last checkpoint, and a
+//! `checkpoint/` folder of named tensors files + `progress.json`, replaced as a whole.
+
+use crate::TrainError;
+use candle_core::{Device, Tensor};
+use serde::{de::DeserializeOwned, Serialize};
+use std::collections::HashMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+pub(crate) fn io(file: &Path) -> impl Fn(std::io::Error) -> TrainError + '_ {
+    move |e| TrainError::Io {
+        file: file.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename.
+pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TrainError> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, bytes).map_err(io(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(io(path))
+}
+
+/// An open run folder.
+pub(crate) struct RunDir {
+    pub out: PathBuf,
+    log: std::fs::File,
+    log_bytes: u64,
+}
+
+/// Tensors files of a checkpoint, by file stem.
+pub(crate) type Tensors = HashMap<String, HashMap<String, Tensor>>;
+
+impl RunDir {
+    /// Starts a run in `out` (which must be empty or absent), or, with `resume`, reopens
+    /// it: the saved configuration must equal `config`. Returns the folder and the last
+    /// checkpoint's progress and tensors, if any.
+    pub fn open<C, P>(
+        out: &Path,
+        config: &C,
+        resume: bool,
+    ) -> Result<(Self, Option<(P, Tensors)>), TrainError>
+    where
+        C: Serialize + DeserializeOwned + PartialEq,
+        P: Serialize + DeserializeOwned + HasLogBytes,
+    {
+        let cfg_file = out.join("config.json");
+        if resume {
+            let text = std::fs::read_to_string(&cfg_file).map_err(io(&cfg_file))?;
+            let saved: C = serde_json::from_str(&text).map_err(|e| TrainError::Io {
+                file: cfg_file.clone(),
+                message: format!("not a run configuration of this kind: {e}"),
+            })?;
+            if &saved != config {
+                return Err(TrainError::Resume(format!(
+                    "{} was made with other settings; resume with the same arguments",
+                    cfg_file.display()
+                )));
+            }
+        } else {
+            if out.exists() && std::fs::read_dir(out).map_err(io(out))?.next().is_some() {
+                return Err(TrainError::Resume(format!(
+                    "{} exists and is not empty: pass --resume to continue it, or choose another --out",
+                    out.display()
+                )));
+            }
+            std::fs::create_dir_all(out).map_err(io(out))?;
+            write_atomic(
+                &cfg_file,
+                serde_json::to_string_pretty(config)
+                    .expect("serialisable")
+                    .as_bytes(),
+            )?;
+        }
+        let mut restored: Option<(P, Tensors)> = None;
+        if resume {
+            let dir = [out.join("checkpoint"), out.join("checkpoint.old")]
+                .into_iter()
+                .find(|d| d.join("progress.json").exists());
+            if let Some(dir) = dir {
+                let pf = dir.join("progress.json");
+                let text = std::fs::read_to_string(&pf).map_err(io(&pf))?;
+                let progress: P = serde_json::from_str(&text).map_err(|e| TrainError::Io {
+                    file: pf.clone(),
+                    message: e.to_string(),
+                })?;
+                let mut tensors = Tensors::new();
+                for entry in std::fs::read_dir(&dir).map_err(io(&dir))? {
+                    let p = entry.map_err(io(&dir))?.path();
+                    if p.extension().is_some_and(|e| e == "safetensors") {
+                        let stem = p.file_stem().expect("file").to_string_lossy().into_owned();
+                        let t = candle_core::safetensors::load(&p, &Device::Cpu).map_err(|e| {
+                            TrainError::Io {
+                                file: p.clone(),
+                                message: e.to_string(),
+                            }
+                        })?;
+                        tensors.insert(stem, t);
+                    }
+                }
+                restored = Some((progress, tensors));
+            }
+        }
+        let log_file = out.join("log.jsonl");
+        let log_bytes = restored.as_ref().map_or(0, |(p, _)| p.log_bytes());
+        let log = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&log_file)
+            .map_err(io(&log_file))?;
+        // the log keeps exactly what the checkpoint covers
+        log.set_len(log_bytes).map_err(io(&log_file))?;
+        Ok((
+            Self {
+                out: out.to_path_buf(),
+                log,
+                log_bytes,
+            },
+            restored,
+        ))
+    }
+
+    /// Bytes of the log written so far (to store in the progress).
+    pub fn log_bytes(&self) -> u64 {
+        self.log_bytes
+    }
+
+    /// Appends one JSON line to the log.
+    pub fn log(&mut self, v: &serde_json::Value) -> Result<(), TrainError> {
+        let line = format!("{v}\n");
+        let f = self.out.join("log.jsonl");
+        self.log.write_all(line.as_bytes()).map_err(io(&f))?;
+        self.log_bytes += line.len() as u64;
+        Ok(())
+    }
+
+    /// Replaces the checkpoint with `tensors` and `progress` (temp folder + rename).
+    pub fn checkpoint<P: Serialize>(
+        &self,
+        progress: &P,
+        tensors: &Tensors,
+    ) -> Result<(), TrainError> {
+        let out = &self.out;
+        let tmp = out.join("checkpoint.tmp");
+        let (cur, old) = (out.join("checkpoint"), out.join("checkpoint.old"));
+        if tmp.exists() {
+            std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
+        }
+        std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
+        for (stem, map) in tensors {
+            let f = tmp.join(format!("{stem}.safetensors"));
+            candle_core::safetensors::save(map, &f).map_err(|e| TrainError::Io {
+                file: f.clone(),
+                message: e.to_string(),
+            })?;
+        }
+        let pf = tmp.join("progress.json");
+        std::fs::write(
+            &pf,
+            serde_json::to_string_pretty(progress).expect("serialisable"),
+        )
+        .map_err(io(&pf))?;
+        if old.exists() {
+            std::fs::remove_dir_all(&old).map_err(io(&old))?;
+        }
+        if cur.exists() {
+            std::fs::rename(&cur, &old).map_err(io(&cur))?;
+        }
+        std::fs::rename(&tmp, &cur).map_err(io(&tmp))?;
+        if old.exists() {
+            std::fs::remove_dir_all(&old).map_err(io(&old))?;
+        }
+        Ok(())
+    }
+
+    /// Writes a JSON file of the run atomically.
+    pub fn write_json<T: Serialize>(&self, name: &str, v: &T) -> Result<(), TrainError> {
+        write_atomic(
+            &self.out.join(name),
+            serde_json::to_string_pretty(v)
+                .expect("serialisable")
+                .as_bytes(),
+        )
+    }
+}
+
+/// Progress records that remember how long the log was.
+pub(crate) trait HasLogBytes {
+    fn log_bytes(&self) -> u64;
+}
+
+/// A named tensors file of a checkpoint, or an error naming what is missing.
+pub(crate) fn take(
+    tensors: &mut Tensors,
+    stem: &str,
+) -> Result<HashMap<String, Tensor>, TrainError> {
+    tensors
+        .remove(stem)
+        .ok_or_else(|| TrainError::Resume(format!("the checkpoint has no {stem}.safetensors")))
+}

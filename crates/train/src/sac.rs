@@ -1,0 +1,560 @@
+//! Discrete Soft Actor-Critic (Christodoulou 2019), online in the simulator: the paper's
+//! online baseline.
+//!
+//! Many environments step in parallel; every transition goes to a replay buffer that
+//! stores vehicle poses (grids are recomputed per batch). Per update, on a batch
+//! (s, a, r, s', d):
+//!   y       = r + γ (1 − d) Σ_a' π(a'|s') [min_i Q̄_i(s', a') − α log π(a'|s')]
+//!   critics : mean (Q_i(s, a) − y)²  for i = 1, 2
+//!   actor   : mean Σ_a π(a|s) [α log π(a|s) − min_i Q_i(s, a)]
+//!   α       : log α follows the gradient of α (H(π) − H̄), H̄ = scale · ln |A|
+//!   targets : Q̄_i ← τ Q_i + (1 − τ) Q̄_i
+//! CleanRL's `sac_atari.py` is the reference design; differences are noted at
+//! [`SacConfig`] and in `docs/baselines.md`. All networks are `uwdt-nn`'s [`ActionNet`]
+//! (the paper's encoder + MLP); the actor's outputs are logits.
+
+use crate::cql::pick;
+use crate::optim::{clip_scale, AdamW};
+use crate::trainer::TrainObserver;
+use crate::transitions::{grids, TransitionBatch};
+use crate::TrainError;
+use candle_core::{Device, Tensor, D};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha20Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use std::sync::Arc;
+use uwdt_nn::{log_softmax, ActionNet, ActionNetConfig, FrozenActionNet, Mode};
+use uwdt_sim::observation::{GridConfig, OccupancyGrid, Pose};
+use uwdt_sim::scenario::ScenarioConfig;
+use uwdt_sim::{MetaAction, RoadNetwork, World};
+
+/// SAC's hyper-parameters.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SacConfig {
+    pub seed: u64,
+    /// Environment transitions in total.
+    pub env_steps: usize,
+    /// Environments stepped in parallel.
+    pub envs: usize,
+    /// Uniformly random actions for this many transitions before learning starts
+    /// (CleanRL: 20,000 of 5,000,000).
+    pub learning_starts: usize,
+    /// One gradient update per this many transitions (CleanRL: 4).
+    pub update_every: usize,
+    pub batch_size: usize,
+    /// Replay capacity in transitions.
+    pub buffer_capacity: usize,
+    /// Adam learning rate of actor, critics and temperature (CleanRL: 3e-4).
+    pub learning_rate: f64,
+    pub gamma: f64,
+    /// Polyak factor per update (CleanRL: hard copies every 8,000 steps).
+    pub tau: f64,
+    /// Target entropy = this × ln |A| (CleanRL: 0.89).
+    pub target_entropy_scale: f64,
+    pub grad_clip: f64,
+    /// Updates between log lines and policy snapshots.
+    pub log_every: usize,
+}
+
+impl Default for SacConfig {
+    fn default() -> Self {
+        Self {
+            seed: 0,
+            env_steps: 100_000,
+            envs: 16,
+            learning_starts: 2_000,
+            update_every: 4,
+            batch_size: 64,
+            buffer_capacity: 100_000,
+            learning_rate: 3e-4,
+            gamma: 0.99,
+            tau: 0.005,
+            target_entropy_scale: 0.89,
+            grad_clip: 10.0,
+            log_every: 100,
+        }
+    }
+}
+
+impl SacConfig {
+    pub fn validate(&self) -> Result<(), TrainError> {
+        let bad = |f: &str, m: &str| Err(TrainError::Config(format!("sac.{f}: {m}")));
+        for (f, v) in [
+            ("env_steps", self.env_steps),
+            ("envs", self.envs),
+            ("update_every", self.update_every),
+            ("batch_size", self.batch_size),
+            ("buffer_capacity", self.buffer_capacity),
+            ("log_every", self.log_every),
+        ] {
+            if v == 0 {
+                return bad(f, "must be at least 1");
+            }
+        }
+        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
+            return bad("learning_rate", "must be > 0");
+        }
+        if !(self.gamma > 0.0 && self.gamma <= 1.0) {
+            return bad("gamma", "must be in (0, 1]");
+        }
+        if !(self.tau > 0.0 && self.tau <= 1.0) {
+            return bad("tau", "must be in (0, 1]");
+        }
+        if !(0.0..=1.0).contains(&self.target_entropy_scale) {
+            return bad("target_entropy_scale", "must be in [0, 1]");
+        }
+        if !(self.grad_clip > 0.0 && self.grad_clip.is_finite()) {
+            return bad("grad_clip", "must be > 0");
+        }
+        Ok(())
+    }
+}
+
+/// Everything a SAC run was made with (`config.json`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SacRunConfig {
+    pub uwdt_version: String,
+    pub algorithm: String,
+    pub net: ActionNetConfig,
+    pub sac: SacConfig,
+    pub scenario: ScenarioConfig,
+}
+
+/// Reads a SAC run's `config.json`.
+pub fn read_sac_config(run: &Path) -> Result<SacRunConfig, TrainError> {
+    let f = run.join("config.json");
+    let text = std::fs::read_to_string(&f).map_err(crate::run_dir::io(&f))?;
+    serde_json::from_str(&text).map_err(|e| TrainError::Io {
+        file: f,
+        message: format!("not a SAC run config: {e}"),
+    })
+}
+
+/// One stored transition.
+struct Stored {
+    s: Arc<Vec<Pose>>,
+    a: u8,
+    r: f32,
+    done: bool,
+    s2: Arc<Vec<Pose>>,
+}
+
+/// A ring buffer of transitions.
+struct Replay {
+    items: Vec<Stored>,
+    next: usize,
+    capacity: usize,
+}
+
+impl Replay {
+    fn push(&mut self, t: Stored) {
+        if self.items.len() < self.capacity {
+            self.items.push(t);
+        } else {
+            self.items[self.next] = t;
+        }
+        self.next = (self.next + 1) % self.capacity;
+    }
+
+    fn sample(
+        &self,
+        b: usize,
+        rng: &mut ChaCha20Rng,
+        net: &RoadNetwork,
+        grid: &OccupancyGrid,
+    ) -> TransitionBatch {
+        let picks: Vec<&Stored> = (0..b)
+            .map(|_| &self.items[rng.gen_range(0..self.items.len())])
+            .collect();
+        let now: Vec<&[Pose]> = picks.iter().map(|t| t.s.as_slice()).collect();
+        let next: Vec<&[Pose]> = picks.iter().map(|t| t.s2.as_slice()).collect();
+        TransitionBatch {
+            b,
+            states: grids(net, grid, &now),
+            next_states: grids(net, grid, &next),
+            actions: picks.iter().map(|t| t.a as u32).collect(),
+            rewards: picks.iter().map(|t| t.r).collect(),
+            done: picks.iter().map(|t| f32::from(u8::from(t.done))).collect(),
+        }
+    }
+}
+
+/// One environment and its running episode.
+struct Env {
+    world: World,
+    episode_return: f64,
+}
+
+fn poses(w: &World) -> Arc<Vec<Pose>> {
+    Arc::new(w.vehicles.iter().map(Pose::of).collect())
+}
+
+/// Adam on one scalar (the log-temperature).
+struct ScalarAdam {
+    m: f64,
+    v: f64,
+    t: i32,
+}
+
+impl ScalarAdam {
+    fn step(&mut self, x: &mut f64, g: f64, lr: f64) {
+        self.t += 1;
+        self.m = 0.9 * self.m + 0.1 * g;
+        self.v = 0.999 * self.v + 0.001 * g * g;
+        let mh = self.m / (1.0 - 0.9f64.powi(self.t));
+        let vh = self.v / (1.0 - 0.999f64.powi(self.t));
+        *x -= lr * mh / (vh.sqrt() + 1e-8);
+    }
+}
+
+/// The losses and temperature of one update.
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize)]
+pub struct SacLosses {
+    pub critic: f64,
+    pub actor: f64,
+    pub alpha: f64,
+    pub entropy: f64,
+}
+
+/// The learner's state.
+struct Learner {
+    actor: ActionNet,
+    q: [ActionNet; 2],
+    target: [FrozenActionNet; 2],
+    opt_actor: AdamW,
+    opt_q: [AdamW; 2],
+    log_alpha: f64,
+    opt_alpha: ScalarAdam,
+    target_entropy: f64,
+}
+
+fn softmax_rows(logits: &[f32], a: usize) -> Vec<(Vec<f64>, Vec<f64>)> {
+    logits
+        .chunks(a)
+        .map(|l| {
+            let mx = l.iter().fold(f32::NEG_INFINITY, |m, x| m.max(*x)) as f64;
+            let z: f64 = l.iter().map(|x| (*x as f64 - mx).exp()).sum();
+            let logp: Vec<f64> = l.iter().map(|x| *x as f64 - mx - z.ln()).collect();
+            (logp.iter().map(|v| v.exp()).collect(), logp)
+        })
+        .collect()
+}
+
+impl Learner {
+    fn update(
+        &mut self,
+        batch: &TransitionBatch,
+        cfg: &SacConfig,
+        rng: &mut ChaCha20Rng,
+    ) -> Result<SacLosses, TrainError> {
+        let [c, h, w] = self.actor.config.grid;
+        let (b, na) = (batch.b, self.actor.config.actions);
+        let alpha = self.log_alpha.exp();
+        let lr = cfg.learning_rate;
+        // soft state value of s' from the current actor and the target critics
+        let pi_next = softmax_rows(&self.actor.frozen()?.forward(&batch.next_states)?, na);
+        let t1 = self.target[0].forward(&batch.next_states)?;
+        let t2 = self.target[1].forward(&batch.next_states)?;
+        let y: Vec<f32> = (0..b)
+            .map(|i| {
+                let (p, logp) = &pi_next[i];
+                let v: f64 = (0..na)
+                    .map(|j| p[j] * ((t1[i * na + j].min(t2[i * na + j]) as f64) - alpha * logp[j]))
+                    .sum();
+                batch.rewards[i] + (cfg.gamma * v) as f32 * (1.0 - batch.done[i])
+            })
+            .collect();
+        let y = Tensor::from_vec(y, b, &Device::Cpu)?;
+        let states = Tensor::from_vec(batch.states.clone(), (b, h, w, c), &Device::Cpu)?;
+        let mut critic = 0.0;
+        for i in 0..2 {
+            let (q, stats) = self.q[i].forward(&states, &mut Mode::Train(rng))?;
+            let loss = (pick(&q, &batch.actions)? - &y)?.sqr()?.mean_all()?;
+            critic += loss.to_scalar::<f32>()? as f64 / 2.0;
+            let grads = loss.backward()?;
+            let (_, scale) = clip_scale(self.q[i].params(), &grads, cfg.grad_clip)?;
+            self.opt_q[i].step(self.q[i].params(), &grads, lr, scale)?;
+            self.q[i].update_running_stats(&stats);
+        }
+        // the actor against the updated critics (constants here)
+        let q1 = self.q[0].frozen()?.forward(&batch.states)?;
+        let q2 = self.q[1].frozen()?.forward(&batch.states)?;
+        let qmin: Vec<f32> = q1.iter().zip(&q2).map(|(a, b)| a.min(*b)).collect();
+        let qmin = Tensor::from_vec(qmin, (b, na), &Device::Cpu)?;
+        let (logits, stats) = self.actor.forward(&states, &mut Mode::Train(rng))?;
+        let logp = log_softmax(&logits)?;
+        let p = logp.exp()?;
+        let actor_loss = (&p * (logp.affine(alpha, 0.0)? - &qmin)?)?
+            .sum(D::Minus1)?
+            .mean_all()?;
+        let entropy = (&p * &logp)?
+            .sum(D::Minus1)?
+            .mean_all()?
+            .neg()?
+            .to_scalar::<f32>()? as f64;
+        let grads = actor_loss.backward()?;
+        let (_, scale) = clip_scale(self.actor.params(), &grads, cfg.grad_clip)?;
+        self.opt_actor
+            .step(self.actor.params(), &grads, lr, scale)?;
+        self.actor.update_running_stats(&stats);
+        // temperature: d/d log α of α (H − H̄)
+        let g = alpha * (entropy - self.target_entropy);
+        self.opt_alpha.step(&mut self.log_alpha, g, lr);
+        for i in 0..2 {
+            self.target[i].track(&self.q[i], cfg.tau as f32)?;
+        }
+        let actor = actor_loss.to_scalar::<f32>()? as f64;
+        if !(critic.is_finite() && actor.is_finite()) {
+            return Err(TrainError::Diverged(format!(
+                "SAC losses: critic {critic}, actor {actor}"
+            )));
+        }
+        Ok(SacLosses {
+            critic,
+            actor,
+            alpha,
+            entropy,
+        })
+    }
+}
+
+/// Summary of a finished SAC run (`summary.json`).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct SacSummary {
+    pub env_steps: usize,
+    pub episodes: usize,
+    pub updates: usize,
+    pub seconds: f64,
+    /// Over the last 100 finished episodes.
+    pub recent_return: f64,
+    pub recent_collision_rate: f64,
+    pub final_losses: SacLosses,
+}
+
+/// Trains SAC online into the run folder `out`; the policy (the actor) is
+/// `out/model.safetensors`, rewritten every `log_every` updates. An interrupted run
+/// starts over (see `docs/baselines.md`).
+pub fn train_sac(
+    config: SacRunConfig,
+    out: &Path,
+    observer: &mut dyn TrainObserver,
+) -> Result<SacSummary, TrainError> {
+    let cfg = config.sac.clone();
+    cfg.validate()?;
+    config.net.validate()?;
+    let net = Arc::new(RoadNetwork::roundabout());
+    config
+        .scenario
+        .validate(&net)
+        .map_err(|e| TrainError::Config(format!("scenario: {e}")))?;
+    let grid = OccupancyGrid::new(GridConfig::default());
+    if grid.shape() != config.net.grid {
+        return Err(TrainError::Config(format!(
+            "net.grid is {:?} but the simulator's occupancy grid is {:?}",
+            config.net.grid,
+            grid.shape()
+        )));
+    }
+    let (mut run, _) = crate::run_dir::RunDir::open::<_, NoProgress>(out, &config, false)?;
+    let t0 = std::time::Instant::now();
+    let nc = config.net.clone();
+    let na = nc.actions;
+    let mut learner = Learner {
+        actor: ActionNet::new(nc.clone(), cfg.seed)?,
+        q: [
+            ActionNet::new(nc.clone(), cfg.seed + 1)?,
+            ActionNet::new(nc.clone(), cfg.seed + 2)?,
+        ],
+        target: [
+            ActionNet::new(nc.clone(), cfg.seed + 1)?.frozen()?,
+            ActionNet::new(nc.clone(), cfg.seed + 2)?.frozen()?,
+        ],
+        opt_actor: AdamW::new([0.9, 0.999], 1e-4, 0.0),
+        opt_q: [
+            AdamW::new([0.9, 0.999], 1e-4, 0.0),
+            AdamW::new([0.9, 0.999], 1e-4, 0.0),
+        ],
+        log_alpha: 0.0,
+        opt_alpha: ScalarAdam {
+            m: 0.0,
+            v: 0.0,
+            t: 0,
+        },
+        target_entropy: cfg.target_entropy_scale * (na as f64).ln(),
+    };
+    let mut replay = Replay {
+        items: Vec::new(),
+        next: 0,
+        capacity: cfg.buffer_capacity,
+    };
+    let mut episodes_started = 0usize;
+    let new_env = |k: &mut usize| -> Result<Env, TrainError> {
+        let seed = uwdt_policy::episode_seed(cfg.seed, *k);
+        *k += 1;
+        let s = config
+            .scenario
+            .sample(&net, seed, None)
+            .map_err(|e| TrainError::Config(format!("scenario: {e}")))?;
+        Ok(Env {
+            world: s.world,
+            episode_return: 0.0,
+        })
+    };
+    let mut envs: Vec<Env> = (0..cfg.envs)
+        .map(|_| new_env(&mut episodes_started))
+        .collect::<Result<_, _>>()?;
+    // updates happen at transition counts t ≥ learning_starts (t ≥ 1) with t % update_every = 0
+    let total_updates = cfg.env_steps / cfg.update_every
+        - (cfg.learning_starts.max(1) - 1).min(cfg.env_steps) / cfg.update_every;
+    observer.start(0, cfg.env_steps);
+    let (mut transitions, mut updates, mut episodes) = (0usize, 0usize, 0usize);
+    let mut recent: std::collections::VecDeque<(f64, bool)> = Default::default();
+    let mut acc = SacLosses::default();
+    let mut n_acc = 0usize;
+    let mut last = SacLosses::default();
+    let mut vector_step = 0usize;
+    while transitions < cfg.env_steps {
+        // decide: the actor samples (uniform actions before learning starts)
+        let mut rng =
+            ChaCha20Rng::seed_from_u64(uwdt_policy::episode_seed(cfg.seed ^ 0x5AC, vector_step));
+        vector_step += 1;
+        let obs: Vec<Arc<Vec<Pose>>> = envs.iter().map(|e| poses(&e.world)).collect();
+        let actions: Vec<usize> = if transitions < cfg.learning_starts {
+            (0..envs.len()).map(|_| rng.gen_range(0..na)).collect()
+        } else {
+            let refs: Vec<&[Pose]> = obs.iter().map(|p| p.as_slice()).collect();
+            let logits = learner
+                .actor
+                .frozen()?
+                .forward(&grids(&net, &grid, &refs))?;
+            debug_assert_eq!(logits.len(), envs.len() * na);
+            softmax_rows(&logits, na)
+                .into_iter()
+                .map(|(p, _)| {
+                    let u: f64 = rng.gen();
+                    let mut a = 0.0;
+                    p.iter()
+                        .position(|q| {
+                            a += q;
+                            u < a
+                        })
+                        .unwrap_or(na - 1)
+                })
+                .collect()
+        };
+        // act, in parallel; results in environment order
+        let results: Vec<uwdt_sim::world::StepResult> = envs
+            .par_iter_mut()
+            .zip(actions.par_iter())
+            .map(|(e, &a)| e.world.step(MetaAction::from_id(a).expect("5 actions")))
+            .collect();
+        for (i, r) in results.into_iter().enumerate() {
+            if transitions >= cfg.env_steps {
+                break;
+            }
+            envs[i].episode_return += r.reward;
+            replay.push(Stored {
+                s: obs[i].clone(),
+                a: actions[i] as u8,
+                r: r.reward as f32,
+                done: r.terminated,
+                s2: poses(&envs[i].world),
+            });
+            transitions += 1;
+            if r.done() {
+                episodes += 1;
+                recent.push_back((envs[i].episode_return, r.terminated));
+                if recent.len() > 100 {
+                    recent.pop_front();
+                }
+                envs[i] = new_env(&mut episodes_started)?;
+            }
+            if transitions >= cfg.learning_starts
+                && transitions.is_multiple_of(cfg.update_every)
+                && replay.items.len() >= cfg.batch_size
+            {
+                let mut urng =
+                    ChaCha20Rng::seed_from_u64(uwdt_policy::episode_seed(cfg.seed, updates));
+                let batch = replay.sample(cfg.batch_size, &mut urng, &net, &grid);
+                let l = learner.update(&batch, &cfg, &mut urng)?;
+                updates += 1;
+                acc.critic += l.critic;
+                acc.actor += l.actor;
+                acc.alpha += l.alpha;
+                acc.entropy += l.entropy;
+                n_acc += 1;
+                if updates.is_multiple_of(cfg.log_every) || updates == total_updates {
+                    let k = n_acc as f64;
+                    last = SacLosses {
+                        critic: acc.critic / k,
+                        actor: acc.actor / k,
+                        alpha: acc.alpha / k,
+                        entropy: acc.entropy / k,
+                    };
+                    acc = SacLosses::default();
+                    n_acc = 0;
+                    let (ret, col) = recent_stats(&recent);
+                    run.log(&serde_json::json!({
+                        "updates": updates, "env_steps": transitions, "episodes": episodes,
+                        "critic_loss": last.critic, "actor_loss": last.actor,
+                        "alpha": last.alpha, "entropy": last.entropy,
+                        "recent_return": ret, "recent_collision_rate": col,
+                        "seconds": t0.elapsed().as_secs_f64(),
+                    }))?;
+                    learner.actor.save(&out.join("model.safetensors"))?;
+                }
+            }
+        }
+        let (ret, col) = recent_stats(&recent);
+        observer.message(&format!(
+            "episodes {episodes}  return {ret:.2}  collisions {:.0}%  updates {updates}",
+            col * 100.0
+        ));
+        observer.step(&crate::trainer::StepLog {
+            epoch: 0,
+            step: transitions.saturating_sub(1),
+            loss: last.critic,
+            lr: cfg.learning_rate,
+            grad_norm: f64::NAN,
+            teacher_entropy: None,
+            max_weight: None,
+        });
+    }
+    learner.actor.save(&out.join("model.safetensors"))?;
+    let (recent_return, recent_collision_rate) = recent_stats(&recent);
+    let summary = SacSummary {
+        env_steps: transitions,
+        episodes,
+        updates,
+        seconds: t0.elapsed().as_secs_f64(),
+        recent_return,
+        recent_collision_rate,
+        final_losses: last,
+    };
+    run.write_json("summary.json", &summary)?;
+    Ok(summary)
+}
+
+fn recent_stats(recent: &std::collections::VecDeque<(f64, bool)>) -> (f64, f64) {
+    if recent.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let n = recent.len() as f64;
+    (
+        recent.iter().map(|r| r.0).sum::<f64>() / n,
+        recent.iter().filter(|r| r.1).count() as f64 / n,
+    )
+}
+
+/// SAC keeps no resumable checkpoint.
+#[derive(Serialize, Deserialize)]
+struct NoProgress;
+
+impl crate::run_dir::HasLogBytes for NoProgress {
+    fn log_bytes(&self) -> u64 {
+        0
+    }
+}

@@ -1,0 +1,290 @@
+//! The baselines end to end through the CLI: BC, CQL and SAC train on tiny budgets, their
+//! run folders play as policies, the same seed gives the same bytes whatever the thread
+//! count, a killed CQL run resumes to the same bytes, and bad settings are named.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+fn uwdt(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_uwdt"))
+        .args(args)
+        .output()
+        .expect("run uwdt")
+}
+
+fn ok(o: Output) -> Output {
+    assert!(
+        o.status.success(),
+        "uwdt failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    o
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("uwdt-baselines-test-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    let p = d.join(name);
+    let _ = std::fs::remove_dir_all(&p);
+    p
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// An 8-episode expert dataset, made once per test process.
+fn dataset() -> &'static Path {
+    static D: OnceLock<PathBuf> = OnceLock::new();
+    D.get_or_init(|| {
+        let d = tmp("data");
+        ok(uwdt(&[
+            "generate",
+            "--episodes",
+            "8",
+            "--seed",
+            "5",
+            "--budget",
+            "4",
+            "--out",
+            s(&d),
+        ]));
+        d
+    })
+}
+
+/// Small networks so the tests run fast.
+fn config(name: &str, extra: &str) -> PathBuf {
+    let p = tmp(name).with_extension("toml");
+    std::fs::write(
+        &p,
+        format!(
+            "[net]\nconv_channels = [8, 8, 16]\nembedding = 16\nhidden = 32\n[cql]\nupdates = 12\nbatch_size = 8\ncheckpoint_every = 4\ntarget_update_interval = 5\n[sac]\nenv_steps = 120\nenvs = 4\nlearning_starts = 40\nbatch_size = 8\nlog_every = 5\n{extra}"
+        ),
+    )
+    .unwrap();
+    p
+}
+
+fn eval_json(policy: &Path) -> serde_json::Value {
+    let j = tmp(&format!(
+        "eval-{}.json",
+        policy.file_name().unwrap().to_string_lossy()
+    ));
+    ok(uwdt(&[
+        "eval",
+        "--policy",
+        s(policy),
+        "--episodes",
+        "4",
+        "--seed",
+        "9",
+        "--json",
+        s(&j),
+    ]));
+    serde_json::from_str(&std::fs::read_to_string(&j).unwrap()).unwrap()
+}
+
+#[test]
+fn cql_trains_resumes_exactly_and_plays() {
+    let cfg = config("cql", "");
+    let a = tmp("cql-a");
+    ok(uwdt(&[
+        "train",
+        "cql",
+        "--data",
+        s(dataset()),
+        "--out",
+        s(&a),
+        "--config",
+        s(&cfg),
+        "--threads",
+        "1",
+    ]));
+    let b = tmp("cql-b");
+    ok(uwdt(&[
+        "train",
+        "cql",
+        "--data",
+        s(dataset()),
+        "--out",
+        s(&b),
+        "--config",
+        s(&cfg),
+        "--threads",
+        "2",
+    ]));
+    let model = std::fs::read(a.join("model.safetensors")).unwrap();
+    assert_eq!(model, std::fs::read(b.join("model.safetensors")).unwrap());
+    assert_eq!(
+        std::fs::read(a.join("log.jsonl")).unwrap(),
+        std::fs::read(b.join("log.jsonl")).unwrap()
+    );
+    // a run stopped after 8 updates, then resumed, ends with the same bytes
+    let c = tmp("cql-c");
+    let short = config("cql-short", "");
+    ok(uwdt(&[
+        "train",
+        "cql",
+        "--data",
+        s(dataset()),
+        "--out",
+        s(&c),
+        "--config",
+        s(&short),
+        "--updates",
+        "8",
+    ]));
+    // the same config with the full number of updates: rewrite config.json's count so the
+    // run is "the same run, interrupted" (what a kill after the 8th update leaves behind)
+    let cf = c.join("config.json");
+    let j = std::fs::read_to_string(&cf)
+        .unwrap()
+        .replace("\"updates\": 8", "\"updates\": 12");
+    std::fs::write(&cf, j).unwrap();
+    std::fs::remove_file(c.join("summary.json")).unwrap();
+    ok(uwdt(&[
+        "train",
+        "cql",
+        "--data",
+        s(dataset()),
+        "--out",
+        s(&c),
+        "--config",
+        s(&short),
+        "--resume",
+    ]));
+    assert_eq!(model, std::fs::read(c.join("model.safetensors")).unwrap());
+    assert_eq!(
+        std::fs::read(a.join("log.jsonl")).unwrap(),
+        std::fs::read(c.join("log.jsonl")).unwrap()
+    );
+    let e = eval_json(&a);
+    assert_eq!(e["overall"]["episodes"], 4);
+    // greedy in Q: no action distribution, no entropy
+    assert!(e["overall"].get("action_entropy").is_none());
+}
+
+#[test]
+fn sac_trains_online_deterministically_and_plays_with_its_entropy() {
+    let cfg = config("sac", "");
+    let a = tmp("sac-a");
+    ok(uwdt(&[
+        "train",
+        "sac",
+        "--out",
+        s(&a),
+        "--config",
+        s(&cfg),
+        "--threads",
+        "1",
+    ]));
+    let b = tmp("sac-b");
+    ok(uwdt(&[
+        "train",
+        "sac",
+        "--out",
+        s(&b),
+        "--config",
+        s(&cfg),
+        "--threads",
+        "2",
+    ]));
+    assert_eq!(
+        std::fs::read(a.join("model.safetensors")).unwrap(),
+        std::fs::read(b.join("model.safetensors")).unwrap()
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(a.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["env_steps"], 120);
+    assert_eq!(summary["updates"], 21); // at transitions 40, 44, …, 120
+    assert!(summary["episodes"].as_u64().unwrap() >= 4);
+    let log = std::fs::read_to_string(a.join("log.jsonl")).unwrap();
+    assert_eq!(log.lines().count(), 5); // updates 5, 10, 15, 20 and the last, 21
+    let e = eval_json(&a);
+    let h = e["overall"]["action_entropy"]["mean"].as_f64().unwrap();
+    assert!(h > 0.0 && h <= 5f64.ln() + 1e-9, "entropy {h}");
+}
+
+#[test]
+fn bc_trains_without_returns_and_plays() {
+    let p = tmp("bc").with_extension("toml");
+    std::fs::write(
+        &p,
+        "[model]\nconv_channels = [8, 8, 16]\nd_model = 16\ncontext = 8\nlayers = 2\n[train]\nepochs = 2\nbatch_size = 4\n",
+    )
+    .unwrap();
+    let run = tmp("bc-run");
+    ok(uwdt(&[
+        "train",
+        "bc",
+        "--data",
+        s(dataset()),
+        "--out",
+        s(&run),
+        "--config",
+        s(&p),
+    ]));
+    let cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("config.json")).unwrap()).unwrap();
+    assert_eq!(cfg["objective"], "bc");
+    assert_eq!(cfg["model"]["return_token"], false);
+    let e = eval_json(&run);
+    assert!(e["overall"]["action_entropy"]["steps"].as_u64().unwrap() > 0);
+}
+
+#[test]
+fn bad_baseline_settings_are_named() {
+    let cfg = config("bad", "");
+    let bad = tmp("bad.toml");
+    std::fs::write(
+        &bad,
+        std::fs::read_to_string(&cfg)
+            .unwrap()
+            .replace("hidden = 32", "hidden = 0"),
+    )
+    .unwrap();
+    let o = uwdt(&[
+        "train",
+        "sac",
+        "--out",
+        s(&tmp("bad-sac")),
+        "--config",
+        s(&bad),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("hidden"));
+    std::fs::write(&bad, "[cql]\nalpah = 1.0\n").unwrap();
+    let o = uwdt(&[
+        "train",
+        "cql",
+        "--data",
+        s(dataset()),
+        "--out",
+        s(&tmp("bad-cql")),
+        "--config",
+        s(&bad),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("bad.toml") && e.contains("alpah"), "{e}");
+    let o = uwdt(&[
+        "train",
+        "sac",
+        "--out",
+        s(&tmp("bad-sac2")),
+        "--env-steps",
+        "0",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("sac.env_steps"));
+    let o = uwdt(&[
+        "eval",
+        "--policy",
+        s(&tmp("cql-missing")),
+        "--episodes",
+        "1",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+}
