@@ -267,8 +267,8 @@ fn train(a: TrainBenchArgs) -> Result<()> {
         return Ok(());
     }
     println!(
-        "uwdt bench train: B={} K=20, {} threads, medians of {} steps per round, 2 rounds",
-        a.batch, a.threads, a.runs
+        "uwdt bench train: B={} K=20, {} threads, medians of {} steps per round, {} rounds",
+        a.batch, a.threads, a.runs, a.rounds
     );
     println!(
         "{:<28} {:>14} {:>14} {:>10}",

@@ -301,14 +301,19 @@ pub fn run(a: PipelineArgs) -> Result<()> {
         })?;
         // evaluation: every method on the same seeds
         let upstream = [
-            ("mcts", h_data.clone()),
+            ("mcts", hash_of(&spec.expert)),
             ("cql", h_cql),
             ("sac", h_sac),
             ("bc", h_bc),
             ("teacher", h_teacher),
             ("uwdt", h_uwdt),
         ];
-        for ((label, src), (_, h)) in METHODS.iter().zip(&upstream) {
+        for (label, src) in METHODS {
+            let h = &upstream
+                .iter()
+                .find(|(s, _)| *s == src)
+                .expect("every method has a training stage")
+                .1;
             let h_eval = hash_of(&(
                 "eval",
                 h,
@@ -319,11 +324,7 @@ pub fn run(a: PipelineArgs) -> Result<()> {
             let stage = format!("eval/{src}");
             st.run(&stage, &h_eval, false, |dir, _| {
                 std::fs::create_dir_all(dir)?;
-                let factory = if *src == "mcts" {
-                    policies::parse("mcts", &MctsOpts::default(), &DtOpts::default())?
-                } else {
-                    policies::run_policy(&root.join(src), &DtOpts::default())?
-                };
+                let factory = method_policy(&root, src)?;
                 for (gi, (group, density)) in GROUPS.iter().enumerate() {
                     let opts = EvalOptions {
                         episodes: cfg.eval_episodes_per_density,
@@ -357,6 +358,15 @@ pub fn run(a: PipelineArgs) -> Result<()> {
         root.join("report.md").display()
     );
     Ok(())
+}
+
+/// The policy of a method: the MCTS expert, or the run folder of its training stage.
+fn method_policy(root: &Path, src: &str) -> Result<Box<dyn uwdt_policy::PolicyFactory>> {
+    if src == "mcts" {
+        policies::parse("mcts", &MctsOpts::default(), &DtOpts::default())
+    } else {
+        policies::run_policy(&root.join(src), &DtOpts::default())
+    }
 }
 
 fn bar(n: usize, unit: &str) -> ProgressBar {
@@ -663,44 +673,47 @@ fn report(root: &Path, cfg: &StudyConfig, st: &Stages, net: &Arc<RoadNetwork>) -
         &[("H_min".into(), ent.h_min), ("H_max".into(), ent.h_max)],
     )?;
     let _ = writeln!(md, "## Teacher entropy under deployment\n\n![teacher entropy](figures/teacher_entropy.png)\n\nH_min = {:.4}, H_max = {:.4} nats over {} decisions (the paper: 1.14 / 1.47 for its DT).\n", ent.h_min, ent.h_max, ent.steps);
-    // GIFs: a success, a near miss (the success with the most halting or lowest speed) and a crash
-    md.push_str("## Episodes\n\n| method | success | near miss (slowest success) | crash |\n|---|---|---|---|\n");
+    // GIFs: the fastest success, the slowest success (the closest call: most yielding)
+    // when it is another episode, and the first crash, each from the mixed group
+    md.push_str("## Episodes (mixed group)\n\nThe slowest success is the one that yielded most — the stand-in for the issue's \"near miss\" (episodes do not record gaps between vehicles).\n\n| method | fastest success | slowest success | crash |\n|---|---|---|---|\n");
     for ((m, src), e) in METHODS.iter().zip(&evals) {
         let mixed = &e[3].episodes;
-        let success = mixed.iter().find(|x| x.success());
-        let near = mixed
+        let by_speed =
+            |a: &&EpisodeRecord, b: &&EpisodeRecord| a.mean_speed().total_cmp(&b.mean_speed());
+        let fastest = mixed.iter().filter(|x| x.success()).max_by(by_speed);
+        let slowest = mixed
             .iter()
             .filter(|x| x.success())
-            .min_by(|a, b| a.mean_speed().total_cmp(&b.mean_speed()));
+            .min_by(by_speed)
+            .filter(|s| fastest.is_some_and(|f| f.seed != s.seed));
         let crash = mixed.iter().find(|x| x.crashed);
+        let factory = method_policy(root, src)?;
         let mut cells = Vec::new();
-        for (kind, ep) in [("success", success), ("near_miss", near), ("crash", crash)] {
-            match ep {
-                None => cells.push("–".to_string()),
-                Some(ep) => {
-                    let factory = if *src == "mcts" {
-                        policies::parse("mcts", &MctsOpts::default(), &DtOpts::default())?
-                    } else {
-                        policies::run_policy(&root.join(src), &DtOpts::default())?
-                    };
-                    let mut policy = factory.build();
-                    let gif = uwdt_render::render_episode(
-                        &cfg.scenario,
-                        net,
-                        policy.as_mut(),
-                        ep.seed,
-                        None,
-                        &uwdt_render::RenderOptions {
-                            scale: 2.0,
-                            every_frame: false,
-                            title: format!("{m} seed {}", ep.seed),
-                        },
-                    )?;
-                    let name = format!("{src}_{kind}.gif");
-                    files::write_atomic(&fig.join(&name), &gif.bytes)?;
-                    cells.push(format!("![{m} {kind}](figures/{name})"));
-                }
-            }
+        for (kind, ep) in [
+            ("success", fastest),
+            ("slow_success", slowest),
+            ("crash", crash),
+        ] {
+            let Some(ep) = ep else {
+                cells.push("–".to_string());
+                continue;
+            };
+            let mut policy = factory.build();
+            let gif = uwdt_render::render_episode(
+                &cfg.scenario,
+                net,
+                policy.as_mut(),
+                ep.seed,
+                None,
+                &uwdt_render::RenderOptions {
+                    scale: 3.0,
+                    every_frame: false,
+                    title: format!("{m} seed {}", ep.seed),
+                },
+            )?;
+            let name = format!("{src}_{kind}.gif");
+            files::write_atomic(&fig.join(&name), &gif.bytes)?;
+            cells.push(format!("![{m} {kind}](figures/{name})"));
         }
         let _ = writeln!(md, "| {m} | {} |", cells.join(" | "));
     }

@@ -3,31 +3,14 @@
 //! count, a killed CQL run resumes to the same bytes, and bad settings are named.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 use std::sync::OnceLock;
 
-fn uwdt(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_uwdt"))
-        .args(args)
-        .output()
-        .expect("run uwdt")
-}
-
-fn ok(o: Output) -> Output {
-    assert!(
-        o.status.success(),
-        "uwdt failed: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    o
-}
+mod common;
+use common::{ok, uwdt};
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("uwdt-baselines-test-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    let p = d.join(name);
-    let _ = std::fs::remove_dir_all(&p);
-    p
+    common::scratch("baselines", name)
 }
 
 fn s(p: &Path) -> &str {
@@ -86,35 +69,28 @@ fn eval_json(policy: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(&j).unwrap()).unwrap()
 }
 
+fn cql(out: &Path, cfg: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "train",
+        "cql",
+        "--data",
+        s(dataset()),
+        "--out",
+        s(out),
+        "--config",
+        s(cfg),
+    ];
+    args.extend_from_slice(extra);
+    uwdt(&args)
+}
+
 #[test]
 fn cql_trains_resumes_exactly_and_plays() {
     let cfg = config("cql", "");
     let a = tmp("cql-a");
-    ok(uwdt(&[
-        "train",
-        "cql",
-        "--data",
-        s(dataset()),
-        "--out",
-        s(&a),
-        "--config",
-        s(&cfg),
-        "--threads",
-        "1",
-    ]));
+    ok(cql(&a, &cfg, &["--threads", "1"]));
     let b = tmp("cql-b");
-    ok(uwdt(&[
-        "train",
-        "cql",
-        "--data",
-        s(dataset()),
-        "--out",
-        s(&b),
-        "--config",
-        s(&cfg),
-        "--threads",
-        "2",
-    ]));
+    ok(cql(&b, &cfg, &["--threads", "2"]));
     let model = std::fs::read(a.join("model.safetensors")).unwrap();
     assert_eq!(model, std::fs::read(b.join("model.safetensors")).unwrap());
     assert_eq!(
@@ -124,18 +100,7 @@ fn cql_trains_resumes_exactly_and_plays() {
     // a run stopped after 8 updates, then resumed, ends with the same bytes
     let c = tmp("cql-c");
     let short = config("cql-short", "");
-    ok(uwdt(&[
-        "train",
-        "cql",
-        "--data",
-        s(dataset()),
-        "--out",
-        s(&c),
-        "--config",
-        s(&short),
-        "--updates",
-        "8",
-    ]));
+    ok(cql(&c, &short, &["--updates", "8"]));
     // the same config with the full number of updates: rewrite config.json's count so the
     // run is "the same run, interrupted" (what a kill after the 8th update leaves behind)
     let cf = c.join("config.json");
@@ -144,17 +109,7 @@ fn cql_trains_resumes_exactly_and_plays() {
         .replace("\"updates\": 8", "\"updates\": 12");
     std::fs::write(&cf, j).unwrap();
     std::fs::remove_file(c.join("summary.json")).unwrap();
-    ok(uwdt(&[
-        "train",
-        "cql",
-        "--data",
-        s(dataset()),
-        "--out",
-        s(&c),
-        "--config",
-        s(&short),
-        "--resume",
-    ]));
+    ok(cql(&c, &short, &["--resume"]));
     assert_eq!(model, std::fs::read(c.join("model.safetensors")).unwrap());
     assert_eq!(
         std::fs::read(a.join("log.jsonl")).unwrap(),
@@ -256,16 +211,7 @@ fn bad_baseline_settings_are_named() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("hidden"));
     std::fs::write(&bad, "[cql]\nalpah = 1.0\n").unwrap();
-    let o = uwdt(&[
-        "train",
-        "cql",
-        "--data",
-        s(dataset()),
-        "--out",
-        s(&tmp("bad-cql")),
-        "--config",
-        s(&bad),
-    ]);
+    let o = cql(&tmp("bad-cql"), &bad, &[]);
     assert_eq!(o.status.code(), Some(2));
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(e.contains("bad.toml") && e.contains("alpah"), "{e}");

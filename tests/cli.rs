@@ -2,14 +2,10 @@
 //! panic), a failed check exits 1, and results do not depend on the thread count.
 
 use std::path::PathBuf;
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn uwdt(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_uwdt"))
-        .args(args)
-        .output()
-        .expect("run uwdt")
-}
+mod common;
+use common::uwdt;
 
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()

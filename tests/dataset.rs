@@ -17,12 +17,8 @@ const SMALL: &[&str] = &[
     "4",
 ];
 
-fn uwdt(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_uwdt"))
-        .args(args)
-        .output()
-        .expect("run uwdt")
-}
+mod common;
+use common::uwdt;
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("uwdt-dataset-test-{}-{name}", std::process::id()));

@@ -6,28 +6,11 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;
 
-fn uwdt(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_uwdt"))
-        .args(args)
-        .output()
-        .expect("run uwdt")
-}
-
-fn ok(o: Output) -> Output {
-    assert!(
-        o.status.success(),
-        "uwdt failed: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    o
-}
+mod common;
+use common::{ok, uwdt};
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("uwdt-train-test-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    let p = d.join(name);
-    let _ = std::fs::remove_dir_all(&p);
-    p
+    common::scratch("train", name)
 }
 
 /// A 12-episode expert dataset, made once per test process.

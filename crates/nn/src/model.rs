@@ -468,6 +468,11 @@ impl Model {
         Ok((table.index_select(&idx, 0)?, stats))
     }
 
+    /// Parameters and running statistics as named tensors (what a checkpoint holds).
+    pub fn tensors(&self) -> Result<std::collections::HashMap<String, Tensor>> {
+        tensor_map(&self.params, &self.buffers)
+    }
+
     /// Saves parameters and running statistics as safetensors, atomically.
     pub fn save(&self, path: &Path) -> std::result::Result<(), ModelError> {
         save_tensors(&self.params, &self.buffers, path)
@@ -730,6 +735,23 @@ pub fn distributions(logits: &Tensor) -> Result<Vec<(Vec<f64>, f64)>> {
     let a = *logits.dims().last().unwrap_or(&1);
     let v: Vec<f32> = logits.flatten_all()?.to_vec1()?;
     Ok(v.chunks(a).map(softmax_entropy).collect())
+}
+
+/// Index of the largest value, ties to the lowest.
+pub fn argmax<T: PartialOrd>(v: &[T]) -> usize {
+    (0..v.len()).fold(0, |b, a| if v[a] > v[b] { a } else { b })
+}
+
+/// The action a uniform draw `u` ∈ [0, 1) picks from probabilities `p` (inverse CDF; the
+/// last action when rounding leaves the sum below `u`).
+pub fn sample_index(p: &[f64], u: f64) -> usize {
+    let mut acc = 0.0;
+    p.iter()
+        .position(|q| {
+            acc += q;
+            u < acc
+        })
+        .unwrap_or(p.len().saturating_sub(1))
 }
 
 /// Probabilities (f64) and entropy (nats, eq. 8) of one vector of logits.

@@ -188,18 +188,10 @@ impl DtPolicy {
 
     fn choose(&mut self, p: &[f64]) -> usize {
         if self.settings.sample {
-            let u: f64 = self.rng.gen();
-            let mut acc = 0.0;
-            for (i, q) in p.iter().enumerate() {
-                acc += q;
-                if u < acc {
-                    return i;
-                }
-            }
-            p.len() - 1
+            crate::model::sample_index(p, self.rng.gen())
         } else {
             // most likely action, ties to the lowest id
-            (0..p.len()).fold(0, |b, a| if p[a] > p[b] { a } else { b })
+            crate::model::argmax(p)
         }
     }
 }

@@ -7,6 +7,7 @@
 //! Polyak-averaged target weights.
 
 use crate::infer::{flatten, FrozenEncoder};
+use crate::model::{argmax, sample_index};
 use crate::model::{
     encode_with, fill_tensors, fold_running_stats, init_encoder, load_tensors, save_tensors,
     tensor_map, ModelError,
@@ -323,11 +324,6 @@ struct ActionNetPolicy {
     rng: ChaCha20Rng,
 }
 
-/// Index of the largest value, ties to the lowest.
-pub fn argmax(v: &[f32]) -> usize {
-    (0..v.len()).fold(0, |b, a| if v[a] > v[b] { a } else { b })
-}
-
 impl uwdt_policy::Policy for ActionNetPolicy {
     fn begin_episode(&mut self, seed: u64) {
         self.rng = ChaCha20Rng::seed_from_u64(seed ^ 0xAC70_12E7);
@@ -353,14 +349,7 @@ impl uwdt_policy::Policy for ActionNetPolicy {
             Outputs::Logits { sample } => {
                 let (p, h) = crate::model::softmax_entropy(&out);
                 let a = if sample {
-                    let u: f64 = self.rng.gen();
-                    let mut acc = 0.0;
-                    p.iter()
-                        .position(|q| {
-                            acc += q;
-                            u < acc
-                        })
-                        .unwrap_or(p.len() - 1)
+                    sample_index(&p, self.rng.gen())
                 } else {
                     argmax(&out)
                 };

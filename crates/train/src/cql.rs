@@ -177,7 +177,7 @@ pub fn cql_step(
     let y: Vec<f32> = (0..b)
         .map(|i| {
             let row = i * na..(i + 1) * na;
-            let best = uwdt_nn::qnet::argmax(&online_next[row.clone()]);
+            let best = uwdt_nn::model::argmax(&online_next[row.clone()]);
             let v = target_next[row][best];
             batch.rewards[i] + cfg.gamma as f32 * (1.0 - batch.done[i]) * v
         })

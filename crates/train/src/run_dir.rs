@@ -142,37 +142,7 @@ impl RunDir {
         progress: &P,
         tensors: &Tensors,
     ) -> Result<(), TrainError> {
-        let out = &self.out;
-        let tmp = out.join("checkpoint.tmp");
-        let (cur, old) = (out.join("checkpoint"), out.join("checkpoint.old"));
-        if tmp.exists() {
-            std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
-        }
-        std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
-        for (stem, map) in tensors {
-            let f = tmp.join(format!("{stem}.safetensors"));
-            candle_core::safetensors::save(map, &f).map_err(|e| TrainError::Io {
-                file: f.clone(),
-                message: e.to_string(),
-            })?;
-        }
-        let pf = tmp.join("progress.json");
-        std::fs::write(
-            &pf,
-            serde_json::to_string_pretty(progress).expect("serialisable"),
-        )
-        .map_err(io(&pf))?;
-        if old.exists() {
-            std::fs::remove_dir_all(&old).map_err(io(&old))?;
-        }
-        if cur.exists() {
-            std::fs::rename(&cur, &old).map_err(io(&cur))?;
-        }
-        std::fs::rename(&tmp, &cur).map_err(io(&tmp))?;
-        if old.exists() {
-            std::fs::remove_dir_all(&old).map_err(io(&old))?;
-        }
-        Ok(())
+        write_checkpoint(&self.out, progress, tensors)
     }
 
     /// Writes a JSON file of the run atomically.
@@ -199,4 +169,44 @@ pub(crate) fn take(
     tensors
         .remove(stem)
         .ok_or_else(|| TrainError::Resume(format!("the checkpoint has no {stem}.safetensors")))
+}
+
+/// Replaces `out/checkpoint/` with one tensors file per entry of `tensors` and
+/// `progress.json`: written into `checkpoint.tmp/`, then swapped in by renames, so a kill
+/// leaves either the old or the new checkpoint (`checkpoint.old/` during the swap).
+pub(crate) fn write_checkpoint<P: Serialize>(
+    out: &Path,
+    progress: &P,
+    tensors: &Tensors,
+) -> Result<(), TrainError> {
+    let tmp = out.join("checkpoint.tmp");
+    let (cur, old) = (out.join("checkpoint"), out.join("checkpoint.old"));
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
+    }
+    std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
+    for (stem, map) in tensors {
+        let f = tmp.join(format!("{stem}.safetensors"));
+        candle_core::safetensors::save(map, &f).map_err(|e| TrainError::Io {
+            file: f.clone(),
+            message: e.to_string(),
+        })?;
+    }
+    let pf = tmp.join("progress.json");
+    std::fs::write(
+        &pf,
+        serde_json::to_string_pretty(progress).expect("serialisable"),
+    )
+    .map_err(io(&pf))?;
+    if old.exists() {
+        std::fs::remove_dir_all(&old).map_err(io(&old))?;
+    }
+    if cur.exists() {
+        std::fs::rename(&cur, &old).map_err(io(&cur))?;
+    }
+    std::fs::rename(&tmp, &cur).map_err(io(&tmp))?;
+    if old.exists() {
+        std::fs::remove_dir_all(&old).map_err(io(&old))?;
+    }
+    Ok(())
 }

@@ -358,6 +358,17 @@ pub fn train_sac(
             grid.shape()
         )));
     }
+    if out.exists()
+        && std::fs::read_dir(out)
+            .map_err(crate::run_dir::io(out))?
+            .next()
+            .is_some()
+    {
+        return Err(TrainError::Resume(format!(
+            "{} exists and is not empty, and a SAC run cannot be continued: delete it or choose another --out",
+            out.display()
+        )));
+    }
     let (mut run, _) = crate::run_dir::RunDir::open::<_, NoProgress>(out, &config, false)?;
     let t0 = std::time::Instant::now();
     let nc = config.net.clone();
@@ -433,16 +444,7 @@ pub fn train_sac(
             debug_assert_eq!(logits.len(), envs.len() * na);
             softmax_rows(&logits, na)
                 .into_iter()
-                .map(|(p, _)| {
-                    let u: f64 = rng.gen();
-                    let mut a = 0.0;
-                    p.iter()
-                        .position(|q| {
-                            a += q;
-                            u < a
-                        })
-                        .unwrap_or(na - 1)
-                })
+                .map(|(p, _)| uwdt_nn::model::sample_index(&p, rng.gen()))
                 .collect()
         };
         // act, in parallel; results in environment order

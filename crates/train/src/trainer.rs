@@ -11,6 +11,7 @@
 //! - `summary.json` — when the run is complete.
 
 use crate::optim::{clip_scale, learning_rate, AdamW};
+use crate::run_dir::{io, write_atomic, write_checkpoint};
 use crate::sequence::{Batch, Sequences, Window};
 use crate::weights::{EntropyRange, EntropyWeights};
 use crate::TrainError;
@@ -251,19 +252,6 @@ pub struct Summary {
     pub final_validation_loss: Option<f64>,
     pub final_validation_accuracy: Option<f64>,
     pub parameters: usize,
-}
-
-fn io(file: &Path) -> impl Fn(std::io::Error) -> TrainError + '_ {
-    move |e| TrainError::Io {
-        file: file.to_path_buf(),
-        message: e.to_string(),
-    }
-}
-
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TrainError> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes).map_err(io(&tmp))?;
-    std::fs::rename(&tmp, path).map_err(io(path))
 }
 
 /// A frozen teacher and the weight mapping of a student run.
@@ -602,33 +590,11 @@ fn save_checkpoint(
     opt: &AdamW,
     progress: &Progress,
 ) -> Result<(), TrainError> {
-    let tmp = out.join("checkpoint.tmp");
-    let (cur, old) = (out.join("checkpoint"), out.join("checkpoint.old"));
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
-    }
-    std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
-    model.save(&tmp.join("model.safetensors"))?;
-    let of = tmp.join("optimizer.safetensors");
-    candle_core::safetensors::save(&opt.state()?, &of).map_err(|e| TrainError::Io {
-        file: of,
-        message: e.to_string(),
-    })?;
-    std::fs::write(
-        tmp.join("progress.json"),
-        serde_json::to_string_pretty(progress).expect("serialisable"),
-    )
-    .map_err(io(&tmp))?;
-    if old.exists() {
-        std::fs::remove_dir_all(&old).map_err(io(&old))?;
-    }
-    if cur.exists() {
-        std::fs::rename(&cur, &old).map_err(io(&cur))?;
-    }
-    std::fs::rename(&tmp, &cur).map_err(io(&tmp))?;
-    if old.exists() {
-        std::fs::remove_dir_all(&old).map_err(io(&old))?;
-    }
+    let mut tensors = crate::run_dir::Tensors::new();
+    tensors.insert("model".into(), model.tensors()?);
+    tensors.insert("optimizer".into(), opt.state()?);
+    write_checkpoint(out, progress, &tensors)?;
+    let cur = out.join("checkpoint");
     // the run's policy: the last finished epoch's weights
     let top = out.join("model.safetensors");
     let t2 = out.join("model.safetensors.tmp");

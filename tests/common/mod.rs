@@ -1,0 +1,33 @@
+//! What the CLI test suites share: running the binary and scratch folders.
+#![allow(dead_code)] // each test crate uses its own part
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+/// Runs the `uwdt` binary with `args`.
+pub fn uwdt(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_uwdt"))
+        .args(args)
+        .output()
+        .expect("run uwdt")
+}
+
+/// The output of a run that must succeed (its stderr on failure).
+pub fn ok(o: Output) -> Output {
+    assert!(
+        o.status.success(),
+        "uwdt failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    o
+}
+
+/// A fresh path `name` in this test process's scratch folder for `suite` (removed first
+/// if a previous test left it).
+pub fn scratch(suite: &str, name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("uwdt-{suite}-test-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    let p = d.join(name);
+    let _ = std::fs::remove_dir_all(&p);
+    p
+}
