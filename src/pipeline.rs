@@ -9,7 +9,7 @@
 //! stage is resumed where its command supports it (dataset, sequence learners, CQL) and
 //! redone otherwise; a stage made from another configuration is an error naming it.
 
-use crate::policies::{self, DtOpts, MctsOpts};
+use crate::policies::{self, DtOpts};
 use crate::train_cmd::{self, BaselineFile, Learner, TrainFile};
 use crate::{files, thread_pool, ScenarioOpts};
 use anyhow::{bail, Context, Result};
@@ -21,6 +21,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use uwdt_eval::study::{paired_difference, step_profile};
 use uwdt_eval::{evaluate, EpisodeRecord, EvalOptions, EvalSummary, GroupSummary};
+use uwdt_expert::MctsConfig;
 use uwdt_report::{histogram, line_grid, Panel, Series};
 use uwdt_sim::scenario::{Density, ScenarioConfig};
 use uwdt_sim::RoadNetwork;
@@ -39,12 +40,19 @@ pub struct PipelineArgs {
     /// Scale of the study.
     #[arg(long, value_enum, default_value = "quick")]
     preset: Preset,
+    /// The whole study configuration instead of a preset (TOML: edit the `study.toml` a
+    /// run writes; every field is required).
+    #[arg(long, conflicts_with = "preset")]
+    config: Option<PathBuf>,
     /// Output folder (default: runs/<preset>).
     #[arg(long)]
     out: Option<PathBuf>,
     /// Override the evaluation episodes per density.
     #[arg(long)]
     episodes: Option<usize>,
+    /// Print the study configuration (of --preset or --config) as TOML and exit.
+    #[arg(long)]
+    print_config: bool,
     /// Worker threads (default: all cores). Results do not depend on it.
     #[arg(long)]
     threads: Option<usize>,
@@ -52,8 +60,12 @@ pub struct PipelineArgs {
 
 /// Everything the study is made from (printed, and saved as `study.toml`).
 #[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct StudyConfig {
+    /// The preset it started from (the report says whether it is the paper's scale).
     pub preset: Preset,
+    /// The expert that writes the dataset (and is evaluated as a reference).
+    pub expert: MctsConfig,
     pub dataset_episodes: usize,
     pub dataset_seed: u64,
     /// DT teacher (= the DT baseline), UWDT student and BC share these settings.
@@ -87,6 +99,7 @@ impl StudyConfig {
         };
         Self {
             preset,
+            expert: MctsConfig::default(),
             dataset_episodes,
             dataset_seed: 0,
             sequence,
@@ -202,15 +215,22 @@ struct EvalFile {
 
 pub fn run(a: PipelineArgs) -> Result<()> {
     let t_all = std::time::Instant::now();
-    let mut cfg = StudyConfig::of(a.preset);
+    let mut cfg = match &a.config {
+        Some(p) => files::read_toml(p, "study configuration")?,
+        None => StudyConfig::of(a.preset),
+    };
     if let Some(n) = a.episodes {
         if n == 0 {
             bail!("--episodes must be at least 1");
         }
         cfg.eval_episodes_per_density = n;
     }
+    if a.print_config {
+        print!("{}", toml::to_string(&cfg)?);
+        return Ok(());
+    }
     let root = a.out.clone().unwrap_or_else(|| {
-        PathBuf::from("runs").join(match a.preset {
+        PathBuf::from("runs").join(match cfg.preset {
             Preset::Quick => "quick",
             Preset::Paper => "paper",
         })
@@ -220,7 +240,7 @@ pub fn run(a: PipelineArgs) -> Result<()> {
     let text = toml::to_string(&cfg)?;
     eprintln!(
         "uwdt pipeline --preset {:?} into {} | {} threads",
-        a.preset,
+        cfg.preset,
         root.display(),
         pool.current_num_threads()
     );
@@ -239,7 +259,7 @@ pub fn run(a: PipelineArgs) -> Result<()> {
             episodes: cfg.dataset_episodes,
             shard_size: 100,
             scenario: cfg.scenario.clone(),
-            expert: MctsOpts::default().config(),
+            expert: cfg.expert.clone(),
         };
         let h_data = hash_of(&spec);
         let data = st.run("data", &h_data, true, |dir, _| {
@@ -262,17 +282,20 @@ pub fn run(a: PipelineArgs) -> Result<()> {
         ));
         st.run("entropy", &h_entropy, false, |dir, _| {
             std::fs::create_dir_all(dir)?;
-            train_cmd::entropy(train_cmd::EntropyArgs {
-                teacher: teacher.clone(),
-                episodes: cfg.entropy_episodes,
-                seed: cfg.entropy_seed,
-                scenario: ScenarioOpts {
-                    config: None,
-                    density: None,
+            train_cmd::entropy_in(
+                train_cmd::EntropyArgs {
+                    teacher: teacher.clone(),
+                    episodes: cfg.entropy_episodes,
+                    seed: cfg.entropy_seed,
+                    scenario: ScenarioOpts {
+                        config: None,
+                        density: None,
+                    },
+                    out: None,
+                    threads: None,
                 },
-                out: None,
-                threads: None,
-            })
+                cfg.scenario.clone(),
+            )
         })?;
         let h_uwdt = hash_of(&("uwdt", &h_entropy, &cfg.sequence));
         st.run("uwdt", &h_uwdt, true, |dir, resume| {
@@ -324,7 +347,7 @@ pub fn run(a: PipelineArgs) -> Result<()> {
             let stage = format!("eval/{src}");
             st.run(&stage, &h_eval, false, |dir, _| {
                 std::fs::create_dir_all(dir)?;
-                let factory = method_policy(&root, src)?;
+                let factory = method_policy(&root, src, &cfg.expert)?;
                 for (gi, (group, density)) in GROUPS.iter().enumerate() {
                     let opts = EvalOptions {
                         episodes: cfg.eval_episodes_per_density,
@@ -361,9 +384,13 @@ pub fn run(a: PipelineArgs) -> Result<()> {
 }
 
 /// The policy of a method: the MCTS expert, or the run folder of its training stage.
-fn method_policy(root: &Path, src: &str) -> Result<Box<dyn uwdt_policy::PolicyFactory>> {
+fn method_policy(
+    root: &Path,
+    src: &str,
+    expert: &MctsConfig,
+) -> Result<Box<dyn uwdt_policy::PolicyFactory>> {
     if src == "mcts" {
-        policies::parse("mcts", &MctsOpts::default(), &DtOpts::default())
+        Ok(Box::new(uwdt_expert::MctsPolicy::new(expert.clone())?))
     } else {
         policies::run_policy(&root.join(src), &DtOpts::default())
     }
@@ -649,14 +676,33 @@ fn report(root: &Path, cfg: &StudyConfig, st: &Stages, net: &Arc<RoadNetwork>) -
             y_range: None,
         });
     }
+    // a very short run may have logged nothing finite yet (SAC before its first finished
+    // episode): such a curve is left out and named
+    let empty: Vec<String> = curves
+        .iter()
+        .filter(|p| {
+            !p.series
+                .iter()
+                .any(|s| s.mean.iter().any(|v| v.is_finite()))
+        })
+        .map(|p| p.title.clone())
+        .collect();
+    curves.retain(|p| !empty.contains(&p.title));
     line_grid(
         &fig.join("training_curves"),
         "Training curves",
-        2,
+        curves.len().div_ceil(3),
         3,
         &curves,
     )?;
     md.push_str("## Training curves\n\n![training curves](figures/training_curves.png)\n\n");
+    if !empty.is_empty() {
+        let _ = writeln!(
+            md,
+            "No finite value logged yet, so not drawn: {}.\n",
+            empty.join(", ")
+        );
+    }
     // entropy histogram
     let ent: train_cmd::EntropyReport = serde_json::from_str(&std::fs::read_to_string(
         root.join("teacher").join("entropy.json"),
@@ -687,7 +733,7 @@ fn report(root: &Path, cfg: &StudyConfig, st: &Stages, net: &Arc<RoadNetwork>) -
             .min_by(by_speed)
             .filter(|s| fastest.is_some_and(|f| f.seed != s.seed));
         let crash = mixed.iter().find(|x| x.crashed);
-        let factory = method_policy(root, src)?;
+        let factory = method_policy(root, src, &cfg.expert)?;
         let mut cells = Vec::new();
         for (kind, ep) in [
             ("success", fastest),

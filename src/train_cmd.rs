@@ -600,12 +600,19 @@ pub struct EntropyReport {
 }
 
 pub fn entropy(a: EntropyArgs) -> Result<()> {
+    let net = RoadNetwork::roundabout();
+    let scenario = load_scenario(&a.scenario, &net)?;
+    entropy_in(a, scenario)
+}
+
+/// `uwdt entropy` in a given scenario configuration (the pipeline's); `a.scenario.config`
+/// is not read.
+pub fn entropy_in(a: EntropyArgs, scenario: uwdt_sim::scenario::ScenarioConfig) -> Result<()> {
     let net = Arc::new(RoadNetwork::roundabout());
     let factory = crate::policies::run_policy(&a.teacher, &crate::policies::DtOpts::default())?;
     if a.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
-    let scenario = load_scenario(&a.scenario, &net)?;
     let out = a
         .out
         .clone()

@@ -1,0 +1,117 @@
+//! `uwdt pipeline` end to end on a tiny study configuration: every stage runs and the
+//! report holds every table and figure; a second run skips every stage and changes no
+//! result; a changed configuration is refused, naming the stage folder.
+
+mod common;
+use common::{ok, uwdt};
+use std::path::Path;
+
+fn set(v: &mut toml::Value, path: &[&str], x: toml::Value) {
+    let (last, head) = path.split_last().unwrap();
+    let mut t = v;
+    for k in head {
+        t = t.get_mut(*k).unwrap_or_else(|| panic!("no table {k}"));
+    }
+    assert!(t.get(*last).is_some(), "no field {}", path.join("."));
+    t.as_table_mut().unwrap().insert(last.to_string(), x);
+}
+
+/// The quick preset's configuration, shrunk to seconds.
+fn tiny_config(file: &Path) -> toml::Value {
+    let printed = ok(uwdt(&["pipeline", "--print-config"]));
+    let mut v: toml::Value = String::from_utf8(printed.stdout).unwrap().parse().unwrap();
+    let int = toml::Value::Integer;
+    let small_conv = toml::Value::Array(vec![int(8), int(8), int(16)]);
+    for (path, x) in [
+        (&["dataset_episodes"][..], int(6)),
+        (&["entropy_episodes"], int(3)),
+        (&["eval_episodes_per_density"], int(3)),
+        (&["expert", "budget"], int(4)),
+        (&["sequence", "model", "conv_channels"], small_conv.clone()),
+        (&["sequence", "model", "d_model"], int(16)),
+        (&["sequence", "model", "context"], int(8)),
+        (&["sequence", "model", "layers"], int(2)),
+        (&["sequence", "train", "epochs"], int(2)),
+        (&["sequence", "train", "batch_size"], int(4)),
+        (
+            &["sequence", "train", "validation_fraction"],
+            toml::Value::Float(0.2),
+        ),
+        (&["baselines", "net", "conv_channels"], small_conv),
+        (&["baselines", "net", "embedding"], int(16)),
+        (&["baselines", "net", "hidden"], int(32)),
+        (&["baselines", "cql", "updates"], int(10)),
+        (&["baselines", "cql", "batch_size"], int(8)),
+        (&["baselines", "cql", "checkpoint_every"], int(5)),
+        (&["baselines", "sac", "env_steps"], int(60)),
+        (&["baselines", "sac", "envs"], int(4)),
+        (&["baselines", "sac", "learning_starts"], int(20)),
+        (&["baselines", "sac", "batch_size"], int(8)),
+        (&["baselines", "sac", "log_every"], int(3)),
+    ] {
+        set(&mut v, path, x);
+    }
+    std::fs::write(file, toml::to_string(&v).unwrap()).unwrap();
+    v
+}
+
+#[test]
+fn a_tiny_study_runs_every_stage_and_then_skips_them() {
+    let dir = common::scratch("pipeline", "study");
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("study-config.toml");
+    let mut v = tiny_config(&cfg);
+    let out = dir.join("run");
+    let (c, o) = (cfg.to_str().unwrap(), out.to_str().unwrap());
+    ok(uwdt(&["pipeline", "--config", c, "--out", o]));
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for needle in [
+        "Table I — low density",
+        "Table I — mixed",
+        "| UWDT | 3 |",
+        "| CQL | 3 |",
+        "Table II",
+        "Paired comparison — UWDT − DT",
+        "figures/fig3_profiles.png",
+        "figures/teacher_entropy.png",
+        "budget = 4",
+    ] {
+        assert!(
+            report.contains(needle),
+            "report lacks {needle:?}:\n{report}"
+        );
+    }
+    for f in [
+        "fig3_profiles.png",
+        "fig3_profiles.svg",
+        "training_curves.png",
+        "teacher_entropy.svg",
+    ] {
+        assert!(out.join("figures").join(f).is_file(), "{f}");
+    }
+    let eval = std::fs::read(out.join("eval/uwdt/mixed.json")).unwrap();
+    // the same command again: every stage is skipped, nothing is recomputed
+    let again = ok(uwdt(&["pipeline", "--config", c, "--out", o]));
+    let e = String::from_utf8_lossy(&again.stderr);
+    assert_eq!(e.matches("skipped").count(), 13, "{e}");
+    assert!(!e.contains("] running"), "{e}");
+    assert_eq!(
+        eval,
+        std::fs::read(out.join("eval/uwdt/mixed.json")).unwrap()
+    );
+    // another evaluation seed is another configuration of the evaluation stages
+    set(&mut v, &["eval_seed"], toml::Value::Integer(7));
+    std::fs::write(&cfg, toml::to_string(&v).unwrap()).unwrap();
+    let o2 = uwdt(&["pipeline", "--config", c, "--out", o]);
+    assert_eq!(o2.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o2.stderr);
+    assert!(
+        e.contains("eval/mcts") && e.contains("another configuration"),
+        "{e}"
+    );
+    // a config file with a misspelt field is named
+    std::fs::write(&cfg, "preset = \"quick\"\nevall_seed = 3\n").unwrap();
+    let o3 = uwdt(&["pipeline", "--config", c, "--out", o]);
+    assert_eq!(o3.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o3.stderr).contains("study-config.toml"));
+}
