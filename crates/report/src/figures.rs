@@ -255,6 +255,17 @@ fn ensure_font(stem: &Path) -> Result<&'static Glyphs, FigureError> {
 
 /// `<stem>.<ext>`, appending rather than replacing so stems containing dots
 /// (e.g. `fig.speed`) keep their full name.
+/// 8-bit RGB pixels (rows top to bottom) as a PNG file.
+fn encode_png(size: (u32, u32), rgb: &[u8]) -> Result<Vec<u8>, png::EncodingError> {
+    let mut out = Vec::new();
+    let mut enc = png::Encoder::new(&mut out, size.0, size.1);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    enc.set_compression(png::Compression::Best);
+    enc.write_header()?.write_image_data(rgb)?;
+    Ok(out)
+}
+
 fn with_ext(stem: &Path, ext: &str) -> PathBuf {
     let mut s = OsString::from(stem.as_os_str());
     s.push(".");
@@ -292,7 +303,8 @@ fn write_both(
             .map_err(|e| draw_err(&png, format!("creating {}: {e}", dir.display())))?;
     }
     {
-        // Render into memory and encode with our own writer (see png.rs).
+        // Render into memory and encode with the png crate at its best compression:
+        // these files are committed, and plotters' own saving uses `image`'s fastest level.
         let mut rgb = vec![0u8; 3 * size.0 as usize * size.1 as usize];
         {
             let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
@@ -304,8 +316,8 @@ fn write_both(
                 .map_err(|e| draw_err(&png, e.to_string()))?;
             root.present().map_err(|e| draw_err(&png, e.to_string()))?;
         }
-        std::fs::write(&png, crate::png::encode_rgb(size.0, size.1, &rgb))
-            .map_err(|e| draw_err(&png, e.to_string()))?;
+        let bytes = encode_png(size, &rgb).map_err(|e| draw_err(&png, e.to_string()))?;
+        std::fs::write(&png, bytes).map_err(|e| draw_err(&png, e.to_string()))?;
     }
     {
         let root = SVGBackend::new(&svg, size).into_drawing_area();

@@ -7,6 +7,5 @@
 
 pub mod figures;
 mod glyphs;
-mod png;
 
 pub use figures::{histogram, line_grid, FigureError, Panel, Series};
