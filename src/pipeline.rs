@@ -6,8 +6,8 @@
 //! Every stage writes into its own folder and, when it has finished, a `stage.json` with
 //! the hash of everything it was made from (its configuration and the hashes of the stages
 //! it reads). A stage whose `stage.json` carries the same hash is skipped; an interrupted
-//! stage is resumed where its command supports it (dataset, sequence learners, CQL) and
-//! redone otherwise; a stage made from another configuration is an error naming it.
+//! stage is resumed where its command supports it (dataset, sequence learners, CQL, SAC)
+//! and redone otherwise (entropy, evaluations: minutes at most); a stage made from another configuration is an error naming it.
 
 use crate::policies::{self, DtOpts};
 use crate::train_cmd::{self, BaselineFile, Learner, TrainFile};
@@ -318,8 +318,8 @@ pub fn run(a: PipelineArgs) -> Result<()> {
             Ok(())
         })?;
         let h_sac = hash_of(&("sac", &cfg.scenario, &cfg.baselines.net, &cfg.baselines.sac));
-        st.run("sac", &h_sac, false, |dir, _| {
-            train_cmd::train_sac(&cfg.baselines, cfg.scenario.clone(), dir)?;
+        st.run("sac", &h_sac, true, |dir, resume| {
+            train_cmd::train_sac(&cfg.baselines, cfg.scenario.clone(), dir, resume)?;
             Ok(())
         })?;
         // evaluation: every method on the same seeds

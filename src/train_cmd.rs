@@ -136,7 +136,7 @@ pub fn run(cmd: TrainCommand) -> Result<()> {
             };
             let scenario = load_scenario(&opts, &net)?;
             let pool = thread_pool(a.threads)?;
-            pool.install(|| train_sac(&file, scenario, &a.out))?;
+            pool.install(|| train_sac(&file, scenario, &a.out, a.resume))?;
             Ok(())
         }
         TrainCommand::Dt(a) => train(&a, Learner::Dt),
@@ -194,9 +194,12 @@ pub struct CqlArgs {
 
 #[derive(Args)]
 pub struct SacArgs {
-    /// Run folder: config, log, model.
+    /// Run folder: config, log, checkpoint, model.
     #[arg(long)]
     out: PathBuf,
+    /// Continue an interrupted run in --out (same arguments).
+    #[arg(long)]
+    resume: bool,
     /// Network and SAC configuration (TOML with [net] and [sac]; see `uwdt train defaults`).
     #[arg(long)]
     config: Option<PathBuf>,
@@ -282,6 +285,7 @@ pub fn train_sac(
     file: &BaselineFile,
     scenario: uwdt_sim::scenario::ScenarioConfig,
     out: &Path,
+    resume: bool,
 ) -> Result<uwdt_train::sac::SacSummary> {
     let config = uwdt_train::sac::SacRunConfig {
         uwdt_version: env!("CARGO_PKG_VERSION").into(),
@@ -302,7 +306,7 @@ pub fn train_sac(
         toml::to_string(&file.sac)?
     );
     let mut obs = progress_bar("transitions");
-    let s = uwdt_train::sac::train_sac(config, out, &mut obs)?;
+    let s = uwdt_train::sac::train_sac(config, out, resume, &mut obs)?;
     obs.bar.finish_and_clear();
     eprintln!(
         "done: {} transitions, {} episodes, {} updates in {:.0} s; last 100 episodes: return {:.2}, collisions {:.0}%; wrote {}",

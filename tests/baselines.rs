@@ -1,6 +1,6 @@
 //! The baselines end to end through the CLI: BC, CQL and SAC train on tiny budgets, their
 //! run folders play as policies, the same seed gives the same bytes whatever the thread
-//! count, a killed CQL run resumes to the same bytes, and bad settings are named.
+//! count, a killed CQL or SAC run resumes to the same bytes, and bad settings are named.
 
 use std::path::{Path, PathBuf};
 use std::process::Output;
@@ -160,6 +160,108 @@ fn sac_trains_online_deterministically_and_plays_with_its_entropy() {
     let e = eval_json(&a);
     let h = e["overall"]["action_entropy"]["mean"].as_f64().unwrap();
     assert!(h > 0.0 && h <= 5f64.ln() + 1e-9, "entropy {h}");
+}
+
+fn sac(out: &Path, cfg: &Path, extra: &[&str]) -> Output {
+    let mut args = vec!["train", "sac", "--out", s(out), "--config", s(cfg)];
+    args.extend_from_slice(extra);
+    uwdt(&args)
+}
+
+/// A SAC log without its wall-clock field.
+fn sac_log(run: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(run.join("log.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+            v.as_object_mut().unwrap().remove("seconds").unwrap();
+            v
+        })
+        .collect()
+}
+
+#[test]
+fn sac_killed_part_way_resumes_to_the_same_bytes() {
+    // two updates per vector step of 4 environments: checkpoints fall between updates whose
+    // losses are still being summed
+    let cfg = config("sac-k", "update_every = 2\n");
+    let steps = ["--env-steps", "1000"];
+    let full = tmp("sac-full");
+    ok(sac(&full, &cfg, &steps));
+    // the same run, killed once it has written a checkpoint past its first few
+    let c = tmp("sac-killed");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_uwdt"))
+        .args(["train", "sac", "--out", s(&c), "--config", s(&cfg)])
+        .args(steps)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let pf = c.join("checkpoint/progress.json");
+    let updates_at = |f: &Path| -> Option<u64> {
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(f).ok()?).ok()?;
+        v["updates"].as_u64()
+    };
+    while updates_at(&pf).is_none_or(|u| u < 20) && child.try_wait().unwrap().is_none() {
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    let _ = child.kill();
+    child.wait().unwrap();
+    assert!(
+        !c.join("summary.json").exists(),
+        "the run was to be killed part-way"
+    );
+    let progress: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&pf).unwrap()).unwrap();
+    // without --resume a used folder is refused
+    let o = sac(&c, &cfg, &steps);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--resume"));
+    // a checkpoint that does not replay to its fingerprint is named
+    let d = tmp("sac-damaged");
+    std::fs::create_dir_all(d.join("checkpoint")).unwrap();
+    for f in ["config.json", "log.jsonl"] {
+        std::fs::copy(c.join(f), d.join(f)).unwrap();
+    }
+    for e in std::fs::read_dir(c.join("checkpoint")).unwrap() {
+        let e = e.unwrap().path();
+        std::fs::copy(&e, d.join("checkpoint").join(e.file_name().unwrap())).unwrap();
+    }
+    let pf = d.join("checkpoint/progress.json");
+    let fp = progress["fingerprint"].as_u64().unwrap();
+    let text = std::fs::read_to_string(&pf)
+        .unwrap()
+        .replace(&fp.to_string(), &(fp ^ 1).to_string());
+    std::fs::write(&pf, text).unwrap();
+    let o = sac(&d, &cfg, &resume_args(&steps));
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("do not replay") && e.contains("checkpoint"),
+        "{e}"
+    );
+    // resumed: the same actor, the same log (but for wall-clock seconds), the same summary
+    ok(sac(&c, &cfg, &resume_args(&steps)));
+    assert_eq!(
+        std::fs::read(full.join("model.safetensors")).unwrap(),
+        std::fs::read(c.join("model.safetensors")).unwrap()
+    );
+    assert_eq!(sac_log(&full), sac_log(&c));
+    let summary = |r: &Path| {
+        let mut v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(r.join("summary.json")).unwrap())
+                .unwrap();
+        v.as_object_mut().unwrap().remove("seconds").unwrap();
+        v
+    };
+    assert_eq!(summary(&full), summary(&c));
+    assert_eq!(summary(&c)["env_steps"], 1000);
+}
+
+fn resume_args<'a>(args: &[&'a str]) -> Vec<&'a str> {
+    let mut v = args.to_vec();
+    v.push("--resume");
+    v
 }
 
 #[test]

@@ -15,6 +15,7 @@
 
 use crate::cql::pick;
 use crate::optim::{clip_scale, AdamW};
+use crate::run_dir::{take, HasLogBytes, RunDir, Tensors};
 use crate::trainer::TrainObserver;
 use crate::transitions::{grids, TransitionBatch};
 use crate::TrainError;
@@ -192,6 +193,141 @@ fn poses(w: &World) -> Arc<Vec<Pose>> {
     Arc::new(w.vehicles.iter().map(Pose::of).collect())
 }
 
+/// The environments, the replay buffer and the counts of what they have produced. Its
+/// whole state follows from the seed and the actions taken, which is how a checkpoint
+/// restores it (see [`train_sac`]).
+struct Collector<'a> {
+    config: &'a SacRunConfig,
+    net: &'a Arc<RoadNetwork>,
+    envs: Vec<Env>,
+    replay: Replay,
+    episodes_started: usize,
+    episodes: usize,
+    transitions: usize,
+    /// (return, crashed) of the last 100 finished episodes.
+    recent: std::collections::VecDeque<(f64, bool)>,
+}
+
+impl<'a> Collector<'a> {
+    fn new(config: &'a SacRunConfig, net: &'a Arc<RoadNetwork>) -> Result<Self, TrainError> {
+        let mut c = Self {
+            config,
+            net,
+            envs: Vec::new(),
+            replay: Replay {
+                items: Vec::new(),
+                next: 0,
+                capacity: config.sac.buffer_capacity,
+            },
+            episodes_started: 0,
+            episodes: 0,
+            transitions: 0,
+            recent: Default::default(),
+        };
+        for _ in 0..config.sac.envs {
+            let e = c.new_env()?;
+            c.envs.push(e);
+        }
+        Ok(c)
+    }
+
+    fn new_env(&mut self) -> Result<Env, TrainError> {
+        let seed = uwdt_policy::episode_seed(self.config.sac.seed, self.episodes_started);
+        self.episodes_started += 1;
+        let s = self
+            .config
+            .scenario
+            .sample(self.net, seed, None)
+            .map_err(|e| TrainError::Config(format!("scenario: {e}")))?;
+        Ok(Env {
+            world: s.world,
+            episode_return: 0.0,
+        })
+    }
+
+    /// Every environment's poses (the observations before a vector step).
+    fn observe(&self) -> Vec<Arc<Vec<Pose>>> {
+        self.envs.iter().map(|e| poses(&e.world)).collect()
+    }
+
+    /// Steps every environment with its action, in parallel; results in environment order.
+    fn step(&mut self, actions: &[usize]) -> Vec<uwdt_sim::world::StepResult> {
+        self.envs
+            .par_iter_mut()
+            .zip(actions.par_iter())
+            .map(|(e, &a)| e.world.step(MetaAction::from_id(a).expect("5 actions")))
+            .collect()
+    }
+
+    /// Stores environment `i`'s transition and restarts it if its episode ended. Returns
+    /// false (storing nothing) once the run has all its transitions.
+    fn record(
+        &mut self,
+        i: usize,
+        r: &uwdt_sim::world::StepResult,
+        before: &Arc<Vec<Pose>>,
+        action: usize,
+    ) -> Result<bool, TrainError> {
+        if self.transitions >= self.config.sac.env_steps {
+            return Ok(false);
+        }
+        self.envs[i].episode_return += r.reward;
+        self.replay.push(Stored {
+            s: before.clone(),
+            a: action as u8,
+            r: r.reward as f32,
+            done: r.terminated,
+            s2: poses(&self.envs[i].world),
+        });
+        self.transitions += 1;
+        if r.done() {
+            self.episodes += 1;
+            self.recent
+                .push_back((self.envs[i].episode_return, r.terminated));
+            if self.recent.len() > 100 {
+                self.recent.pop_front();
+            }
+            self.envs[i] = self.new_env()?;
+        }
+        Ok(true)
+    }
+
+    /// A fingerprint of every environment's state and the counts, to check that a
+    /// checkpoint's actions replay to the state it was written in.
+    fn fingerprint(&self) -> u64 {
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        let mut eat = |x: u64| {
+            for b in x.to_le_bytes() {
+                h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
+            }
+        };
+        eat(self.transitions as u64);
+        eat(self.episodes as u64);
+        eat(self.episodes_started as u64);
+        for e in &self.envs {
+            eat(e.episode_return.to_bits());
+            for v in &e.world.vehicles {
+                let p = Pose::of(v);
+                for x in [p.position[0], p.position[1], p.heading, p.speed] {
+                    eat(x.to_bits());
+                }
+            }
+        }
+        h
+    }
+
+    fn recent_stats(&self) -> (f64, f64) {
+        if self.recent.is_empty() {
+            return (f64::NAN, f64::NAN);
+        }
+        let n = self.recent.len() as f64;
+        (
+            self.recent.iter().map(|r| r.0).sum::<f64>() / n,
+            self.recent.iter().filter(|r| r.1).count() as f64 / n,
+        )
+    }
+}
+
 /// Adam on one scalar (the log-temperature).
 struct ScalarAdam {
     m: f64,
@@ -229,6 +365,148 @@ struct Learner {
     log_alpha: f64,
     opt_alpha: ScalarAdam,
     target_entropy: f64,
+}
+
+impl SacLosses {
+    fn add(&mut self, l: &SacLosses) {
+        self.critic += l.critic;
+        self.actor += l.actor;
+        self.alpha += l.alpha;
+        self.entropy += l.entropy;
+    }
+
+    fn scaled(&self, k: f64) -> SacLosses {
+        SacLosses {
+            critic: self.critic * k,
+            actor: self.actor * k,
+            alpha: self.alpha * k,
+            entropy: self.entropy * k,
+        }
+    }
+
+    fn to_bits(self) -> [u64; 4] {
+        [self.critic, self.actor, self.alpha, self.entropy].map(f64::to_bits)
+    }
+
+    fn from_bits(b: [u64; 4]) -> Self {
+        let [critic, actor, alpha, entropy] = b.map(f64::from_bits);
+        Self {
+            critic,
+            actor,
+            alpha,
+            entropy,
+        }
+    }
+}
+
+/// What a checkpoint records besides tensors. The f64 values are kept as their bits,
+/// since JSON floats need not read back to the same bits.
+#[derive(Default, Serialize, Deserialize)]
+struct Progress {
+    /// Vector steps taken; their actions are the checkpoint's `actions` tensor.
+    vector_steps: usize,
+    transitions: usize,
+    updates: usize,
+    /// [`Collector::fingerprint`] after `vector_steps`.
+    fingerprint: u64,
+    /// Adam steps of the actor and the two critics.
+    optimizer_t: [u64; 3],
+    log_alpha_bits: u64,
+    /// The temperature's Adam: m, v (bits) and its step count.
+    alpha_adam_bits: [u64; 2],
+    alpha_adam_t: i32,
+    /// Loss sums since the last log line, how many, and the last logged means.
+    sums_bits: [u64; 4],
+    sums_n: usize,
+    last_bits: [u64; 4],
+    log_bytes: u64,
+    seconds: f64,
+}
+
+impl HasLogBytes for Progress {
+    fn log_bytes(&self) -> u64 {
+        self.log_bytes
+    }
+}
+
+impl Learner {
+    fn new(nc: &ActionNetConfig, cfg: &SacConfig) -> Result<Self, TrainError> {
+        Ok(Self {
+            actor: ActionNet::new(nc.clone(), cfg.seed)?,
+            q: [
+                ActionNet::new(nc.clone(), cfg.seed + 1)?,
+                ActionNet::new(nc.clone(), cfg.seed + 2)?,
+            ],
+            target: [
+                ActionNet::new(nc.clone(), cfg.seed + 1)?.frozen()?,
+                ActionNet::new(nc.clone(), cfg.seed + 2)?.frozen()?,
+            ],
+            opt_actor: AdamW::new([0.9, 0.999], 1e-4, 0.0),
+            opt_q: [
+                AdamW::new([0.9, 0.999], 1e-4, 0.0),
+                AdamW::new([0.9, 0.999], 1e-4, 0.0),
+            ],
+            log_alpha: 0.0,
+            opt_alpha: ScalarAdam {
+                m: 0.0,
+                v: 0.0,
+                t: 0,
+            },
+            target_entropy: cfg.target_entropy_scale * (nc.actions as f64).ln(),
+        })
+    }
+
+    /// Networks and optimiser moments, for a checkpoint.
+    fn tensors(&self, t: &mut Tensors) -> Result<(), TrainError> {
+        t.insert("actor".into(), self.actor.tensors()?);
+        t.insert("opt_actor".into(), self.opt_actor.state()?);
+        for i in 0..2 {
+            t.insert(format!("q{i}"), self.q[i].tensors()?);
+            t.insert(format!("target{i}"), self.target[i].to_net()?.tensors()?);
+            t.insert(format!("opt_q{i}"), self.opt_q[i].state()?);
+        }
+        Ok(())
+    }
+
+    fn write_progress(&self, p: &mut Progress) {
+        p.optimizer_t = [self.opt_actor.t, self.opt_q[0].t, self.opt_q[1].t];
+        p.log_alpha_bits = self.log_alpha.to_bits();
+        p.alpha_adam_bits = [self.opt_alpha.m.to_bits(), self.opt_alpha.v.to_bits()];
+        p.alpha_adam_t = self.opt_alpha.t;
+    }
+
+    /// The learner a checkpoint saved.
+    fn restore(
+        &mut self,
+        nc: &ActionNetConfig,
+        t: &mut Tensors,
+        p: &Progress,
+    ) -> Result<(), TrainError> {
+        self.actor = ActionNet::from_tensors(nc.clone(), take(t, "actor")?, "checkpoint/actor")?;
+        self.opt_actor
+            .restore(p.optimizer_t[0], take(t, "opt_actor")?)?;
+        for i in 0..2 {
+            self.q[i] = ActionNet::from_tensors(
+                nc.clone(),
+                take(t, &format!("q{i}"))?,
+                &format!("checkpoint/q{i}"),
+            )?;
+            self.target[i] = ActionNet::from_tensors(
+                nc.clone(),
+                take(t, &format!("target{i}"))?,
+                &format!("checkpoint/target{i}"),
+            )?
+            .frozen()?;
+            self.opt_q[i].restore(p.optimizer_t[1 + i], take(t, &format!("opt_q{i}"))?)?;
+        }
+        self.log_alpha = f64::from_bits(p.log_alpha_bits);
+        self.opt_alpha = ScalarAdam {
+            m: f64::from_bits(p.alpha_adam_bits[0]),
+            v: f64::from_bits(p.alpha_adam_bits[1]),
+            t: p.alpha_adam_t,
+        };
+        Ok(())
+    }
 }
 
 fn softmax_rows(logits: &[f32], a: usize) -> Vec<(Vec<f64>, Vec<f64>)> {
@@ -334,12 +612,19 @@ pub struct SacSummary {
     pub final_losses: SacLosses,
 }
 
-/// Trains SAC online into the run folder `out`; the policy (the actor) is
-/// `out/model.safetensors`, rewritten every `log_every` updates. An interrupted run
-/// starts over (see `docs/baselines.md`).
+/// Trains (or, with `resume`, continues) SAC online into the run folder `out`. The
+/// policy (the actor) is `out/model.safetensors`, rewritten with a checkpoint every
+/// `log_every` updates.
+///
+/// A checkpoint holds the networks, the optimisers, the counters and every action taken
+/// so far, not the replay buffer: the environments and the buffer follow from the seed
+/// and those actions, so a resumed run replays them (seconds for the paper's 100,000
+/// transitions), checks the replayed state against the checkpoint's fingerprint, and then
+/// continues exactly as the uninterrupted run would have.
 pub fn train_sac(
     config: SacRunConfig,
     out: &Path,
+    resume: bool,
     observer: &mut dyn TrainObserver,
 ) -> Result<SacSummary, TrainError> {
     let cfg = config.sac.clone();
@@ -358,166 +643,147 @@ pub fn train_sac(
             grid.shape()
         )));
     }
-    if out.exists()
-        && std::fs::read_dir(out)
-            .map_err(crate::run_dir::io(out))?
-            .next()
-            .is_some()
-    {
-        return Err(TrainError::Resume(format!(
-            "{} exists and is not empty, and a SAC run cannot be continued: delete it or choose another --out",
-            out.display()
-        )));
+    let (mut run, restored) = RunDir::open::<_, Progress>(out, &config, resume)?;
+    let na = config.net.actions;
+    let n_envs = cfg.envs;
+    let mut learner = Learner::new(&config.net, &cfg)?;
+    let mut col = Collector::new(&config, &net)?;
+    let mut history: Vec<u8> = Vec::new();
+    let mut p = Progress::default();
+    if let Some((saved, mut t)) = restored {
+        learner.restore(&config.net, &mut t, &saved)?;
+        let actions = take(&mut t, "actions")?;
+        history = actions
+            .get("actions")
+            .ok_or_else(|| TrainError::Resume("checkpoint/actions has no tensor `actions`".into()))?
+            .to_vec1::<u8>()?;
+        if history.len() != saved.vector_steps * n_envs || history.iter().any(|&a| a as usize >= na)
+        {
+            return Err(TrainError::Resume(format!(
+                "checkpoint/actions holds {} actions, expected {} vector steps × {n_envs} environments of actions below {na}",
+                history.len(),
+                saved.vector_steps
+            )));
+        }
+        observer.message(&format!(
+            "replaying {} vector steps of the checkpoint",
+            saved.vector_steps
+        ));
+        for v in 0..saved.vector_steps {
+            let obs = col.observe();
+            let acts: Vec<usize> = history[v * n_envs..(v + 1) * n_envs]
+                .iter()
+                .map(|&a| a as usize)
+                .collect();
+            let results = col.step(&acts);
+            for (i, r) in results.iter().enumerate() {
+                col.record(i, r, &obs[i], acts[i])?;
+            }
+        }
+        if col.transitions != saved.transitions || col.fingerprint() != saved.fingerprint {
+            return Err(TrainError::Resume(format!(
+                "{}: the checkpoint's actions do not replay to the state it was saved in (a changed simulator?); delete the folder to start over",
+                out.join("checkpoint").display()
+            )));
+        }
+        p = saved;
     }
-    let (mut run, _) = crate::run_dir::RunDir::open::<_, NoProgress>(out, &config, false)?;
-    let t0 = std::time::Instant::now();
-    let nc = config.net.clone();
-    let na = nc.actions;
-    let mut learner = Learner {
-        actor: ActionNet::new(nc.clone(), cfg.seed)?,
-        q: [
-            ActionNet::new(nc.clone(), cfg.seed + 1)?,
-            ActionNet::new(nc.clone(), cfg.seed + 2)?,
-        ],
-        target: [
-            ActionNet::new(nc.clone(), cfg.seed + 1)?.frozen()?,
-            ActionNet::new(nc.clone(), cfg.seed + 2)?.frozen()?,
-        ],
-        opt_actor: AdamW::new([0.9, 0.999], 1e-4, 0.0),
-        opt_q: [
-            AdamW::new([0.9, 0.999], 1e-4, 0.0),
-            AdamW::new([0.9, 0.999], 1e-4, 0.0),
-        ],
-        log_alpha: 0.0,
-        opt_alpha: ScalarAdam {
-            m: 0.0,
-            v: 0.0,
-            t: 0,
-        },
-        target_entropy: cfg.target_entropy_scale * (na as f64).ln(),
-    };
-    let mut replay = Replay {
-        items: Vec::new(),
-        next: 0,
-        capacity: cfg.buffer_capacity,
-    };
-    let mut episodes_started = 0usize;
-    let new_env = |k: &mut usize| -> Result<Env, TrainError> {
-        let seed = uwdt_policy::episode_seed(cfg.seed, *k);
-        *k += 1;
-        let s = config
-            .scenario
-            .sample(&net, seed, None)
-            .map_err(|e| TrainError::Config(format!("scenario: {e}")))?;
-        Ok(Env {
-            world: s.world,
-            episode_return: 0.0,
-        })
-    };
-    let mut envs: Vec<Env> = (0..cfg.envs)
-        .map(|_| new_env(&mut episodes_started))
-        .collect::<Result<_, _>>()?;
     // updates happen at transition counts t ≥ learning_starts (t ≥ 1) with t % update_every = 0
     let total_updates = cfg.env_steps / cfg.update_every
         - (cfg.learning_starts.max(1) - 1).min(cfg.env_steps) / cfg.update_every;
-    observer.start(0, cfg.env_steps);
-    let (mut transitions, mut updates, mut episodes) = (0usize, 0usize, 0usize);
-    let mut recent: std::collections::VecDeque<(f64, bool)> = Default::default();
-    let mut acc = SacLosses::default();
-    let mut n_acc = 0usize;
-    let mut last = SacLosses::default();
-    let mut vector_step = 0usize;
-    while transitions < cfg.env_steps {
+    observer.start(col.transitions, cfg.env_steps);
+    let mut sums = SacLosses::from_bits(p.sums_bits);
+    let mut last = SacLosses::from_bits(p.last_bits);
+    let mut t0 = std::time::Instant::now();
+    while col.transitions < cfg.env_steps {
         // decide: the actor samples (uniform actions before learning starts)
         let mut rng =
-            ChaCha20Rng::seed_from_u64(uwdt_policy::episode_seed(cfg.seed ^ 0x5AC, vector_step));
-        vector_step += 1;
-        let obs: Vec<Arc<Vec<Pose>>> = envs.iter().map(|e| poses(&e.world)).collect();
-        let actions: Vec<usize> = if transitions < cfg.learning_starts {
-            (0..envs.len()).map(|_| rng.gen_range(0..na)).collect()
+            ChaCha20Rng::seed_from_u64(uwdt_policy::episode_seed(cfg.seed ^ 0x5AC, p.vector_steps));
+        p.vector_steps += 1;
+        let obs = col.observe();
+        let actions: Vec<usize> = if col.transitions < cfg.learning_starts {
+            (0..n_envs).map(|_| rng.gen_range(0..na)).collect()
         } else {
             let refs: Vec<&[Pose]> = obs.iter().map(|p| p.as_slice()).collect();
             let logits = learner
                 .actor
                 .frozen()?
                 .forward(&grids(&net, &grid, &refs))?;
-            debug_assert_eq!(logits.len(), envs.len() * na);
+            debug_assert_eq!(logits.len(), n_envs * na);
             softmax_rows(&logits, na)
                 .into_iter()
                 .map(|(p, _)| uwdt_nn::model::sample_index(&p, rng.gen()))
                 .collect()
         };
-        // act, in parallel; results in environment order
-        let results: Vec<uwdt_sim::world::StepResult> = envs
-            .par_iter_mut()
-            .zip(actions.par_iter())
-            .map(|(e, &a)| e.world.step(MetaAction::from_id(a).expect("5 actions")))
-            .collect();
-        for (i, r) in results.into_iter().enumerate() {
-            if transitions >= cfg.env_steps {
+        history.extend(actions.iter().map(|&a| a as u8));
+        let results = col.step(&actions);
+        let mut logged = false;
+        for (i, r) in results.iter().enumerate() {
+            if !col.record(i, r, &obs[i], actions[i])? {
                 break;
             }
-            envs[i].episode_return += r.reward;
-            replay.push(Stored {
-                s: obs[i].clone(),
-                a: actions[i] as u8,
-                r: r.reward as f32,
-                done: r.terminated,
-                s2: poses(&envs[i].world),
-            });
-            transitions += 1;
-            if r.done() {
-                episodes += 1;
-                recent.push_back((envs[i].episode_return, r.terminated));
-                if recent.len() > 100 {
-                    recent.pop_front();
-                }
-                envs[i] = new_env(&mut episodes_started)?;
-            }
-            if transitions >= cfg.learning_starts
-                && transitions.is_multiple_of(cfg.update_every)
-                && replay.items.len() >= cfg.batch_size
+            let t = col.transitions;
+            if t >= cfg.learning_starts
+                && t.is_multiple_of(cfg.update_every)
+                && col.replay.items.len() >= cfg.batch_size
             {
                 let mut urng =
-                    ChaCha20Rng::seed_from_u64(uwdt_policy::episode_seed(cfg.seed, updates));
-                let batch = replay.sample(cfg.batch_size, &mut urng, &net, &grid);
+                    ChaCha20Rng::seed_from_u64(uwdt_policy::episode_seed(cfg.seed, p.updates));
+                let batch = col.replay.sample(cfg.batch_size, &mut urng, &net, &grid);
                 let l = learner.update(&batch, &cfg, &mut urng)?;
-                updates += 1;
-                acc.critic += l.critic;
-                acc.actor += l.actor;
-                acc.alpha += l.alpha;
-                acc.entropy += l.entropy;
-                n_acc += 1;
-                if updates.is_multiple_of(cfg.log_every) || updates == total_updates {
-                    let k = n_acc as f64;
-                    last = SacLosses {
-                        critic: acc.critic / k,
-                        actor: acc.actor / k,
-                        alpha: acc.alpha / k,
-                        entropy: acc.entropy / k,
-                    };
-                    acc = SacLosses::default();
-                    n_acc = 0;
-                    let (ret, col) = recent_stats(&recent);
+                p.updates += 1;
+                sums.add(&l);
+                p.sums_n += 1;
+                if p.updates.is_multiple_of(cfg.log_every) || p.updates == total_updates {
+                    last = sums.scaled(1.0 / p.sums_n as f64);
+                    sums = SacLosses::default();
+                    p.sums_n = 0;
+                    let (ret, col_rate) = col.recent_stats();
                     run.log(&serde_json::json!({
-                        "updates": updates, "env_steps": transitions, "episodes": episodes,
+                        "updates": p.updates, "env_steps": t, "episodes": col.episodes,
                         "critic_loss": last.critic, "actor_loss": last.actor,
                         "alpha": last.alpha, "entropy": last.entropy,
-                        "recent_return": ret, "recent_collision_rate": col,
-                        "seconds": t0.elapsed().as_secs_f64(),
+                        "recent_return": ret, "recent_collision_rate": col_rate,
+                        "seconds": p.seconds + t0.elapsed().as_secs_f64(),
                     }))?;
                     learner.actor.save(&out.join("model.safetensors"))?;
+                    logged = true;
                 }
             }
         }
-        let (ret, col) = recent_stats(&recent);
+        if logged {
+            // at the end of a vector step, so that its actions are all in the history
+            p.transitions = col.transitions;
+            p.fingerprint = col.fingerprint();
+            learner.write_progress(&mut p);
+            p.sums_bits = sums.to_bits();
+            p.last_bits = last.to_bits();
+            p.seconds += t0.elapsed().as_secs_f64();
+            t0 = std::time::Instant::now();
+            p.log_bytes = run.log_bytes();
+            let mut tensors = Tensors::new();
+            learner.tensors(&mut tensors)?;
+            let n = history.len();
+            tensors.insert(
+                "actions".into(),
+                [(
+                    "actions".to_string(),
+                    Tensor::from_vec(history.clone(), n, &Device::Cpu)?,
+                )]
+                .into(),
+            );
+            run.checkpoint(&p, &tensors)?;
+        }
+        let (ret, col_rate) = col.recent_stats();
         observer.message(&format!(
-            "episodes {episodes}  return {ret:.2}  collisions {:.0}%  updates {updates}",
-            col * 100.0
+            "episodes {}  return {ret:.2}  collisions {:.0}%  updates {}",
+            col.episodes,
+            col_rate * 100.0,
+            p.updates
         ));
         observer.step(&crate::trainer::StepLog {
             epoch: 0,
-            step: transitions.saturating_sub(1),
+            step: col.transitions.saturating_sub(1),
             loss: last.critic,
             lr: cfg.learning_rate,
             grad_norm: f64::NAN,
@@ -526,37 +792,16 @@ pub fn train_sac(
         });
     }
     learner.actor.save(&out.join("model.safetensors"))?;
-    let (recent_return, recent_collision_rate) = recent_stats(&recent);
+    let (recent_return, recent_collision_rate) = col.recent_stats();
     let summary = SacSummary {
-        env_steps: transitions,
-        episodes,
-        updates,
-        seconds: t0.elapsed().as_secs_f64(),
+        env_steps: col.transitions,
+        episodes: col.episodes,
+        updates: p.updates,
+        seconds: p.seconds + t0.elapsed().as_secs_f64(),
         recent_return,
         recent_collision_rate,
         final_losses: last,
     };
     run.write_json("summary.json", &summary)?;
     Ok(summary)
-}
-
-fn recent_stats(recent: &std::collections::VecDeque<(f64, bool)>) -> (f64, f64) {
-    if recent.is_empty() {
-        return (f64::NAN, f64::NAN);
-    }
-    let n = recent.len() as f64;
-    (
-        recent.iter().map(|r| r.0).sum::<f64>() / n,
-        recent.iter().filter(|r| r.1).count() as f64 / n,
-    )
-}
-
-/// SAC keeps no resumable checkpoint.
-#[derive(Serialize, Deserialize)]
-struct NoProgress;
-
-impl crate::run_dir::HasLogBytes for NoProgress {
-    fn log_bytes(&self) -> u64 {
-        0
-    }
 }
