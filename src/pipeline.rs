@@ -162,7 +162,13 @@ impl Stages {
                 m.hash
             );
         }
-        let resume = dir.exists() && resumable;
+        // a folder left empty (killed before its command wrote anything) starts afresh
+        let started = dir.exists()
+            && std::fs::read_dir(&dir)
+                .with_context(|| format!("cannot read {}", dir.display()))?
+                .next()
+                .is_some();
+        let resume = started && resumable;
         if dir.exists() && !resumable {
             std::fs::remove_dir_all(&dir)
                 .with_context(|| format!("cannot clear the unfinished {}", dir.display()))?;
@@ -374,7 +380,7 @@ pub fn run(a: PipelineArgs) -> Result<()> {
         }
         Ok(())
     })?;
-    report(&root, &cfg, &st, &net)?;
+    report(&root, &cfg, &st, &net, pool.current_num_threads())?;
     eprintln!(
         "pipeline finished in {:.0} s: {}",
         t_all.elapsed().as_secs_f64(),
@@ -463,8 +469,44 @@ const PAPER_TABLE_ONE: &str = "| CQL | 12.82 ± 7.55 | 7.67 ± 3.27 | 14.60 ± 7
 | UWDT | 21.69 ± 2.01 | 15.31 ± 0.79 | 21.79 ± 1.90 | 333.55 ± 33.73 | 98.75 ± 11.12 | 1.25 ± 11.12 | 15.52 ± 0.98 | 0.00 ± 0.00 |
 ";
 
+/// The machine and the versions a report was made with.
+fn environment(threads: usize) -> Vec<(&'static str, String)> {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find_map(|l| l.strip_prefix("model name"))
+                .map(|l| l.trim_start_matches([' ', '\t', ':']).to_string())
+        })
+        .unwrap_or_else(|| "unknown".into());
+    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
+    vec![
+        ("uwdt", env!("CARGO_PKG_VERSION").to_string()),
+        ("candle-core", env!("UWDT_CANDLE_VERSION").to_string()),
+        ("compiler", env!("UWDT_RUSTC_VERSION").to_string()),
+        (
+            "machine",
+            format!(
+                "{cpu}, {cores} logical cores, {} {}",
+                std::env::consts::OS,
+                std::env::consts::ARCH
+            ),
+        ),
+        (
+            "worker threads",
+            format!("{threads} (results do not depend on it)"),
+        ),
+    ]
+}
+
 /// Writes `report.md` and the figures from the stages' outputs.
-fn report(root: &Path, cfg: &StudyConfig, st: &Stages, net: &Arc<RoadNetwork>) -> Result<()> {
+fn report(
+    root: &Path,
+    cfg: &StudyConfig,
+    st: &Stages,
+    net: &Arc<RoadNetwork>,
+    threads: usize,
+) -> Result<()> {
     let fig = root.join("figures");
     std::fs::create_dir_all(&fig)?;
     let mut evals: Vec<Vec<EvalFile>> = Vec::new();
@@ -483,13 +525,14 @@ fn report(root: &Path, cfg: &StudyConfig, st: &Stages, net: &Arc<RoadNetwork>) -
     }
     let _ = writeln!(
         md,
-        "uwdt {} · {} worker threads · {} evaluation episodes per density group, seeds {}+group, the same for every method.\n",
-        env!("CARGO_PKG_VERSION"),
-        rayon::current_num_threads(),
-        cfg.eval_episodes_per_density,
-        cfg.eval_seed
+        "{} evaluation episodes per density group, seeds {}+group, the same for every method.\n",
+        cfg.eval_episodes_per_density, cfg.eval_seed
     );
-    md.push_str("## Stages\n\n| stage | wall time [s] | |\n|---|---|---|\n");
+    md.push_str("## Environment\n\n");
+    for (k, v) in environment(threads) {
+        let _ = writeln!(md, "- {k}: {v}");
+    }
+    md.push_str("\n## Stages\n\n| stage | wall time [s] | |\n|---|---|---|\n");
     for (name, s, skipped) in &st.done {
         let _ = writeln!(
             md,
@@ -497,6 +540,12 @@ fn report(root: &Path, cfg: &StudyConfig, st: &Stages, net: &Arc<RoadNetwork>) -
             if *skipped { "from an earlier run" } else { "" }
         );
     }
+    let total: f64 = st.done.iter().map(|(_, s, _)| s).sum();
+    let _ = writeln!(
+        md,
+        "| **all stages** | {total:.0} | {:.1} h |",
+        total / 3600.0
+    );
     md.push_str("\nThe entropy stage writes `teacher/entropy.json`. Rows that coincide mean the policies chose the same action on every decision of every seed (as sequence models do when they have learned only the expert's most frequent actions, IDLE and FASTER; see `docs/method.md`).\n");
     md.push_str("\nEvery figure is mean ± standard deviation over episodes, then the 95% confidence interval of the mean in brackets (Student t; Wilson for rates). Definitions: `docs/metrics.md`.\n\n");
     for (gi, (group, _)) in GROUPS.iter().enumerate() {
@@ -647,9 +696,22 @@ fn report(root: &Path, cfg: &StudyConfig, st: &Stages, net: &Arc<RoadNetwork>) -
             y_range: None,
         });
     }
-    for (src, key, label, title) in [
-        ("cql", "loss", "loss", "CQL (TD + α·conservative)"),
-        ("sac", "recent_return", "return (last 100 episodes)", "SAC"),
+    for (src, key, label, title, series) in [
+        (
+            "cql",
+            "loss",
+            "loss",
+            "CQL (TD + α·conservative)",
+            "training loss",
+        ),
+        (
+            "sac",
+            "recent_return",
+            "return (last 100 episodes)",
+            "SAC",
+            "episode return",
+        ),
+        ("sac", "alpha", "α", "SAC temperature", "temperature α"),
     ] {
         let log = std::fs::read_to_string(root.join(src).join("log.jsonl"))?;
         let (mut x, mut y) = (Vec::new(), Vec::new());
@@ -663,11 +725,7 @@ fn report(root: &Path, cfg: &StudyConfig, st: &Stages, net: &Arc<RoadNetwork>) -
             x_label: "updates".into(),
             y_label: label.into(),
             series: vec![Series {
-                name: if src == "cql" {
-                    "training loss".into()
-                } else {
-                    "episode return".into()
-                },
+                name: series.into(),
                 x,
                 mean: y.clone(),
                 lo: y.clone(),
@@ -720,8 +778,9 @@ fn report(root: &Path, cfg: &StudyConfig, st: &Stages, net: &Arc<RoadNetwork>) -
     )?;
     let _ = writeln!(md, "## Teacher entropy under deployment\n\n![teacher entropy](figures/teacher_entropy.png)\n\nH_min = {:.4}, H_max = {:.4} nats over {} decisions (the paper: 1.14 / 1.47 for its DT).\n", ent.h_min, ent.h_max, ent.steps);
     // GIFs: the fastest success, the slowest success (the closest call: most yielding)
-    // when it is another episode, and the first crash, each from the mixed group
-    md.push_str("## Episodes (mixed group)\n\nThe slowest success is the one that yielded most — the stand-in for the issue's \"near miss\" (episodes do not record gaps between vehicles).\n\n| method | fastest success | slowest success | crash |\n|---|---|---|---|\n");
+    // when it is another episode, the first time-out and the first crash, each from the
+    // mixed group
+    md.push_str("## Episodes (mixed group)\n\nThe slowest success is the one that yielded most — the stand-in for the issue's \"near miss\" (episodes do not record gaps between vehicles). A time-out neither crashed nor reached the exit within the episode's duration.\n\n| method | fastest success | slowest success | time-out | crash |\n|---|---|---|---|---|\n");
     for ((m, src), e) in METHODS.iter().zip(&evals) {
         let mixed = &e[3].episodes;
         let by_speed =
@@ -732,12 +791,14 @@ fn report(root: &Path, cfg: &StudyConfig, st: &Stages, net: &Arc<RoadNetwork>) -
             .filter(|x| x.success())
             .min_by(by_speed)
             .filter(|s| fastest.is_some_and(|f| f.seed != s.seed));
+        let timeout = mixed.iter().find(|x| !x.success() && !x.crashed);
         let crash = mixed.iter().find(|x| x.crashed);
         let factory = method_policy(root, src, &cfg.expert)?;
         let mut cells = Vec::new();
         for (kind, ep) in [
             ("success", fastest),
             ("slow_success", slowest),
+            ("timeout", timeout),
             ("crash", crash),
         ] {
             let Some(ep) = ep else {

@@ -183,10 +183,13 @@ fn sac_log(run: &Path) -> Vec<serde_json::Value> {
 
 #[test]
 fn sac_killed_part_way_resumes_to_the_same_bytes() {
-    // two updates per vector step of 4 environments: checkpoints fall between updates whose
-    // losses are still being summed
+    // two updates per vector step of 4 environments and a log line (and checkpoint) every
+    // 4 updates: every checkpoint falls after the first update of its vector step, with a
+    // loss sum pending; 1002 transitions end in a partial vector step
     let cfg = config("sac-k", "update_every = 2\n");
-    let steps = ["--env-steps", "1000"];
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    std::fs::write(&cfg, text.replace("log_every = 5", "log_every = 4")).unwrap();
+    let steps = ["--env-steps", "1002"];
     let full = tmp("sac-full");
     ok(sac(&full, &cfg, &steps));
     // the same run, killed once it has written a checkpoint past its first few
@@ -197,12 +200,17 @@ fn sac_killed_part_way_resumes_to_the_same_bytes() {
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
-    let pf = c.join("checkpoint/progress.json");
-    let updates_at = |f: &Path| -> Option<u64> {
-        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(f).ok()?).ok()?;
-        v["updates"].as_u64()
+    // the checkpoint in place: `checkpoint/`, or `checkpoint.old/` in the middle of a swap
+    let checkpoint = |run: &Path| -> Option<(PathBuf, serde_json::Value)> {
+        ["checkpoint", "checkpoint.old"].iter().find_map(|d| {
+            let dir = run.join(d);
+            let text = std::fs::read_to_string(dir.join("progress.json")).ok()?;
+            Some((dir, serde_json::from_str(&text).ok()?))
+        })
     };
-    while updates_at(&pf).is_none_or(|u| u < 20) && child.try_wait().unwrap().is_none() {
+    while checkpoint(&c).is_none_or(|(_, p)| p["updates"].as_u64().unwrap() < 20)
+        && child.try_wait().unwrap().is_none()
+    {
         std::thread::sleep(std::time::Duration::from_millis(2));
     }
     let _ = child.kill();
@@ -211,8 +219,25 @@ fn sac_killed_part_way_resumes_to_the_same_bytes() {
         !c.join("summary.json").exists(),
         "the run was to be killed part-way"
     );
-    let progress: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&pf).unwrap()).unwrap();
+    let (dir, progress) = checkpoint(&c).unwrap();
+    assert_eq!(progress["sums_n"], 1, "{progress}");
+    // as if the kill came during a checkpoint swap, after the log had been appended to and
+    // the policy rewritten: resuming must use checkpoint.old, cut the log back and
+    // rewrite the policy
+    let old = c.join("checkpoint.old");
+    if dir != old {
+        // (the kill may have come after the new checkpoint was in place but before the
+        // old one was removed)
+        if old.exists() {
+            std::fs::remove_dir_all(&old).unwrap();
+        }
+        std::fs::rename(&dir, &old).unwrap();
+    }
+    let log = c.join("log.jsonl");
+    let mut text = std::fs::read_to_string(&log).unwrap();
+    text.push_str("{\"updates\": 999999}\n");
+    std::fs::write(&log, text).unwrap();
+    std::fs::write(c.join("model.safetensors"), b"half-written").unwrap();
     // without --resume a used folder is refused
     let o = sac(&c, &cfg, &steps);
     assert_eq!(o.status.code(), Some(2));
@@ -223,7 +248,7 @@ fn sac_killed_part_way_resumes_to_the_same_bytes() {
     for f in ["config.json", "log.jsonl"] {
         std::fs::copy(c.join(f), d.join(f)).unwrap();
     }
-    for e in std::fs::read_dir(c.join("checkpoint")).unwrap() {
+    for e in std::fs::read_dir(&old).unwrap() {
         let e = e.unwrap().path();
         std::fs::copy(&e, d.join("checkpoint").join(e.file_name().unwrap())).unwrap();
     }
@@ -240,13 +265,13 @@ fn sac_killed_part_way_resumes_to_the_same_bytes() {
         e.contains("do not replay") && e.contains("checkpoint"),
         "{e}"
     );
+    // a missing tensors file is named
+    std::fs::remove_file(d.join("checkpoint/opt_q1.safetensors")).unwrap();
+    let o = sac(&d, &cfg, &resume_args(&steps));
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("opt_q1.safetensors"), "{e}");
     // resumed: the same actor, the same log (but for wall-clock seconds), the same summary
-    ok(sac(&c, &cfg, &resume_args(&steps)));
-    assert_eq!(
-        std::fs::read(full.join("model.safetensors")).unwrap(),
-        std::fs::read(c.join("model.safetensors")).unwrap()
-    );
-    assert_eq!(sac_log(&full), sac_log(&c));
     let summary = |r: &Path| {
         let mut v: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(r.join("summary.json")).unwrap())
@@ -254,8 +279,22 @@ fn sac_killed_part_way_resumes_to_the_same_bytes() {
         v.as_object_mut().unwrap().remove("seconds").unwrap();
         v
     };
-    assert_eq!(summary(&full), summary(&c));
-    assert_eq!(summary(&c)["env_steps"], 1000);
+    let same = |run: &Path| {
+        assert_eq!(
+            std::fs::read(full.join("model.safetensors")).unwrap(),
+            std::fs::read(run.join("model.safetensors")).unwrap()
+        );
+        assert_eq!(sac_log(&full), sac_log(run));
+        assert_eq!(summary(&full), summary(run));
+    };
+    ok(sac(&c, &cfg, &resume_args(&steps)));
+    same(&c);
+    assert_eq!(summary(&c)["env_steps"], 1002);
+    assert_eq!(summary(&c)["updates"], 482);
+    assert!(!old.exists() && c.join("checkpoint/progress.json").is_file());
+    // resuming the finished run changes nothing
+    ok(sac(&c, &cfg, &resume_args(&steps)));
+    same(&c);
 }
 
 fn resume_args<'a>(args: &[&'a str]) -> Vec<&'a str> {

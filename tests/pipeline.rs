@@ -75,6 +75,10 @@ fn a_tiny_study_runs_every_stage_and_then_skips_them() {
         "figures/fig3_profiles.png",
         "figures/teacher_entropy.png",
         "budget = 4",
+        "## Environment",
+        "- candle-core: 0.",
+        "- compiler: rustc ",
+        "| **all stages** |",
     ] {
         assert!(
             report.contains(needle),

@@ -301,176 +301,6 @@ pub fn gelu(x: &Tensor) -> Result<Tensor> {
     x.contiguous()?.apply_op1(Gelu)
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use candle_core::{Device, Var};
-    use rand::{Rng, SeedableRng};
-
-    fn vals(n: usize, seed: u64) -> Vec<f32> {
-        let mut r = rand_chacha::ChaCha20Rng::seed_from_u64(seed);
-        (0..n).map(|_| r.gen_range(-1.5..1.5)).collect()
-    }
-
-    /// Each op's gradients against the same function built from candle's generic ops.
-    #[test]
-    fn ops_match_candles_generic_ops_forward_and_backward() {
-        let dev = Device::Cpu;
-        let (n, i, o) = (7, 5, 3);
-        let x = Var::from_vec(vals(n * i, 1), (n, i), &dev).unwrap();
-        let w = Var::from_vec(vals(i * o, 2), (i, o), &dev).unwrap();
-        let b = Var::from_vec(vals(o, 3), o, &dev).unwrap();
-        let lw = Var::from_vec(vals(o, 4), o, &dev).unwrap();
-        let lb = Var::from_vec(vals(o, 5), o, &dev).unwrap();
-        let r = Tensor::from_vec(vals(n * o, 6), (n, o), &dev).unwrap();
-        let ours = {
-            let y = linear(x.as_tensor(), w.as_tensor(), b.as_tensor()).unwrap();
-            let y =
-                gelu(&layer_norm_rows(&y, lw.as_tensor(), lb.as_tensor(), 1e-5).unwrap()).unwrap();
-            (
-                y.clone(),
-                (y * &r).unwrap().sum_all().unwrap().backward().unwrap(),
-            )
-        };
-        let theirs = {
-            let y = x
-                .as_tensor()
-                .matmul(w.as_tensor())
-                .unwrap()
-                .broadcast_add(b.as_tensor())
-                .unwrap();
-            let y = crate::norm::layer_norm(&y, lw.as_tensor(), lb.as_tensor(), 1e-5)
-                .unwrap()
-                .gelu()
-                .unwrap();
-            (
-                y.clone(),
-                (y * &r).unwrap().sum_all().unwrap().backward().unwrap(),
-            )
-        };
-        let v = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-        let close = |a: Vec<f32>, b: Vec<f32>, what: &str| {
-            assert_eq!(a.len(), b.len());
-            for (p, q) in a.iter().zip(&b) {
-                assert!((p - q).abs() < 1e-4 * (1.0 + q.abs()), "{what}: {p} vs {q}");
-            }
-        };
-        close(v(&ours.0), v(&theirs.0), "output");
-        for (name, var) in [
-            ("x", &x),
-            ("w", &w),
-            ("b", &b),
-            ("ln weight", &lw),
-            ("ln bias", &lb),
-        ] {
-            close(
-                v(ours.1.get(var.as_tensor()).unwrap()),
-                v(theirs.1.get(var.as_tensor()).unwrap()),
-                name,
-            );
-        }
-        // leading dimensions are kept
-        let x3 = Tensor::from_vec(vals(2 * 3 * i, 7), (2, 3, i), &dev).unwrap();
-        assert_eq!(
-            linear(&x3, w.as_tensor(), b.as_tensor()).unwrap().dims(),
-            &[2, 3, o]
-        );
-    }
-
-    #[test]
-    fn attention_matches_candles_generic_ops_forward_and_backward() {
-        let dev = Device::Cpu;
-        let (b, t, d, h) = (2, 7, 6, 2);
-        let dh = d / h;
-        let qkv = Var::from_vec(vals(b * t * 3 * d, 31), (b, t, 3 * d), &dev).unwrap();
-        let mut valid = vec![true; b * t];
-        valid[t] = false; // left padding of sequence 1
-        valid[t + 1] = false;
-        let drop: Vec<f32> = (0..b * h * t * t)
-            .map(|i| if i % 9 == 4 { 0.0 } else { 1.25 })
-            .collect();
-        let r = Tensor::from_vec(vals(b * t * d, 32), (b, t, d), &dev).unwrap();
-        for with_drop in [false, true] {
-            let ours = attention(
-                qkv.as_tensor(),
-                h,
-                valid.clone(),
-                with_drop.then(|| drop.clone()),
-            )
-            .unwrap();
-            let g1 = (&ours * &r).unwrap().sum_all().unwrap().backward().unwrap();
-            let mut mask = vec![0f32; b * t * t];
-            for bi in 0..b {
-                for i in 0..t {
-                    for j in 0..t {
-                        if j > i || !valid[bi * t + j] {
-                            mask[(bi * t + i) * t + j] = -1e9;
-                        }
-                    }
-                }
-            }
-            let mask = Tensor::from_vec(mask, (b, 1, t, t), &dev).unwrap();
-            let x = qkv.as_tensor();
-            let head = |i: usize| {
-                x.narrow(2, i * d, d)
-                    .unwrap()
-                    .reshape((b, t, h, dh))
-                    .unwrap()
-                    .transpose(1, 2)
-                    .unwrap()
-                    .contiguous()
-                    .unwrap()
-            };
-            let (q, k, v) = (head(0), head(1), head(2));
-            let s = (q.matmul(&k.t().unwrap()).unwrap() * (1.0 / (dh as f64).sqrt()))
-                .unwrap()
-                .broadcast_add(&mask)
-                .unwrap();
-            let mut p = crate::norm::softmax(&s).unwrap();
-            if with_drop {
-                p = (p * Tensor::from_vec(drop.clone(), (b, h, t, t), &dev).unwrap()).unwrap();
-            }
-            let theirs = p
-                .matmul(&v)
-                .unwrap()
-                .transpose(1, 2)
-                .unwrap()
-                .reshape((b, t, d))
-                .unwrap();
-            let g2 = (&theirs * &r)
-                .unwrap()
-                .sum_all()
-                .unwrap()
-                .backward()
-                .unwrap();
-            let v = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-            // padding queries' outputs are unused and may differ (uniform weights over
-            // masked keys); compare the valid ones
-            let (a, bb) = (v(&ours), v(&theirs));
-            for i in 0..b * t {
-                if valid[i] {
-                    for j in 0..d {
-                        let (p, q) = (a[i * d + j], bb[i * d + j]);
-                        assert!(
-                            (p - q).abs() < 1e-4 * (1.0 + q.abs()),
-                            "drop {with_drop} output {i},{j}: {p} vs {q}"
-                        );
-                    }
-                }
-            }
-            for (p, q) in v(g1.get(qkv.as_tensor()).unwrap())
-                .iter()
-                .zip(&v(g2.get(qkv.as_tensor()).unwrap()))
-            {
-                assert!(
-                    (p - q).abs() < 1e-4 * (1.0 + q.abs()),
-                    "drop {with_drop} gradient: {p} vs {q}"
-                );
-            }
-        }
-    }
-}
-
 /// Causal self-attention over `qkv` `[b, t, 3d]` (queries, keys, values side by side) with
 /// `heads` heads: `[b, t, d]`. Keys of invalid tokens (`valid[b·t]` false) are masked as
 /// well; a query that sees no valid key (a padding token) attends uniformly and its output
@@ -730,5 +560,175 @@ impl CustomOp1 for Attention {
             })
         })??;
         Ok(Some(Tensor::from_vec(gq, qkv.dims(), qkv.device())?))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{Device, Var};
+    use rand::{Rng, SeedableRng};
+
+    fn vals(n: usize, seed: u64) -> Vec<f32> {
+        let mut r = rand_chacha::ChaCha20Rng::seed_from_u64(seed);
+        (0..n).map(|_| r.gen_range(-1.5..1.5)).collect()
+    }
+
+    /// Each op's gradients against the same function built from candle's generic ops.
+    #[test]
+    fn ops_match_candles_generic_ops_forward_and_backward() {
+        let dev = Device::Cpu;
+        let (n, i, o) = (7, 5, 3);
+        let x = Var::from_vec(vals(n * i, 1), (n, i), &dev).unwrap();
+        let w = Var::from_vec(vals(i * o, 2), (i, o), &dev).unwrap();
+        let b = Var::from_vec(vals(o, 3), o, &dev).unwrap();
+        let lw = Var::from_vec(vals(o, 4), o, &dev).unwrap();
+        let lb = Var::from_vec(vals(o, 5), o, &dev).unwrap();
+        let r = Tensor::from_vec(vals(n * o, 6), (n, o), &dev).unwrap();
+        let ours = {
+            let y = linear(x.as_tensor(), w.as_tensor(), b.as_tensor()).unwrap();
+            let y =
+                gelu(&layer_norm_rows(&y, lw.as_tensor(), lb.as_tensor(), 1e-5).unwrap()).unwrap();
+            (
+                y.clone(),
+                (y * &r).unwrap().sum_all().unwrap().backward().unwrap(),
+            )
+        };
+        let theirs = {
+            let y = x
+                .as_tensor()
+                .matmul(w.as_tensor())
+                .unwrap()
+                .broadcast_add(b.as_tensor())
+                .unwrap();
+            let y = crate::norm::layer_norm(&y, lw.as_tensor(), lb.as_tensor(), 1e-5)
+                .unwrap()
+                .gelu()
+                .unwrap();
+            (
+                y.clone(),
+                (y * &r).unwrap().sum_all().unwrap().backward().unwrap(),
+            )
+        };
+        let v = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let close = |a: Vec<f32>, b: Vec<f32>, what: &str| {
+            assert_eq!(a.len(), b.len());
+            for (p, q) in a.iter().zip(&b) {
+                assert!((p - q).abs() < 1e-4 * (1.0 + q.abs()), "{what}: {p} vs {q}");
+            }
+        };
+        close(v(&ours.0), v(&theirs.0), "output");
+        for (name, var) in [
+            ("x", &x),
+            ("w", &w),
+            ("b", &b),
+            ("ln weight", &lw),
+            ("ln bias", &lb),
+        ] {
+            close(
+                v(ours.1.get(var.as_tensor()).unwrap()),
+                v(theirs.1.get(var.as_tensor()).unwrap()),
+                name,
+            );
+        }
+        // leading dimensions are kept
+        let x3 = Tensor::from_vec(vals(2 * 3 * i, 7), (2, 3, i), &dev).unwrap();
+        assert_eq!(
+            linear(&x3, w.as_tensor(), b.as_tensor()).unwrap().dims(),
+            &[2, 3, o]
+        );
+    }
+
+    #[test]
+    fn attention_matches_candles_generic_ops_forward_and_backward() {
+        let dev = Device::Cpu;
+        let (b, t, d, h) = (2, 7, 6, 2);
+        let dh = d / h;
+        let qkv = Var::from_vec(vals(b * t * 3 * d, 31), (b, t, 3 * d), &dev).unwrap();
+        let mut valid = vec![true; b * t];
+        valid[t] = false; // left padding of sequence 1
+        valid[t + 1] = false;
+        let drop: Vec<f32> = (0..b * h * t * t)
+            .map(|i| if i % 9 == 4 { 0.0 } else { 1.25 })
+            .collect();
+        let r = Tensor::from_vec(vals(b * t * d, 32), (b, t, d), &dev).unwrap();
+        for with_drop in [false, true] {
+            let ours = attention(
+                qkv.as_tensor(),
+                h,
+                valid.clone(),
+                with_drop.then(|| drop.clone()),
+            )
+            .unwrap();
+            let g1 = (&ours * &r).unwrap().sum_all().unwrap().backward().unwrap();
+            let mut mask = vec![0f32; b * t * t];
+            for bi in 0..b {
+                for i in 0..t {
+                    for j in 0..t {
+                        if j > i || !valid[bi * t + j] {
+                            mask[(bi * t + i) * t + j] = -1e9;
+                        }
+                    }
+                }
+            }
+            let mask = Tensor::from_vec(mask, (b, 1, t, t), &dev).unwrap();
+            let x = qkv.as_tensor();
+            let head = |i: usize| {
+                x.narrow(2, i * d, d)
+                    .unwrap()
+                    .reshape((b, t, h, dh))
+                    .unwrap()
+                    .transpose(1, 2)
+                    .unwrap()
+                    .contiguous()
+                    .unwrap()
+            };
+            let (q, k, v) = (head(0), head(1), head(2));
+            let s = (q.matmul(&k.t().unwrap()).unwrap() * (1.0 / (dh as f64).sqrt()))
+                .unwrap()
+                .broadcast_add(&mask)
+                .unwrap();
+            let mut p = crate::norm::softmax(&s).unwrap();
+            if with_drop {
+                p = (p * Tensor::from_vec(drop.clone(), (b, h, t, t), &dev).unwrap()).unwrap();
+            }
+            let theirs = p
+                .matmul(&v)
+                .unwrap()
+                .transpose(1, 2)
+                .unwrap()
+                .reshape((b, t, d))
+                .unwrap();
+            let g2 = (&theirs * &r)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap();
+            let v = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            // padding queries' outputs are unused and may differ (uniform weights over
+            // masked keys); compare the valid ones
+            let (a, bb) = (v(&ours), v(&theirs));
+            for i in 0..b * t {
+                if valid[i] {
+                    for j in 0..d {
+                        let (p, q) = (a[i * d + j], bb[i * d + j]);
+                        assert!(
+                            (p - q).abs() < 1e-4 * (1.0 + q.abs()),
+                            "drop {with_drop} output {i},{j}: {p} vs {q}"
+                        );
+                    }
+                }
+            }
+            for (p, q) in v(g1.get(qkv.as_tensor()).unwrap())
+                .iter()
+                .zip(&v(g2.get(qkv.as_tensor()).unwrap()))
+            {
+                assert!(
+                    (p - q).abs() < 1e-4 * (1.0 + q.abs()),
+                    "drop {with_drop} gradient: {p} vs {q}"
+                );
+            }
+        }
     }
 }

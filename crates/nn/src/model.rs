@@ -478,6 +478,18 @@ impl Model {
         save_tensors(&self.params, &self.buffers, path)
     }
 
+    /// A model of this configuration from named tensors (as [`Model::tensors`] gives);
+    /// `file` names their source in errors.
+    pub fn from_tensors(
+        config: ModelConfig,
+        map: std::collections::HashMap<String, Tensor>,
+        file: &str,
+    ) -> std::result::Result<Self, ModelError> {
+        let mut m = Self::new(config, 0)?;
+        fill_tensors(&m.params, &mut m.buffers, map, file)?;
+        Ok(m)
+    }
+
     /// Loads a checkpoint written by [`Model::save`] for this configuration; every tensor
     /// must be present with the expected shape.
     pub fn load(config: ModelConfig, path: &Path) -> std::result::Result<Self, ModelError> {

@@ -12,7 +12,7 @@
 //! MLP).
 
 use crate::optim::{clip_scale, AdamW};
-use crate::run_dir::{take, HasLogBytes, RunDir, Tensors};
+use crate::run_dir::{HasLogBytes, RunDir, Tensors};
 use crate::trainer::TrainObserver;
 use crate::transitions::{DatasetTransitions, TransitionBatch};
 use crate::TrainError;
@@ -245,16 +245,18 @@ pub fn train_cql(
         log_bytes: 0,
         seconds: 0.0,
     };
-    if let Some((p, mut t)) = restored {
-        q = ActionNet::from_tensors(config.net.clone(), take(&mut t, "q")?, "checkpoint/q")?;
-        target = ActionNet::from_tensors(
-            config.net.clone(),
-            take(&mut t, "target")?,
-            "checkpoint/target",
-        )?
-        .frozen()?;
-        opt.restore(p.optimizer_t, take(&mut t, "optimizer")?)?;
-        progress = p;
+    if let Some(mut r) = restored {
+        q = ActionNet::from_tensors(config.net.clone(), r.take("q")?, &r.file("q"))?;
+        target = ActionNet::from_tensors(config.net.clone(), r.take("target")?, &r.file("target"))?
+            .frozen()?;
+        let state = r.take("optimizer")?;
+        opt.restore(
+            r.progress.optimizer_t,
+            state,
+            q.params(),
+            &r.file("optimizer"),
+        )?;
+        progress = r.progress;
     }
     observer.start(progress.updates_done, cfg.updates);
     let mut acc = CqlLosses::default();

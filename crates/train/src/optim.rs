@@ -84,20 +84,41 @@ impl AdamW {
         Ok(out)
     }
 
-    /// Restores the moments saved by [`AdamW::state`] after `t` updates.
-    pub fn restore(&mut self, t: u64, state: HashMap<String, Tensor>) -> Result<(), TrainError> {
+    /// Restores the moments saved by [`AdamW::state`] after `t` updates, checking each
+    /// against the parameter it belongs to; `file` names the source in errors.
+    pub fn restore(
+        &mut self,
+        t: u64,
+        state: HashMap<String, Tensor>,
+        params: &BTreeMap<String, Var>,
+        file: &str,
+    ) -> Result<(), TrainError> {
+        let bad = |message: String| TrainError::Io {
+            file: file.into(),
+            message,
+        };
         self.t = t;
         for (k, v) in state {
-            let vals: Vec<f32> = v.flatten_all()?.to_vec1()?;
-            match k.split_once('.') {
-                Some(("m", name)) => self.m.insert(name.to_string(), vals),
-                Some(("v", name)) => self.v.insert(name.to_string(), vals),
-                _ => {
-                    return Err(TrainError::Config(format!(
-                        "optimizer state has an unexpected tensor {k}"
-                    )))
-                }
+            let vals: Vec<f32> = v
+                .flatten_all()?
+                .to_vec1()
+                .map_err(|e| bad(format!("{k}: {e}")))?;
+            let (map, name) = match k.split_once('.') {
+                Some(("m", name)) => (&mut self.m, name),
+                Some(("v", name)) => (&mut self.v, name),
+                _ => return Err(bad(format!("unexpected optimiser tensor {k}"))),
             };
+            let Some(p) = params.get(name) else {
+                return Err(bad(format!("optimiser tensor {k} belongs to no parameter")));
+            };
+            if p.elem_count() != vals.len() {
+                return Err(bad(format!(
+                    "optimiser tensor {k} has {} values, its parameter {}",
+                    vals.len(),
+                    p.elem_count()
+                )));
+            }
+            map.insert(name.to_string(), vals);
         }
         Ok(())
     }
@@ -159,7 +180,7 @@ mod tests {
         // saving and restoring the state continues identically
         let state = opt.state().unwrap();
         let mut opt2 = AdamW::new([0.9, 0.999], 1e-8, 0.1);
-        opt2.restore(opt.t, state).unwrap();
+        opt2.restore(opt.t, state, &params, "test").unwrap();
         let w2 = Var::from_tensor(&w.as_tensor().copy().unwrap()).unwrap();
         let p2: BTreeMap<String, Var> = [("w".to_string(), w2.clone())].into();
         let l2 = (w2.as_tensor() * Tensor::new(&[3.0f32, -1.0, 0.25], &dev).unwrap())

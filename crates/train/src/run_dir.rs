@@ -1,6 +1,7 @@
-//! The run folder of the value-based baselines (CQL, SAC): `config.json` written first and
-//! checked on resume, an append-only `log.jsonl` cut back to the last checkpoint, and a
-//! `checkpoint/` folder of named tensors files + `progress.json`, replaced as a whole.
+//! The run folder of every trainer (sequence models, CQL, SAC): `config.json` written
+//! first and checked on resume, an append-only `log.jsonl` cut back to the last
+//! checkpoint, and a `checkpoint/` folder of named tensors files + `progress.json`,
+//! replaced as a whole.
 
 use crate::TrainError;
 use candle_core::{Device, Tensor};
@@ -33,6 +34,34 @@ pub(crate) struct RunDir {
 /// Tensors files of a checkpoint, by file stem.
 pub(crate) type Tensors = HashMap<String, HashMap<String, Tensor>>;
 
+/// A checkpoint read back: its progress record, its tensors files and the folder they
+/// came from (`checkpoint/`, or `checkpoint.old/` after a kill during a swap).
+pub(crate) struct Restored<P> {
+    pub progress: P,
+    pub tensors: Tensors,
+    pub dir: PathBuf,
+}
+
+impl<P> Restored<P> {
+    /// The tensors file `stem`, or an error naming the file that is missing.
+    pub fn take(&mut self, stem: &str) -> Result<HashMap<String, Tensor>, TrainError> {
+        self.tensors.remove(stem).ok_or_else(|| {
+            TrainError::Resume(format!(
+                "{} is missing",
+                self.dir.join(format!("{stem}.safetensors")).display()
+            ))
+        })
+    }
+
+    /// The path of the tensors file `stem`, for error messages.
+    pub fn file(&self, stem: &str) -> String {
+        self.dir
+            .join(format!("{stem}.safetensors"))
+            .display()
+            .to_string()
+    }
+}
+
 impl RunDir {
     /// Starts a run in `out` (which must be empty or absent), or, with `resume`, reopens
     /// it: the saved configuration must equal `config`. Returns the folder and the last
@@ -41,7 +70,7 @@ impl RunDir {
         out: &Path,
         config: &C,
         resume: bool,
-    ) -> Result<(Self, Option<(P, Tensors)>), TrainError>
+    ) -> Result<(Self, Option<Restored<P>>), TrainError>
     where
         C: Serialize + DeserializeOwned + PartialEq,
         P: Serialize + DeserializeOwned + HasLogBytes,
@@ -74,7 +103,7 @@ impl RunDir {
                     .as_bytes(),
             )?;
         }
-        let mut restored: Option<(P, Tensors)> = None;
+        let mut restored: Option<Restored<P>> = None;
         if resume {
             let dir = [out.join("checkpoint"), out.join("checkpoint.old")]
                 .into_iter()
@@ -100,11 +129,15 @@ impl RunDir {
                         tensors.insert(stem, t);
                     }
                 }
-                restored = Some((progress, tensors));
+                restored = Some(Restored {
+                    progress,
+                    tensors,
+                    dir,
+                });
             }
         }
         let log_file = out.join("log.jsonl");
-        let log_bytes = restored.as_ref().map_or(0, |(p, _)| p.log_bytes());
+        let log_bytes = restored.as_ref().map_or(0, |r| r.progress.log_bytes());
         let log = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
@@ -136,12 +169,16 @@ impl RunDir {
         Ok(())
     }
 
-    /// Replaces the checkpoint with `tensors` and `progress` (temp folder + rename).
+    /// Replaces the checkpoint with `tensors` and `progress` (temp folder + rename), once
+    /// the log lines it covers are on disk.
     pub fn checkpoint<P: Serialize>(
         &self,
         progress: &P,
         tensors: &Tensors,
     ) -> Result<(), TrainError> {
+        self.log
+            .sync_data()
+            .map_err(io(&self.out.join("log.jsonl")))?;
         write_checkpoint(&self.out, progress, tensors)
     }
 
@@ -159,16 +196,6 @@ impl RunDir {
 /// Progress records that remember how long the log was.
 pub(crate) trait HasLogBytes {
     fn log_bytes(&self) -> u64;
-}
-
-/// A named tensors file of a checkpoint, or an error naming what is missing.
-pub(crate) fn take(
-    tensors: &mut Tensors,
-    stem: &str,
-) -> Result<HashMap<String, Tensor>, TrainError> {
-    tensors
-        .remove(stem)
-        .ok_or_else(|| TrainError::Resume(format!("the checkpoint has no {stem}.safetensors")))
 }
 
 /// Replaces `out/checkpoint/` with one tensors file per entry of `tensors` and
@@ -198,6 +225,10 @@ pub(crate) fn write_checkpoint<P: Serialize>(
         serde_json::to_string_pretty(progress).expect("serialisable"),
     )
     .map_err(io(&pf))?;
+    if !cur.exists() && old.exists() {
+        // an earlier swap was interrupted: keep its checkpoint until this one is in place
+        std::fs::rename(&old, &cur).map_err(io(&old))?;
+    }
     if old.exists() {
         std::fs::remove_dir_all(&old).map_err(io(&old))?;
     }

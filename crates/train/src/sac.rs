@@ -15,7 +15,7 @@
 
 use crate::cql::pick;
 use crate::optim::{clip_scale, AdamW};
-use crate::run_dir::{take, HasLogBytes, RunDir, Tensors};
+use crate::run_dir::{HasLogBytes, Restored, RunDir, Tensors};
 use crate::trainer::TrainObserver;
 use crate::transitions::{grids, TransitionBatch};
 use crate::TrainError;
@@ -53,10 +53,11 @@ pub struct SacConfig {
     pub gamma: f64,
     /// Polyak factor per update (CleanRL: hard copies every 8,000 steps).
     pub tau: f64,
-    /// Target entropy = this × ln |A| (CleanRL: 0.89).
+    /// Target entropy = this × ln |A| (CleanRL: 0.89, which lets the temperature run away
+    /// here; see `docs/baselines.md`).
     pub target_entropy_scale: f64,
     pub grad_clip: f64,
-    /// Updates between log lines and policy snapshots.
+    /// Updates between log lines, policy snapshots and checkpoints.
     pub log_every: usize,
 }
 
@@ -73,7 +74,7 @@ impl Default for SacConfig {
             learning_rate: 3e-4,
             gamma: 0.99,
             tau: 0.005,
-            target_entropy_scale: 0.89,
+            target_entropy_scale: 0.5,
             grad_clip: 10.0,
             log_every: 100,
         }
@@ -110,7 +111,34 @@ impl SacConfig {
         if !(self.grad_clip > 0.0 && self.grad_clip.is_finite()) {
             return bad("grad_clip", "must be > 0");
         }
+        if self.batch_size > self.buffer_capacity {
+            return bad("batch_size", "must be at most buffer_capacity");
+        }
+        if self.first_update() > self.env_steps {
+            return bad(
+                "learning_starts",
+                "leaves no update: learning_starts and batch_size must be at most env_steps",
+            );
+        }
         Ok(())
+    }
+
+    /// The transition count of the first update: one at every transition count t that is
+    /// a multiple of `update_every` once t ≥ learning_starts and the buffer (min(t,
+    /// capacity) transitions) holds a batch.
+    fn first_update(&self) -> usize {
+        let t = self.learning_starts.max(self.batch_size).max(1);
+        t.div_ceil(self.update_every) * self.update_every
+    }
+
+    /// Updates in the whole run.
+    pub fn total_updates(&self) -> usize {
+        let first = self.first_update();
+        if first > self.env_steps {
+            0
+        } else {
+            (self.env_steps - first) / self.update_every + 1
+        }
     }
 }
 
@@ -306,6 +334,8 @@ impl<'a> Collector<'a> {
         eat(self.episodes_started as u64);
         for e in &self.envs {
             eat(e.episode_return.to_bits());
+            eat(e.world.steps);
+            eat(e.world.time.to_bits());
             for v in &e.world.vehicles {
                 let p = Pose::of(v);
                 for x in [p.position[0], p.position[1], p.heading, p.speed] {
@@ -399,8 +429,8 @@ impl SacLosses {
     }
 }
 
-/// What a checkpoint records besides tensors. The f64 values are kept as their bits,
-/// since JSON floats need not read back to the same bits.
+/// What a checkpoint records besides tensors. The f64 values are kept as their bits, so
+/// that the resumed run starts from exactly the saved values whatever the JSON reader.
 #[derive(Default, Serialize, Deserialize)]
 struct Progress {
     /// Vector steps taken; their actions are the checkpoint's `actions` tensor.
@@ -479,26 +509,23 @@ impl Learner {
     fn restore(
         &mut self,
         nc: &ActionNetConfig,
-        t: &mut Tensors,
-        p: &Progress,
+        r: &mut Restored<Progress>,
     ) -> Result<(), TrainError> {
-        self.actor = ActionNet::from_tensors(nc.clone(), take(t, "actor")?, "checkpoint/actor")?;
+        let t = r.progress.optimizer_t;
+        self.actor = ActionNet::from_tensors(nc.clone(), r.take("actor")?, &r.file("actor"))?;
+        let state = r.take("opt_actor")?;
         self.opt_actor
-            .restore(p.optimizer_t[0], take(t, "opt_actor")?)?;
+            .restore(t[0], state, self.actor.params(), &r.file("opt_actor"))?;
         for i in 0..2 {
-            self.q[i] = ActionNet::from_tensors(
-                nc.clone(),
-                take(t, &format!("q{i}"))?,
-                &format!("checkpoint/q{i}"),
-            )?;
-            self.target[i] = ActionNet::from_tensors(
-                nc.clone(),
-                take(t, &format!("target{i}"))?,
-                &format!("checkpoint/target{i}"),
-            )?
-            .frozen()?;
-            self.opt_q[i].restore(p.optimizer_t[1 + i], take(t, &format!("opt_q{i}"))?)?;
+            let (q, target, opt) = (format!("q{i}"), format!("target{i}"), format!("opt_q{i}"));
+            self.q[i] = ActionNet::from_tensors(nc.clone(), r.take(&q)?, &r.file(&q))?;
+            self.target[i] =
+                ActionNet::from_tensors(nc.clone(), r.take(&target)?, &r.file(&target))?
+                    .frozen()?;
+            let state = r.take(&opt)?;
+            self.opt_q[i].restore(t[1 + i], state, self.q[i].params(), &r.file(&opt))?;
         }
+        let p = &r.progress;
         self.log_alpha = f64::from_bits(p.log_alpha_bits);
         self.opt_alpha = ScalarAdam {
             m: f64::from_bits(p.alpha_adam_bits[0]),
@@ -650,17 +677,24 @@ pub fn train_sac(
     let mut col = Collector::new(&config, &net)?;
     let mut history: Vec<u8> = Vec::new();
     let mut p = Progress::default();
-    if let Some((saved, mut t)) = restored {
-        learner.restore(&config.net, &mut t, &saved)?;
-        let actions = take(&mut t, "actions")?;
-        history = actions
+    if let Some(mut r) = restored {
+        learner.restore(&config.net, &mut r)?;
+        let file = r.file("actions");
+        let bad = |message: String| TrainError::Io {
+            file: file.clone().into(),
+            message,
+        };
+        history = r
+            .take("actions")?
             .get("actions")
-            .ok_or_else(|| TrainError::Resume("checkpoint/actions has no tensor `actions`".into()))?
-            .to_vec1::<u8>()?;
+            .ok_or_else(|| bad("has no tensor `actions`".into()))?
+            .to_vec1::<u8>()
+            .map_err(|e| bad(format!("`actions` is not a vector of u8: {e}")))?;
+        let saved = r.progress;
         if history.len() != saved.vector_steps * n_envs || history.iter().any(|&a| a as usize >= na)
         {
-            return Err(TrainError::Resume(format!(
-                "checkpoint/actions holds {} actions, expected {} vector steps × {n_envs} environments of actions below {na}",
+            return Err(bad(format!(
+                "holds {} actions, expected {} vector steps × {n_envs} environments of actions below {na}",
                 history.len(),
                 saved.vector_steps
             )));
@@ -676,21 +710,19 @@ pub fn train_sac(
                 .map(|&a| a as usize)
                 .collect();
             let results = col.step(&acts);
-            for (i, r) in results.iter().enumerate() {
-                col.record(i, r, &obs[i], acts[i])?;
+            for (i, res) in results.iter().enumerate() {
+                col.record(i, res, &obs[i], acts[i])?;
             }
         }
         if col.transitions != saved.transitions || col.fingerprint() != saved.fingerprint {
             return Err(TrainError::Resume(format!(
                 "{}: the checkpoint's actions do not replay to the state it was saved in (a changed simulator?); delete the folder to start over",
-                out.join("checkpoint").display()
+                r.dir.display()
             )));
         }
         p = saved;
     }
-    // updates happen at transition counts t ≥ learning_starts (t ≥ 1) with t % update_every = 0
-    let total_updates = cfg.env_steps / cfg.update_every
-        - (cfg.learning_starts.max(1) - 1).min(cfg.env_steps) / cfg.update_every;
+    let total_updates = cfg.total_updates();
     observer.start(col.transitions, cfg.env_steps);
     let mut sums = SacLosses::from_bits(p.sums_bits);
     let mut last = SacLosses::from_bits(p.last_bits);

@@ -270,9 +270,9 @@ mod tests {
         let g = 0.9;
         let rtg = returns_to_go(&r, g);
         // by the definition: R_t = Σ γ^{k−t} r_k
-        for t in 0..r.len() {
+        for (t, got) in rtg.iter().enumerate() {
             let want: f64 = (t..r.len()).map(|k| g.powi((k - t) as i32) * r[k]).sum();
-            assert!((rtg[t] - want).abs() < 1e-12);
+            assert!((got - want).abs() < 1e-12);
         }
         assert_eq!(rtg[3], 2.0);
         assert!((rtg[2] - 1.8).abs() < 1e-12);

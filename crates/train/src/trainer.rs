@@ -11,14 +11,13 @@
 //! - `summary.json` — when the run is complete.
 
 use crate::optim::{clip_scale, learning_rate, AdamW};
-use crate::run_dir::{io, write_atomic, write_checkpoint};
+use crate::run_dir::{io, write_atomic, HasLogBytes, RunDir};
 use crate::sequence::{Batch, Sequences, Window};
 use crate::weights::{EntropyRange, EntropyWeights};
 use crate::TrainError;
 use rand::SeedableRng;
 use rand_chacha::ChaCha20Rng;
 use serde::{Deserialize, Serialize};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use uwdt_nn::model::{distributions, weighted_cross_entropy};
 use uwdt_nn::{Mode, Model, ModelConfig};
@@ -229,6 +228,12 @@ struct Progress {
     seconds: f64,
 }
 
+impl HasLogBytes for Progress {
+    fn log_bytes(&self) -> u64 {
+        self.log_bytes
+    }
+}
+
 /// What a training loop reports while it runs.
 pub trait TrainObserver {
     fn start(&mut self, _steps_done: usize, _steps_total: usize) {}
@@ -357,33 +362,7 @@ pub fn train(
 ) -> Result<Summary, TrainError> {
     config.train.validate()?;
     config.model.validate()?;
-    let cfg_file = out.join("config.json");
-    let ckpt = out.join("checkpoint");
-    let log_file = out.join("log.jsonl");
-    if resume {
-        let saved = read_run_config(out)?;
-        if saved != config {
-            return Err(TrainError::Resume(format!(
-                "{} was made with other settings; resume with the same arguments (saved: {})",
-                cfg_file.display(),
-                serde_json::to_string(&saved).unwrap_or_default()
-            )));
-        }
-    } else {
-        if out.exists() && std::fs::read_dir(out).map_err(io(out))?.next().is_some() {
-            return Err(TrainError::Resume(format!(
-                "{} exists and is not empty: pass --resume to continue it, or choose another --out",
-                out.display()
-            )));
-        }
-        std::fs::create_dir_all(out).map_err(io(out))?;
-        write_atomic(
-            &cfg_file,
-            serde_json::to_string_pretty(&config)
-                .expect("serialisable")
-                .as_bytes(),
-        )?;
-    }
+    let (mut run, restored) = RunDir::open::<_, Progress>(out, &config, resume)?;
     let tc = &config.train;
     let k = config.model.context;
     let mut model = Model::new(config.model.clone(), tc.seed)?;
@@ -398,48 +377,17 @@ pub fn train(
         log_bytes: 0,
         seconds: 0.0,
     };
-    if resume {
-        let dir = if ckpt.exists() {
-            ckpt.clone()
-        } else {
-            out.join("checkpoint.old")
-        };
-        if dir.exists() {
-            let pf = dir.join("progress.json");
-            let text = std::fs::read_to_string(&pf).map_err(io(&pf))?;
-            progress = serde_json::from_str(&text).map_err(|e| TrainError::Io {
-                file: pf.clone(),
-                message: e.to_string(),
-            })?;
-            model = Model::load(config.model.clone(), &dir.join("model.safetensors"))?;
-            let of = dir.join("optimizer.safetensors");
-            let state =
-                candle_core::safetensors::load(&of, &candle_core::Device::Cpu).map_err(|e| {
-                    TrainError::Io {
-                        file: of.clone(),
-                        message: e.to_string(),
-                    }
-                })?;
-            opt.restore(progress.optimizer_t, state)?;
-        }
+    if let Some(mut r) = restored {
+        model = Model::from_tensors(config.model.clone(), r.take("model")?, &r.file("model"))?;
+        let state = r.take("optimizer")?;
+        opt.restore(
+            r.progress.optimizer_t,
+            state,
+            model.params(),
+            &r.file("optimizer"),
+        )?;
+        progress = r.progress;
     }
-    // the log keeps exactly what the checkpoint covers
-    {
-        let f = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&log_file)
-            .map_err(io(&log_file))?;
-        f.set_len(progress.log_bytes).map_err(io(&log_file))?;
-    }
-    let mut log = Log {
-        file: std::fs::OpenOptions::new()
-            .append(true)
-            .open(&log_file)
-            .map_err(io(&log_file))?,
-        path: log_file.clone(),
-        bytes: progress.log_bytes,
-    };
     observer.start(progress.steps_done, total);
     let val_windows = seqs.validation_windows(k);
     let mut step = progress.steps_done;
@@ -493,7 +441,7 @@ pub fn train(
             };
             let mut v = serde_json::to_value(&sl).expect("serialisable");
             v["kind"] = "step".into();
-            log.write(&v)?;
+            run.log(&v)?;
             observer.step(&sl);
             loss_sum += lv;
             n_steps += 1;
@@ -517,16 +465,15 @@ pub fn train(
         };
         let mut v = serde_json::to_value(&el).expect("serialisable");
         v["kind"] = "epoch".into();
-        log.write(&v)?;
-        log.file.sync_data().map_err(io(&log_file))?;
+        run.log(&v)?;
         progress = Progress {
             epochs_done: epoch + 1,
             steps_done: step,
             optimizer_t: opt.t,
-            log_bytes: log.bytes,
+            log_bytes: run.log_bytes(),
             seconds: progress.seconds + secs,
         };
-        save_checkpoint(out, &model, &opt, &progress)?;
+        save_checkpoint(&run, &model, &opt, &progress)?;
         observer.epoch(&el);
         last_epoch = Some(el);
     }
@@ -534,6 +481,7 @@ pub fn train(
         Some(e) => e,
         None => {
             // resumed a finished run: report from the log's last epoch line
+            let log_file = out.join("log.jsonl");
             let text = std::fs::read_to_string(&log_file).map_err(io(&log_file))?;
             let line = text
                 .lines()
@@ -566,26 +514,8 @@ pub fn train(
     Ok(summary)
 }
 
-/// The JSONL log, appended line by line; `bytes` is its length.
-struct Log {
-    file: std::fs::File,
-    path: PathBuf,
-    bytes: u64,
-}
-
-impl Log {
-    fn write(&mut self, v: &serde_json::Value) -> Result<(), TrainError> {
-        let line = format!("{v}\n");
-        self.file
-            .write_all(line.as_bytes())
-            .map_err(io(&self.path))?;
-        self.bytes += line.len() as u64;
-        Ok(())
-    }
-}
-
 fn save_checkpoint(
-    out: &Path,
+    run: &RunDir,
     model: &Model,
     opt: &AdamW,
     progress: &Progress,
@@ -593,11 +523,11 @@ fn save_checkpoint(
     let mut tensors = crate::run_dir::Tensors::new();
     tensors.insert("model".into(), model.tensors()?);
     tensors.insert("optimizer".into(), opt.state()?);
-    write_checkpoint(out, progress, &tensors)?;
-    let cur = out.join("checkpoint");
+    run.checkpoint(progress, &tensors)?;
     // the run's policy: the last finished epoch's weights
-    let top = out.join("model.safetensors");
-    let t2 = out.join("model.safetensors.tmp");
+    let cur = run.out.join("checkpoint");
+    let top = run.out.join("model.safetensors");
+    let t2 = run.out.join("model.safetensors.tmp");
     std::fs::copy(cur.join("model.safetensors"), &t2).map_err(io(&t2))?;
     std::fs::rename(&t2, &top).map_err(io(&top))
 }
