@@ -249,13 +249,7 @@ pub fn train_cql(
         q = ActionNet::from_tensors(config.net.clone(), r.take("q")?, &r.file("q"))?;
         target = ActionNet::from_tensors(config.net.clone(), r.take("target")?, &r.file("target"))?
             .frozen()?;
-        let state = r.take("optimizer")?;
-        opt.restore(
-            r.progress.optimizer_t,
-            state,
-            q.params(),
-            &r.file("optimizer"),
-        )?;
+        r.optimizer("optimizer", &mut opt, r.progress.optimizer_t, q.params())?;
         progress = r.progress;
     }
     observer.start(progress.updates_done, cfg.updates);

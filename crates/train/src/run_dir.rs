@@ -53,6 +53,18 @@ impl<P> Restored<P> {
         })
     }
 
+    /// Restores `opt` (after `t` updates of `params`) from the tensors file `stem`.
+    pub fn optimizer(
+        &mut self,
+        stem: &str,
+        opt: &mut crate::optim::AdamW,
+        t: u64,
+        params: &std::collections::BTreeMap<String, candle_core::Var>,
+    ) -> Result<(), TrainError> {
+        let state = self.take(stem)?;
+        opt.restore(t, state, params, &self.file(stem))
+    }
+
     /// The path of the tensors file `stem`, for error messages.
     pub fn file(&self, stem: &str) -> String {
         self.dir

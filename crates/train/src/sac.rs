@@ -513,17 +513,14 @@ impl Learner {
     ) -> Result<(), TrainError> {
         let t = r.progress.optimizer_t;
         self.actor = ActionNet::from_tensors(nc.clone(), r.take("actor")?, &r.file("actor"))?;
-        let state = r.take("opt_actor")?;
-        self.opt_actor
-            .restore(t[0], state, self.actor.params(), &r.file("opt_actor"))?;
+        r.optimizer("opt_actor", &mut self.opt_actor, t[0], self.actor.params())?;
         for i in 0..2 {
             let (q, target, opt) = (format!("q{i}"), format!("target{i}"), format!("opt_q{i}"));
             self.q[i] = ActionNet::from_tensors(nc.clone(), r.take(&q)?, &r.file(&q))?;
             self.target[i] =
                 ActionNet::from_tensors(nc.clone(), r.take(&target)?, &r.file(&target))?
                     .frozen()?;
-            let state = r.take(&opt)?;
-            self.opt_q[i].restore(t[1 + i], state, self.q[i].params(), &r.file(&opt))?;
+            r.optimizer(&opt, &mut self.opt_q[i], t[1 + i], self.q[i].params())?;
         }
         let p = &r.progress;
         self.log_alpha = f64::from_bits(p.log_alpha_bits);

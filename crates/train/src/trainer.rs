@@ -379,12 +379,11 @@ pub fn train(
     };
     if let Some(mut r) = restored {
         model = Model::from_tensors(config.model.clone(), r.take("model")?, &r.file("model"))?;
-        let state = r.take("optimizer")?;
-        opt.restore(
+        r.optimizer(
+            "optimizer",
+            &mut opt,
             r.progress.optimizer_t,
-            state,
             model.params(),
-            &r.file("optimizer"),
         )?;
         progress = r.progress;
     }
