@@ -8,7 +8,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use std::sync::Arc;
 use uwdt_dataset::export::{write_npz, ExportObservations};
-use uwdt_dataset::{Dataset, DatasetSpec};
+use uwdt_dataset::{DartNoise, Dataset, DatasetSpec};
 use uwdt_sim::scenario::Density;
 use uwdt_sim::RoadNetwork;
 
@@ -33,9 +33,26 @@ pub struct GenerateArgs {
     scenario: ScenarioOpts,
     #[command(flatten)]
     mcts: MctsOpts,
+    /// DART noise: probability that a step executes a uniformly drawn action instead of
+    /// the expert's (the label stays the expert's), so the data visits recovery states.
+    #[arg(long, default_value_t = 0.0)]
+    dart_epsilon: f64,
+    /// What a noised step executes: uniform (any of the five actions) | faster.
+    #[arg(long, default_value = "uniform", value_parser = parse_noise)]
+    dart_noise: DartNoise,
     /// Worker threads (default: all cores). The bytes do not depend on it.
     #[arg(long)]
     threads: Option<usize>,
+}
+
+fn parse_noise(s: &str) -> Result<DartNoise, String> {
+    match s {
+        "uniform" => Ok(DartNoise::Uniform),
+        "faster" => Ok(DartNoise::Faster),
+        other => Err(format!(
+            "unknown DART noise {other:?}: expected uniform or faster"
+        )),
+    }
 }
 
 fn parse_part(s: &str) -> Result<(usize, usize), String> {
@@ -97,8 +114,10 @@ pub fn generate(a: GenerateArgs) -> Result<()> {
         shard_size: a.shard_size,
         scenario,
         expert: a.mcts.config(),
+        dart_epsilon: a.dart_epsilon,
+        dart_noise: a.dart_noise,
     };
-    spec.expert.validate()?;
+    spec.validate()?;
     eprintln!(
         "uwdt generate: {} episodes, seed {}, {} shards of {}{}, into {}",
         a.episodes,
@@ -208,9 +227,11 @@ fn stats(dir: &std::path::Path, json: bool) -> Result<()> {
     let eps = &d.episodes;
     let steps: usize = eps.iter().map(|e| e.steps.len()).sum();
     let mut hist = [0usize; 5];
+    let mut noised = 0usize;
     for e in eps {
         for s in &e.steps {
             hist[s.action as usize] += 1;
+            noised += usize::from(s.executed != s.action);
         }
     }
     let group = |f: &dyn Fn(&uwdt_dataset::EpisodeData) -> bool| {
@@ -247,6 +268,7 @@ fn stats(dir: &std::path::Path, json: bool) -> Result<()> {
         "episodes": eps.len(),
         "steps": steps,
         "checksum": d.meta.checksum,
+        "executed_differs_from_label": noised,
         "actions": names.iter().zip(hist).map(|(n, c)| (n.to_string(), serde_json::Value::from(c))).collect::<serde_json::Map<_, _>>(),
         "overall": group(&|_| true),
         "by_density": Density::ALL.iter().map(|dd| (dd.name().to_string(), group(&|e| e.density() == *dd))).collect::<serde_json::Map<_, _>>(),
@@ -264,7 +286,10 @@ fn stats(dir: &std::path::Path, json: bool) -> Result<()> {
         steps,
         d.meta.checksum.unwrap_or_default()
     );
-    println!("actions:");
+    println!(
+        "actions (the expert's labels; {noised} steps executed another action, DART ε = {}):",
+        d.meta.spec.dart_epsilon
+    );
     for (n, c) in names.iter().zip(hist) {
         println!(
             "  {n:<11} {c:>8}  {:5.1}%",

@@ -3,6 +3,7 @@
 
 mod bench;
 mod dataset_cmd;
+mod expert_cmd;
 mod files;
 mod pipeline;
 mod policies;
@@ -35,6 +36,9 @@ enum Command {
     Eval(EvalArgs),
     /// Generate the expert (MCTS) dataset in parallel, resumable shards.
     Generate(dataset_cmd::GenerateArgs),
+    /// The expert: `expert consistency` (does it agree with itself when re-planned?).
+    #[command(subcommand)]
+    Expert(expert_cmd::ExpertCommand),
     /// Dataset tools: merge parts, statistics, export.
     #[command(subcommand)]
     Dataset(dataset_cmd::DatasetCommand),
@@ -192,6 +196,7 @@ fn main() -> ExitCode {
         Command::Parity(a) => cmd_parity(a),
         Command::Generate(a) => dataset_cmd::generate(a),
         Command::Dataset(c) => dataset_cmd::run(c),
+        Command::Expert(c) => expert_cmd::run(c),
         Command::Bench(b) => bench::run(b),
         Command::Render(a) => cmd_render(a),
         Command::Scenario(a) => cmd_scenario(a),
@@ -362,6 +367,17 @@ fn print_summary(s: &EvalSummary) {
             row(d.name(), g);
         }
     }
+    let g = &s.overall;
+    let kinds: Vec<String> = g
+        .collision_kinds
+        .iter()
+        .map(|(k, w)| format!("{k} {:.3}", w.mean))
+        .collect();
+    println!(
+        "ego collisions by kind: {}; episodes with a background collision: {}",
+        kinds.join(", "),
+        rate(&g.background_collision_rate)
+    );
 }
 
 fn cmd_parity(a: ParityArgs) -> Result<()> {

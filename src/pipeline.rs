@@ -68,6 +68,9 @@ pub struct StudyConfig {
     pub expert: MctsConfig,
     pub dataset_episodes: usize,
     pub dataset_seed: u64,
+    /// DART noise of the data collection (see `uwdt generate --dart-epsilon`).
+    pub dataset_dart_epsilon: f64,
+    pub dataset_dart_noise: uwdt_dataset::DartNoise,
     /// DT teacher (= the DT baseline), UWDT student and BC share these settings.
     pub sequence: TrainFile,
     pub baselines: BaselineFile,
@@ -102,6 +105,8 @@ impl StudyConfig {
             expert: MctsConfig::default(),
             dataset_episodes,
             dataset_seed: 0,
+            dataset_dart_epsilon: 0.0,
+            dataset_dart_noise: uwdt_dataset::DartNoise::Uniform,
             sequence,
             baselines,
             entropy_episodes,
@@ -266,7 +271,10 @@ pub fn run(a: PipelineArgs) -> Result<()> {
             shard_size: 100,
             scenario: cfg.scenario.clone(),
             expert: cfg.expert.clone(),
+            dart_epsilon: cfg.dataset_dart_epsilon,
+            dart_noise: cfg.dataset_dart_noise,
         };
+        spec.validate()?;
         let h_data = hash_of(&spec);
         let data = st.run("data", &h_data, true, |dir, _| {
             let bar = bar(spec.n_shards(), "shards");

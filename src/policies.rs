@@ -3,7 +3,7 @@
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use std::path::Path;
-use uwdt_expert::{MctsConfig, MctsPolicy, RolloutPolicy};
+use uwdt_expert::{Belief, DecisionRule, Expansion, MctsConfig, MctsPolicy, RolloutPolicy};
 use uwdt_nn::{ActionNet, ActionNetPolicyFactory, DtPolicyFactory, Outputs, PlaySettings};
 use uwdt_policy::{PolicyFactory, ScriptedKind, ScriptedPolicy};
 
@@ -31,6 +31,35 @@ pub struct MctsOpts {
     /// MCTS: weight of the progress term in the planner's objective (0 = reward only).
     #[arg(long)]
     pub progress_weight: Option<f64>,
+    /// MCTS: root decision, value (best mean return, near-ties by a fixed preference) | visits (most visited).
+    #[arg(long, value_parser = parse_choice::<DecisionRule>)]
+    pub decision: Option<DecisionRule>,
+    /// MCTS: with --decision value, mean returns within this of the best count as equal.
+    #[arg(long)]
+    pub value_tolerance: Option<f64>,
+    /// MCTS: which untried action a node expands first, preference | random.
+    #[arg(long, value_parser = parse_choice::<Expansion>)]
+    pub expansion: Option<Expansion>,
+    /// MCTS: what the planner knows of other vehicles, exact | observer (hidden destinations
+    /// and IDM parameters re-drawn in every simulation).
+    #[arg(long, value_parser = parse_choice::<Belief>)]
+    pub belief: Option<Belief>,
+    /// MCTS: a step ending with another vehicle's centre closer than this [m] costs the
+    /// planner --margin-penalty (0 = off; planning only).
+    #[arg(long)]
+    pub safety_margin: Option<f64>,
+    /// MCTS: the cost of a step inside the safety margin.
+    #[arg(long)]
+    pub margin_penalty: Option<f64>,
+    /// MCTS: start from the earlier expert (most visited, random expansion) instead of
+    /// the current defaults; other MCTS options still apply on top.
+    #[arg(long)]
+    pub legacy_expert: bool,
+}
+
+/// Parses a lower-case serde enum name (`value`, `observer`, ...).
+fn parse_choice<T: serde::de::DeserializeOwned>(s: &str) -> Result<T, String> {
+    serde_json::from_value(serde_json::Value::String(s.to_string())).map_err(|e| e.to_string())
 }
 
 fn parse_rollout(s: &str) -> Result<RolloutPolicy, String> {
@@ -46,7 +75,11 @@ fn parse_rollout(s: &str) -> Result<RolloutPolicy, String> {
 impl MctsOpts {
     /// The planner configuration: defaults overridden by the options given.
     pub fn config(&self) -> MctsConfig {
-        let d = MctsConfig::default();
+        let d = if self.legacy_expert {
+            MctsConfig::legacy()
+        } else {
+            MctsConfig::default()
+        };
         MctsConfig {
             budget: self.budget.unwrap_or(d.budget),
             horizon: self.horizon.unwrap_or(d.horizon),
@@ -55,6 +88,13 @@ impl MctsOpts {
             rollout: self.rollout.unwrap_or(d.rollout),
             reuse_tree: self.reuse_tree || d.reuse_tree,
             progress_weight: self.progress_weight.unwrap_or(d.progress_weight),
+            decision: self.decision.unwrap_or(d.decision),
+            value_tolerance: self.value_tolerance.unwrap_or(d.value_tolerance),
+            expansion: self.expansion.unwrap_or(d.expansion),
+            belief: self.belief.unwrap_or(d.belief),
+            destinations: d.destinations,
+            safety_margin: self.safety_margin.unwrap_or(d.safety_margin),
+            margin_penalty: self.margin_penalty.unwrap_or(d.margin_penalty),
         }
     }
 
@@ -65,6 +105,14 @@ impl MctsOpts {
             || self.exploration.is_some()
             || self.rollout.is_some()
             || self.reuse_tree
+            || self.progress_weight.is_some()
+            || self.decision.is_some()
+            || self.value_tolerance.is_some()
+            || self.expansion.is_some()
+            || self.belief.is_some()
+            || self.safety_margin.is_some()
+            || self.margin_penalty.is_some()
+            || self.legacy_expert
     }
 }
 

@@ -377,12 +377,26 @@ impl TrainObserver for Bar {
         self.message = Some(m.to_string());
     }
     fn epoch(&mut self, e: &EpochLog) {
+        let recall: Vec<String> = e
+            .validation_recall
+            .iter()
+            .enumerate()
+            .filter_map(|(a, r)| {
+                let name = uwdt_sim::MetaAction::from_id(a)?.name();
+                r.map(|r| format!("{name} {r:.2}"))
+            })
+            .collect();
         let line = format!(
-            "epoch {:>3}: train loss {:.4}  validation loss {}  accuracy {}  ({:.0} s, {:.2} steps/s)",
+            "epoch {:>3}: train loss {:.4}  validation loss {}  accuracy {}{}  ({:.0} s, {:.2} steps/s)",
             e.epoch + 1,
             e.train_loss,
             e.validation_loss.map_or("-".into(), |v| format!("{v:.4}")),
             e.validation_accuracy.map_or("-".into(), |v| format!("{v:.3}")),
+            if recall.is_empty() {
+                String::new()
+            } else {
+                format!(" (recall: {})", recall.join(", "))
+            },
             e.seconds,
             e.steps_per_s
         );

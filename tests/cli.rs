@@ -246,3 +246,106 @@ fn scenario_state_round_trips_through_json() {
         "highway_env.vehicle.controller.MDPVehicle"
     );
 }
+
+#[test]
+fn expert_commands_name_their_bad_input() {
+    assert_bad_input(
+        &uwdt(&["expert", "consistency", "--episodes", "1", "--replans", "0"]),
+        "`replans`",
+    );
+    assert_bad_input(
+        &uwdt(&[
+            "expert",
+            "consistency",
+            "--episodes",
+            "1",
+            "--belief",
+            "psychic",
+        ]),
+        "psychic",
+    );
+    assert_bad_input(
+        &uwdt(&[
+            "expert",
+            "consistency",
+            "--episodes",
+            "1",
+            "--value-tolerance=-1",
+        ]),
+        "value_tolerance",
+    );
+    let bad = tmp("not-episodes.jsonl");
+    std::fs::write(&bad, "{\"hello\": 1}\n").unwrap();
+    assert_bad_input(
+        &uwdt(&["expert", "relabel", "--episodes", bad.to_str().unwrap()]),
+        "line 1: not an episode record",
+    );
+    assert_bad_input(
+        &uwdt(&[
+            "generate",
+            "--episodes",
+            "1",
+            "--out",
+            tmp("dart").to_str().unwrap(),
+            "--dart-epsilon",
+            "1.5",
+        ]),
+        "dart_epsilon",
+    );
+}
+
+/// `expert consistency` writes its JSON with the agreement at the top level, and the
+/// decisive default agrees with itself; `eval --episodes-out` feeds `expert relabel`.
+#[test]
+fn consistency_and_relabel_run_end_to_end() {
+    let j = tmp("consistency.json");
+    let o = uwdt(&[
+        "expert",
+        "consistency",
+        "--episodes",
+        "2",
+        "--seed",
+        "3",
+        "--replans",
+        "2",
+        "--budget",
+        "8",
+        "--horizon",
+        "4",
+        "--json",
+        j.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&j).unwrap()).unwrap();
+    assert_eq!(v["agreement"].as_f64(), Some(1.0), "{v}");
+    assert!(v["by_density"].is_object() && v["by_action"].is_object());
+    let eps = tmp("faster-episodes.jsonl");
+    let o = uwdt(&[
+        "eval",
+        "--policy",
+        "faster",
+        "--episodes",
+        "6",
+        "--seed",
+        "1",
+        "--episodes-out",
+        eps.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r = tmp("relabel.json");
+    let o = uwdt(&[
+        "expert",
+        "relabel",
+        "--episodes",
+        eps.to_str().unwrap(),
+        "--budget",
+        "8",
+        "--horizon",
+        "4",
+        "--json",
+        r.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&r).unwrap()).unwrap();
+    assert_eq!(v["report"]["episodes"], 6, "{v}");
+}

@@ -323,9 +323,21 @@ print("ok", steps)
 /// the replay reproduces the recorded rewards and outcome.
 #[test]
 fn stored_poses_recompute_the_observations_exactly() {
+    check_recorded_episodes(0.0);
+}
+
+/// With DART noise the dataset still replays exactly (the executed actions drive it), and
+/// every label is what the expert plans in the state it was recorded in.
+#[test]
+fn dart_noise_executes_other_actions_and_keeps_the_experts_labels() {
+    check_recorded_episodes(0.3);
+}
+
+fn check_recorded_episodes(dart_epsilon: f64) {
     use std::sync::Arc;
     use uwdt_dataset::{generate, paper_grid, Dataset, DatasetSpec};
-    use uwdt_expert::MctsConfig;
+    use uwdt_expert::{MctsConfig, MctsPolicy};
+    use uwdt_policy::Policy;
     use uwdt_sim::scenario::ScenarioConfig;
     use uwdt_sim::{MetaAction, RoadNetwork};
     let net = Arc::new(RoadNetwork::roundabout());
@@ -339,15 +351,20 @@ fn stored_poses_recompute_the_observations_exactly() {
             horizon: 4,
             ..MctsConfig::default()
         },
+        dart_epsilon,
+        dart_noise: Default::default(),
     };
-    let dir = tmp("exact");
+    let dir = tmp(&format!("exact-{dart_epsilon}"));
     generate(&dir, &spec, None, &net, &|| {}).unwrap();
     let d = Dataset::open(&dir).unwrap();
     assert_eq!(d.episodes.len(), 6);
     let grid = paper_grid();
     let (mut a, mut b) = (vec![0f32; grid.len()], vec![0f32; grid.len()]);
+    let mut noised = 0;
     for e in &d.episodes {
         let mut world = spec.scenario.sample(&net, e.seed, None).unwrap().world;
+        let mut expert = MctsPolicy::new(spec.expert.clone()).unwrap();
+        expert.begin_episode(e.seed);
         for (t, s) in e.steps.iter().enumerate() {
             grid.observe_into(&world, &mut a);
             e.observation(&net, &grid, t, &mut b);
@@ -356,7 +373,9 @@ fn stored_poses_recompute_the_observations_exactly() {
                 "episode {} step {t}: recomputed grid differs",
                 e.index
             );
-            let r = world.step(MetaAction::from_id(s.action as usize).unwrap());
+            assert_eq!(expert.plan(&world).0.id(), s.action as usize, "label");
+            noised += usize::from(s.executed != s.action);
+            let r = world.step(MetaAction::from_id(s.executed as usize).unwrap());
             assert_eq!(
                 (r.reward, r.raw_reward, r.terminated, r.truncated),
                 (s.reward, s.raw_reward, s.terminated, s.truncated)
@@ -366,5 +385,10 @@ fn stored_poses_recompute_the_observations_exactly() {
         e.observation(&net, &grid, e.steps.len(), &mut b);
         assert!(a == b);
         assert_eq!((world.ego().crashed, world.arrived), (e.crashed, e.arrived));
+    }
+    if dart_epsilon == 0.0 {
+        assert_eq!(noised, 0);
+    } else {
+        assert!(noised > 0, "no step executed a noised action");
     }
 }

@@ -65,3 +65,21 @@ fn fixture_traces_match_highway_env() {
         80,
     );
 }
+
+/// highway-env's roundabout-v1 neighbour search (`neighbour_vehicles_connected_lanes`).
+#[test]
+fn connected_lane_variant_matches_highway_env() {
+    check_dir(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/traces_v1"),
+        12,
+    );
+}
+
+/// highway-env's own speed term (`speed_index / 2`) instead of the paper's indicator.
+#[test]
+fn speed_index_reward_variant_matches_highway_env() {
+    check_dir(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/traces_speed_index"),
+        12,
+    );
+}

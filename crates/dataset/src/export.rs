@@ -269,6 +269,9 @@ pub fn write_npz(
         steps().map(|s| s.action as i64),
         i64::to_le_bytes
     )));
+    array!("executed_actions", "<i8", [t_total], |sink: Sink| sink(
+        &bytes_of(steps().map(|s| s.executed as i64), i64::to_le_bytes)
+    ));
     array!("rewards", "<f8", [t_total], |sink: Sink| sink(&bytes_of(
         steps().map(|s| s.reward),
         f64::to_le_bytes

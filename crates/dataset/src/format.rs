@@ -1,4 +1,4 @@
-//! The shard file format (version 1), little-endian:
+//! The shard file format (version 2), little-endian:
 //!
 //! ```text
 //! "UWDS" u32:version u64:config_hash u32:shard_index u32:n_episodes
@@ -9,7 +9,7 @@
 //!           u16:n_steps u16:n_vehicles  n_vehicles × u8:role
 //!           (n_steps + 1) × n_vehicles × Pose(f64 x, f64 y, f64 heading, f64 speed)
 //!           n_steps × Step
-//! Step    = u8:action f64:reward f64:raw_reward u8:flags(bit0 terminated, bit1 truncated,
+//! Step    = u8:action u8:executed f64:reward f64:raw_reward u8:flags(bit0 terminated, bit1 truncated,
 //!           bit2 arrived) f64:speed u8:lane_road u8:lane_id 5 × u32:visits 5 × f64:values
 //! ```
 //!
@@ -22,7 +22,8 @@ use uwdt_sim::Role;
 
 pub const MAGIC: &[u8; 4] = b"UWDS";
 pub const END: &[u8; 4] = b"SDWU";
-pub const VERSION: u32 = 1;
+/// 2: each step also records the executed action (DART noise), besides the expert's label.
+pub const VERSION: u32 = 2;
 
 /// 64-bit FNV-1a, the content checksum of shards and datasets.
 pub fn fnv1a64(bytes: &[u8]) -> u64 {
@@ -90,6 +91,7 @@ pub fn encode(config_hash: u64, shard_index: u32, episodes: &[EpisodeData]) -> V
         }
         for s in &e.steps {
             w.u8(s.action);
+            w.u8(s.executed);
             w.f64(s.reward);
             w.f64(s.raw_reward);
             w.u8(s.terminated as u8 | (s.truncated as u8) << 1 | (s.arrived as u8) << 2);
@@ -235,6 +237,12 @@ pub fn decode(
                 if action > 4 {
                     return Err(format!("episode {index}: action {action} is not 0..=4"));
                 }
+                let executed = r.u8()?;
+                if executed > 4 {
+                    return Err(format!(
+                        "episode {index}: executed action {executed} is not 0..=4"
+                    ));
+                }
                 let reward = r.f64()?;
                 let raw_reward = r.f64()?;
                 let f = r.u8()?;
@@ -250,6 +258,7 @@ pub fn decode(
                 }
                 steps.push(StepData {
                     action,
+                    executed,
                     reward,
                     raw_reward,
                     terminated: f & 1 != 0,

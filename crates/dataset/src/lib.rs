@@ -11,6 +11,8 @@
 pub mod export;
 pub mod format;
 
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha20Rng;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -18,12 +20,16 @@ use uwdt_expert::{MctsConfig, MctsPolicy};
 use uwdt_policy::{episode_seed, Policy};
 use uwdt_sim::observation::{GridConfig, OccupancyGrid, Pose};
 use uwdt_sim::scenario::{Density, ScenarioConfig, ScenarioError};
-use uwdt_sim::{RoadNetwork, Role};
+use uwdt_sim::{MetaAction, RoadNetwork, Role};
 
 /// One decision step of an expert episode.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StepData {
+    /// The expert's decision: the label.
     pub action: u8,
+    /// The action the ego executed: the label, or with probability `dart_epsilon` a
+    /// uniformly drawn one (then `reward`, the next poses etc. follow from it).
+    pub executed: u8,
     pub reward: f64,
     pub raw_reward: f64,
     pub terminated: bool,
@@ -102,6 +108,11 @@ pub enum DatasetError {
     Scenario(#[from] ScenarioError),
     #[error(transparent)]
     Expert(#[from] uwdt_expert::MctsConfigError),
+    #[error("dataset setting `{field}`: {message}")]
+    Setting {
+        field: &'static str,
+        message: String,
+    },
 }
 
 fn io(file: &Path) -> impl FnOnce(std::io::Error) -> DatasetError + '_ {
@@ -120,9 +131,41 @@ pub struct DatasetSpec {
     pub shard_size: usize,
     pub scenario: ScenarioConfig,
     pub expert: MctsConfig,
+    /// DART (Laskey et al., 2017): the probability that the ego executes a uniformly drawn
+    /// action instead of the expert's at a step; the label stays the expert's. 0 records the
+    /// expert's own roll-outs.
+    #[serde(default)]
+    pub dart_epsilon: f64,
+    /// What a noised step executes.
+    #[serde(default)]
+    pub dart_noise: DartNoise,
+}
+
+/// The action a DART-noised step executes instead of the expert's.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DartNoise {
+    /// One of the five actions, uniformly.
+    #[default]
+    Uniform,
+    /// FASTER: the error a learner trained on this expert makes most (it keeps going where
+    /// the expert would wait or brake), so the data shows the expert recovering from it.
+    Faster,
 }
 
 impl DatasetSpec {
+    /// Checks the expert's settings and the noise level.
+    pub fn validate(&self) -> Result<(), DatasetError> {
+        self.expert.validate()?;
+        if !(0.0..=1.0).contains(&self.dart_epsilon) {
+            return Err(DatasetError::Setting {
+                field: "dart_epsilon",
+                message: format!("must be a probability in [0, 1], got {}", self.dart_epsilon),
+            });
+        }
+        Ok(())
+    }
+
     pub fn n_shards(&self) -> usize {
         self.episodes.div_ceil(self.shard_size)
     }
@@ -260,12 +303,25 @@ pub fn expert_episode(
     policy.begin_episode(seed);
     let mut poses: Vec<Pose> = world.vehicles.iter().map(Pose::of).collect();
     let mut steps = Vec::new();
+    // the noise has its own stream, so a noise-free dataset does not depend on it
+    let mut noise = ChaCha20Rng::seed_from_u64(seed ^ 0x4441_5254_0000_0000);
     loop {
         let (action, stats) = policy.plan(&world);
-        let r = world.step(action);
+        let executed = if spec.dart_epsilon > 0.0 && noise.gen_bool(spec.dart_epsilon) {
+            match spec.dart_noise {
+                DartNoise::Uniform => {
+                    MetaAction::from_id(noise.gen_range(0..5)).expect("action id")
+                }
+                DartNoise::Faster => MetaAction::Faster,
+            }
+        } else {
+            action
+        };
+        let r = world.step(executed);
         poses.extend(world.vehicles.iter().map(Pose::of));
         steps.push(StepData {
             action: action.id() as u8,
+            executed: executed.id() as u8,
             reward: r.reward,
             raw_reward: r.raw_reward,
             terminated: r.terminated,

@@ -4,6 +4,7 @@ use crate::stats::{Stat, Wilson};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use uwdt_policy::EpisodeRecord;
+use uwdt_sim::incident::EgoCollisionKind;
 use uwdt_sim::scenario::Density;
 
 /// Min / max / mean / std of the per-step action entropy (Table II).
@@ -33,6 +34,11 @@ pub struct GroupSummary {
     pub halt_duration_s: Option<Stat>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub action_entropy: Option<EntropySummary>,
+    /// Share of episodes ending in each kind of ego collision (keys `into_wreck`,
+    /// `ego_struck`, `struck_by_other`; they add up to the collision rate).
+    pub collision_kinds: BTreeMap<String, Wilson>,
+    /// Share of episodes in which two background vehicles collided.
+    pub background_collision_rate: Option<Wilson>,
 }
 
 impl GroupSummary {
@@ -65,6 +71,14 @@ impl GroupSummary {
             time_to_exit_s: stat(&|e| e.time_to_exit_s()),
             halt_duration_s: stat(&|e| e.halt_duration_s),
             action_entropy,
+            collision_kinds: EgoCollisionKind::ALL
+                .iter()
+                .filter_map(|k| {
+                    let c = count(&|e| e.ego_collision.is_some_and(|c| c.kind == *k));
+                    Wilson::of(c, n).map(|w| (k.name().to_string(), w))
+                })
+                .collect(),
+            background_collision_rate: Wilson::of(count(&|e| e.background_collisions > 0), n),
         }
     }
 }

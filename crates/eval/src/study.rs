@@ -102,6 +102,8 @@ mod tests {
             halt_duration_s: 0.0,
             decision_s: 7.0 / 15.0,
             max_steps: 3,
+            ego_collision: None,
+            background_collisions: 0,
         }
     }
 

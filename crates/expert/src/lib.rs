@@ -7,14 +7,24 @@
 //! by the episode seed and the decision index, so a plan is a pure function of
 //! `(world, config, seed, step)`.
 //!
-//! Hyper-parameters are the fields of [`MctsConfig`]; defaults are the cheapest setting that
-//! meets the expert quality bar (see `docs/expert.md`).
+//! Hyper-parameters are the fields of [`MctsConfig`]. The defaults make a *decisive* expert:
+//! idle roll-outs, expansion and near-tie breaking in a fixed preference order and the root
+//! action chosen by value, so a decision is a function of the state alone (re-planned with
+//! any seed it is the same; [`consistency`] measures that) and meets the quality bar (see
+//! `docs/expert.md`). [`MctsConfig::legacy`] is the earlier most-visited expert.
+
+pub mod consistency;
+pub mod relabel;
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha20Rng;
 use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::sync::Arc;
 use uwdt_policy::{Decision, Policy, PolicyFactory};
-use uwdt_sim::{MetaAction, Observation, World};
+use uwdt_sim::road::{NodeId, RoadId, RouteLane};
+use uwdt_sim::vehicle::Driver;
+use uwdt_sim::{MetaAction, Observation, RoadNetwork, World};
 
 const N_ACTIONS: usize = 5;
 
@@ -27,6 +37,50 @@ pub enum RolloutPolicy {
     /// Always IDLE (keep the target speed).
     Idle,
 }
+
+/// How the root's action is chosen once the budget is spent.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DecisionRule {
+    /// The most visited action (ties by mean return, then by lower id): UCT's usual rule.
+    Visits,
+    /// The best mean return; among the actions within `value_tolerance` of it, the first in
+    /// [`PREFERENCE`]. Near-equal actions then always give the same label.
+    Value,
+}
+
+/// Which action a new node tries first.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Expansion {
+    /// Uniformly among the untried actions.
+    Random,
+    /// The first untried action in [`PREFERENCE`].
+    Preference,
+}
+
+/// What the planner knows of the other vehicles.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Belief {
+    /// Everything: the simulator's exact state, so the exact future.
+    Exact,
+    /// What an observer could know: poses and speeds exactly, but each simulation draws the
+    /// hidden variables of every background vehicle anew — its destination (uniform over
+    /// `destinations`, among those still reachable), its ring-lane preference, its IDM
+    /// exponent DELTA and the phase of its lane-change timer (determinised MCTS).
+    Observer,
+}
+
+/// Order of preference among near-equal actions: keep moving (FASTER, IDLE), then brake,
+/// then lane changes (each costs reward).
+pub const PREFERENCE: [MetaAction; N_ACTIONS] = [
+    MetaAction::Faster,
+    MetaAction::Idle,
+    MetaAction::Slower,
+    MetaAction::LaneLeft,
+    MetaAction::LaneRight,
+];
 
 /// Planner settings.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -49,6 +103,22 @@ pub struct MctsConfig {
     /// 0 plans on the paper's normalised reward alone. The dataset always records the
     /// paper's reward.
     pub progress_weight: f64,
+    /// How the root action is chosen.
+    pub decision: DecisionRule,
+    /// With `decision = "value"`: actions whose mean return is within this of the best
+    /// count as equal (in units of the discounted return).
+    pub value_tolerance: f64,
+    /// Which untried action a node expands first.
+    pub expansion: Expansion,
+    /// What the planner knows of the other vehicles.
+    pub belief: Belief,
+    /// With `belief = "observer"`: the destinations a background vehicle may have (node names).
+    pub destinations: Vec<String>,
+    /// Safety margin [m]: a step that ends with another vehicle's centre closer than this
+    /// to the ego's costs the planner `margin_penalty` (0 = off). Planning only; the dataset
+    /// records the paper's reward.
+    pub safety_margin: f64,
+    pub margin_penalty: f64,
 }
 
 impl Default for MctsConfig {
@@ -58,9 +128,30 @@ impl Default for MctsConfig {
             horizon: 8,
             gamma: 0.9,
             exploration: 0.7,
-            rollout: RolloutPolicy::Random,
+            rollout: RolloutPolicy::Idle,
             reuse_tree: false,
             progress_weight: 0.0,
+            decision: DecisionRule::Value,
+            value_tolerance: 0.02,
+            expansion: Expansion::Preference,
+            belief: Belief::Exact,
+            destinations: vec!["exr".into(), "nxr".into(), "wxr".into()],
+            safety_margin: 0.0,
+            margin_penalty: 0.5,
+        }
+    }
+}
+
+impl MctsConfig {
+    /// The expert before the decisive defaults: most-visited root action, random expansion
+    /// order, random roll-outs (its labels were decided by the planner's coin; see
+    /// `docs/expert.md`).
+    pub fn legacy() -> Self {
+        Self {
+            decision: DecisionRule::Visits,
+            expansion: Expansion::Random,
+            rollout: RolloutPolicy::Random,
+            ..Self::default()
         }
     }
 }
@@ -96,6 +187,31 @@ impl MctsConfig {
         if !(self.progress_weight.is_finite() && self.progress_weight >= 0.0) {
             return bad("progress_weight", "must be a finite number >= 0");
         }
+        if !(self.safety_margin.is_finite() && self.safety_margin >= 0.0) {
+            return bad("safety_margin", "must be a finite number of metres >= 0");
+        }
+        if !(self.margin_penalty.is_finite() && self.margin_penalty >= 0.0) {
+            return bad("margin_penalty", "must be a finite number >= 0");
+        }
+        if !(self.value_tolerance.is_finite() && self.value_tolerance >= 0.0) {
+            return bad("value_tolerance", "must be a finite number >= 0");
+        }
+        if self.belief == Belief::Observer {
+            if self.destinations.is_empty() {
+                return bad(
+                    "destinations",
+                    "must name at least one node when belief = \"observer\"",
+                );
+            }
+            // the scenario always runs on the roundabout network
+            let net = RoadNetwork::roundabout();
+            if let Some(n) = self.destinations.iter().find(|n| net.node(n).is_none()) {
+                return Err(MctsConfigError {
+                    field: "destinations",
+                    message: format!("no node {n:?} in the roundabout network"),
+                });
+            }
+        }
         Ok(())
     }
 
@@ -112,12 +228,24 @@ impl MctsConfig {
 
     /// The planner's objective for one step: the reward, plus the progress term.
     fn objective(&self, w: &World, reward: f64, distance_before: f64) -> f64 {
-        if self.progress_weight == 0.0 {
-            return reward;
+        let mut g = reward;
+        if self.progress_weight != 0.0 {
+            let full =
+                16.0 * w.config.frames_per_decision() as f64 / w.config.simulation_frequency as f64;
+            g += self.progress_weight * (w.distance_travelled - distance_before) / full;
         }
-        let full =
-            16.0 * w.config.frames_per_decision() as f64 / w.config.simulation_frequency as f64;
-        reward + self.progress_weight * (w.distance_travelled - distance_before) / full
+        if self.safety_margin > 0.0 && !w.ego().crashed {
+            let p = w.ego().position;
+            let m2 = self.safety_margin * self.safety_margin;
+            let close = w.vehicles[1..].iter().any(|v| {
+                let (dx, dy) = (v.position[0] - p[0], v.position[1] - p[1]);
+                dx * dx + dy * dy < m2
+            });
+            if close {
+                g -= self.margin_penalty;
+            }
+        }
+        g
     }
 }
 
@@ -159,6 +287,7 @@ pub struct Mcts {
     pub config: MctsConfig,
     nodes: Vec<Node>,
     root: u32,
+    belief: Option<ObserverBelief>,
 }
 
 impl Mcts {
@@ -168,6 +297,7 @@ impl Mcts {
             config,
             nodes: Vec::new(),
             root: NONE,
+            belief: None,
         })
     }
 
@@ -190,8 +320,14 @@ impl Mcts {
         }
         let scale = self.config.value_scale();
         let mut path: Vec<(u32, usize, f64)> = Vec::with_capacity(self.config.horizon);
+        if self.config.belief == Belief::Observer && self.belief.is_none() {
+            self.belief = Some(ObserverBelief::new(&world.net, &self.config.destinations));
+        }
         for _ in 0..self.config.budget {
             let mut w = world.clone();
+            if let Some(b) = &mut self.belief {
+                b.resample(&mut w, rng);
+            }
             let mut node = self.root;
             let mut depth = 0;
             path.clear();
@@ -235,15 +371,30 @@ impl Mcts {
                 stats.values[a] = root.action_return[a] / root.action_visits[a] as f64;
             }
         }
-        // most visited, ties by value, then by lower action id
-        let best = (0..N_ACTIONS)
-            .max_by(|&a, &b| {
-                (stats.visits[a], stats.values[a])
-                    .partial_cmp(&(stats.visits[b], stats.values[b]))
-                    .expect("finite values")
-                    .then(b.cmp(&a))
-            })
-            .expect("five actions");
+        let best = match self.config.decision {
+            // most visited, ties by value, then by lower action id
+            DecisionRule::Visits => (0..N_ACTIONS)
+                .max_by(|&a, &b| {
+                    (stats.visits[a], stats.values[a])
+                        .partial_cmp(&(stats.visits[b], stats.values[b]))
+                        .expect("finite values")
+                        .then(b.cmp(&a))
+                })
+                .expect("five actions"),
+            DecisionRule::Value => {
+                let top = (0..N_ACTIONS)
+                    .filter(|&a| stats.visits[a] > 0)
+                    .map(|a| stats.values[a])
+                    .fold(f64::NEG_INFINITY, f64::max);
+                PREFERENCE
+                    .iter()
+                    .map(|a| a.id())
+                    .find(|&a| {
+                        stats.visits[a] > 0 && stats.values[a] >= top - self.config.value_tolerance
+                    })
+                    .expect("the best visited action qualifies")
+            }
+        };
         if self.config.reuse_tree {
             let child = root.child[best];
             self.root = if child == NONE { NONE } else { child };
@@ -256,11 +407,20 @@ impl Mcts {
         let nd = &self.nodes[node as usize];
         let untried = nd.action_visits.iter().filter(|&&v| v == 0).count();
         if untried > 0 {
-            let k = rng.gen_range(0..untried);
-            return (0..N_ACTIONS)
-                .filter(|&a| nd.action_visits[a] == 0)
-                .nth(k)
-                .expect("k < untried");
+            return match self.config.expansion {
+                Expansion::Random => {
+                    let k = rng.gen_range(0..untried);
+                    (0..N_ACTIONS)
+                        .filter(|&a| nd.action_visits[a] == 0)
+                        .nth(k)
+                        .expect("k < untried")
+                }
+                Expansion::Preference => PREFERENCE
+                    .iter()
+                    .map(|a| a.id())
+                    .find(|&a| nd.action_visits[a] == 0)
+                    .expect("an untried action"),
+            };
         }
         let ln_n = (nd.visits as f64).ln();
         let c = self.config.exploration;
@@ -297,6 +457,87 @@ impl Mcts {
     }
 }
 
+/// The observer's model of the background vehicles: their routes to each possible
+/// destination (cached per road) and the ranges of their hidden parameters.
+#[derive(Clone, Debug)]
+struct ObserverBelief {
+    destinations: Vec<NodeId>,
+    /// `(from road, destination)` → the roads after `from`, or `None` if unreachable.
+    paths: HashMap<(RoadId, NodeId), Option<Vec<RoadId>>>,
+}
+
+impl ObserverBelief {
+    fn new(net: &RoadNetwork, names: &[String]) -> Self {
+        Self {
+            // names were checked against the network by `MctsConfig::validate`
+            destinations: names.iter().filter_map(|n| net.node(n)).collect(),
+            paths: HashMap::new(),
+        }
+    }
+
+    fn path(&mut self, net: &RoadNetwork, from: RoadId, dest: NodeId) -> Option<&Vec<RoadId>> {
+        self.paths
+            .entry((from, dest))
+            .or_insert_with(|| {
+                let start = net.roads[from as usize].to;
+                if start == dest {
+                    return Some(Vec::new());
+                }
+                let nodes = net.shortest_path(start, dest);
+                (nodes.len() >= 2).then(|| {
+                    nodes
+                        .windows(2)
+                        .filter_map(|w| net.road(w[0], w[1]))
+                        .collect()
+                })
+            })
+            .as_ref()
+    }
+
+    /// Draws every hidden variable of every moving background vehicle of `w` anew.
+    fn resample(&mut self, w: &mut World, rng: &mut ChaCha20Rng) {
+        let net = Arc::clone(&w.net);
+        for v in w.vehicles.iter_mut().skip(1) {
+            if v.crashed {
+                continue;
+            }
+            let Driver::Idm { params, timer, .. } = &mut v.driver else {
+                continue;
+            };
+            params.delta = rng.gen_range(params.delta_range[0]..=params.delta_range[1]);
+            *timer = rng.gen_range(0.0..params.lane_change_delay);
+            // the route: its head (the road being driven or about to be) stays, the rest is
+            // the path to a destination drawn among the reachable ones
+            let head = v.route.first().copied().unwrap_or(RouteLane {
+                road: v.target_lane_index.road,
+                id: None,
+            });
+            let reachable: Vec<NodeId> = self
+                .destinations
+                .clone()
+                .into_iter()
+                .filter(|&d| self.path(&net, head.road, d).is_some())
+                .collect();
+            if reachable.is_empty() {
+                continue;
+            }
+            let dest = reachable[rng.gen_range(0..reachable.len())];
+            let ring_lane: Option<u8> = rng.gen_bool(0.5).then(|| rng.gen_range(0..2));
+            let path = self.path(&net, head.road, dest).expect("reachable");
+            v.route.clear();
+            v.route.push(head);
+            v.route.extend(path.iter().map(|&road| {
+                RouteLane {
+                    road,
+                    id: ring_lane
+                        .filter(|_| net.n_lanes(road) > 1)
+                        .map(|l| l.min(net.n_lanes(road) - 1)),
+                }
+            }));
+        }
+    }
+}
+
 /// The expert as a policy: one plan per decision, seeded by the episode and the step.
 #[derive(Clone, Debug)]
 pub struct MctsPolicy {
@@ -323,9 +564,16 @@ impl MctsPolicy {
 
     /// Plans one decision and returns the root statistics with it.
     pub fn plan(&mut self, world: &World) -> (MetaAction, RootStats) {
-        let mut rng = ChaCha20Rng::seed_from_u64(self.seed ^ 0x4d43_5453_0000_0000);
-        rng.set_stream(self.step);
+        let step = self.step;
         self.step += 1;
+        self.plan_at(world, step)
+    }
+
+    /// Plans as the `step`-th decision of the episode (its random stream), from a fresh
+    /// tree unless trees are reused; does not advance the decision counter.
+    pub fn plan_at(&mut self, world: &World, step: u64) -> (MetaAction, RootStats) {
+        let mut rng = ChaCha20Rng::seed_from_u64(self.seed ^ 0x4d43_5453_0000_0000);
+        rng.set_stream(step);
         let (a, s) = self.mcts.plan(world, &mut rng);
         self.last_stats = s;
         (a, s)
@@ -387,6 +635,90 @@ mod tests {
             s1.visits.iter().all(|&v| v > 0),
             "every root action tried: {s1:?}"
         );
+    }
+
+    /// The decisive defaults are a pure function of the state: re-planned with other seeds
+    /// they always agree; the legacy expert (most visited, random expansion) does not.
+    #[test]
+    fn the_decisive_expert_agrees_with_itself() {
+        use crate::consistency::{consistency, ConsistencySpec};
+        let net = Arc::new(RoadNetwork::roundabout());
+        let spec = ConsistencySpec {
+            episodes: 3,
+            seed: 4,
+            replans: 3,
+        };
+        let small = |c: MctsConfig| MctsConfig {
+            budget: 12,
+            horizon: 4,
+            ..c
+        };
+        let sc = ScenarioConfig::default();
+        let decisive =
+            consistency(&small(MctsConfig::default()), &sc, &net, &spec, &|| {}).unwrap();
+        assert!(decisive.overall.states > 10);
+        assert_eq!(decisive.overall.agreement, 1.0, "{decisive:?}");
+        assert_eq!(decisive.overall.label_entropy, 0.0);
+        let legacy = consistency(&small(MctsConfig::legacy()), &sc, &net, &spec, &|| {}).unwrap();
+        assert!(legacy.overall.agreement < 0.95, "{legacy:?}");
+        assert!(legacy.overall.exact_agreement <= legacy.overall.agreement);
+        let e = consistency(
+            &MctsConfig::default(),
+            &sc,
+            &net,
+            &ConsistencySpec { replans: 0, ..spec },
+            &|| {},
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("`replans`"), "{e}");
+    }
+
+    /// FASTER at the top target speed does what IDLE does; a lane change never does.
+    #[test]
+    fn effect_classes_merge_only_identical_steps() {
+        use crate::consistency::effect_classes;
+        let net = Arc::new(RoadNetwork::roundabout());
+        let mut w = ScenarioConfig::default()
+            .sample(&net, 3, None)
+            .unwrap()
+            .world;
+        w.step(MetaAction::Faster);
+        w.step(MetaAction::Faster);
+        let c = effect_classes(&w);
+        assert_eq!(
+            c[MetaAction::Faster.id()],
+            c[MetaAction::Idle.id()],
+            "{c:?}"
+        );
+        assert_ne!(c[MetaAction::Slower.id()], c[MetaAction::Idle.id()]);
+        assert_ne!(c[MetaAction::LaneLeft.id()], c[MetaAction::Idle.id()]);
+    }
+
+    /// The observer planner plans, stays deterministic for a seed, and names a bad
+    /// destination.
+    #[test]
+    fn observer_belief_plans_and_checks_its_destinations() {
+        let net = Arc::new(RoadNetwork::roundabout());
+        let w = ScenarioConfig::default()
+            .sample(&net, 8, None)
+            .unwrap()
+            .world;
+        let cfg = MctsConfig {
+            budget: 20,
+            belief: Belief::Observer,
+            ..MctsConfig::default()
+        };
+        let mut p1 = MctsPolicy::new(cfg.clone()).unwrap();
+        let mut p2 = MctsPolicy::new(cfg.clone()).unwrap();
+        p1.begin_episode(2);
+        p2.begin_episode(2);
+        assert_eq!(p1.plan(&w), p2.plan(&w));
+        let e = Mcts::new(MctsConfig {
+            destinations: vec!["nowhere".into()],
+            ..cfg
+        })
+        .unwrap_err();
+        assert_eq!(e.field, "destinations");
     }
 
     #[test]

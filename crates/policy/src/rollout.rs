@@ -2,6 +2,7 @@
 
 use crate::Policy;
 use std::sync::Arc;
+use uwdt_sim::incident::{EgoCollision, IncidentLog};
 use uwdt_sim::scenario::{Density, ScenarioConfig, ScenarioError};
 use uwdt_sim::{Observation, ObservationKind, RoadNetwork};
 
@@ -40,6 +41,12 @@ pub struct EpisodeRecord {
     pub decision_s: f64,
     /// Decision steps of a full-length episode (22).
     pub max_steps: usize,
+    /// The ego's collision: into a wreck, into a moving vehicle, or struck by one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ego_collision: Option<EgoCollision>,
+    /// Collisions among background vehicles during the episode.
+    #[serde(default)]
+    pub background_collisions: usize,
 }
 
 impl EpisodeRecord {
@@ -101,6 +108,7 @@ pub fn run_episode(
     let mut steps = Vec::with_capacity(max_steps);
     let mut halt = 0.0;
     let mut arrival_step = None;
+    let mut incidents = IncidentLog::new(&world);
     loop {
         let obs = (kind != ObservationKind::None).then(|| Observation::of(kind, &world));
         let decision = policy.decide(&world, obs.as_ref());
@@ -108,6 +116,7 @@ pub fn run_episode(
             if w.ego().speed.abs() < 1.0 {
                 halt += dt;
             }
+            incidents.observe(w);
         });
         policy.observe_reward(r.reward);
         steps.push(StepRecord {
@@ -137,7 +146,39 @@ pub fn run_episode(
                 halt_duration_s: halt,
                 decision_s,
                 max_steps,
+                ego_collision: incidents.ego_collision(),
+                background_collisions: incidents.background_collisions(),
             });
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{ScriptedKind, ScriptedPolicy};
+    use uwdt_sim::incident::EgoCollisionKind;
+
+    /// Every crash is explained: one ego collision per crashed episode, none otherwise, and
+    /// the scripted policies meet all three kinds.
+    #[test]
+    fn every_crash_has_a_classified_collision() {
+        let net = Arc::new(RoadNetwork::roundabout());
+        let cfg = ScenarioConfig::default();
+        let mut kinds = std::collections::HashSet::new();
+        for kind in [ScriptedKind::Faster, ScriptedKind::Idle] {
+            let mut p = ScriptedPolicy::new(kind);
+            for i in 0..150 {
+                let e = run_episode(&cfg, &net, &mut p, i, episode_seed(5, i), None).unwrap();
+                assert_eq!(e.crashed, e.ego_collision.is_some(), "episode {i}: {e:?}");
+                if let Some(c) = e.ego_collision {
+                    kinds.insert(c.kind);
+                    assert!(c.frame > 0);
+                }
+            }
+        }
+        for k in EgoCollisionKind::ALL {
+            assert!(kinds.contains(&k), "no {k:?} in 300 scripted episodes");
         }
     }
 }

@@ -13,6 +13,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod collision;
+pub mod incident;
 pub mod math;
 pub mod npy;
 pub mod observation;
@@ -27,4 +28,4 @@ pub use observation::{GridConfig, KinematicsConfig, Observation, ObservationKind
 pub use road::{LaneIndex, RoadNetwork};
 pub use scenario::{Density, Scenario, ScenarioConfig};
 pub use vehicle::{MetaAction, Role, Vehicle};
-pub use world::{EnvConfig, Info, StepResult, World};
+pub use world::{EnvConfig, Info, SpeedReward, StepResult, World};

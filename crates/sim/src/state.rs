@@ -3,7 +3,7 @@
 
 use crate::road::{LaneIndex, RoadNetwork, RouteLane};
 use crate::vehicle::{Control, Driver, IdmParams, Role, Vehicle};
-use crate::world::{EnvConfig, World};
+use crate::world::{EnvConfig, SpeedReward, World};
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
 use std::sync::Arc;
@@ -460,9 +460,23 @@ pub fn env_config_from_highway_env(config: &Value) -> Result<EnvConfig, StateErr
         high_speed_reward: get_f64(cfg, "high_speed_reward")?,
         lane_change_reward: get_f64(cfg, "lane_change_reward")?,
         reward_speed_range: range,
+        speed_reward: match cfg.get("speed_reward") {
+            None => d.speed_reward,
+            Some(v) => serde_json::from_value(v.clone()).map_err(|_| {
+                err(
+                    "config.speed_reward",
+                    "expected \"indicator\" or \"speed_index\"",
+                )
+            })?,
+        },
         normalize_reward: get_bool(cfg, "normalize_reward", d.normalize_reward)?,
         reward_on_road_factor: get_bool(cfg, "reward_on_road_factor", d.reward_on_road_factor)?,
         arrival_roads: d.arrival_roads,
+        neighbour_vehicles_connected_lanes: get_bool(
+            cfg,
+            "neighbour_vehicles_connected_lanes",
+            d.neighbour_vehicles_connected_lanes,
+        )?,
     };
     c.validate().map_err(|m| err("config", m))?;
     Ok(c)
@@ -486,6 +500,17 @@ pub fn env_config_to_highway_env(c: &EnvConfig) -> Map<String, Value> {
     );
     put("normalize_reward", c.normalize_reward.into());
     put("reward_on_road_factor", c.reward_on_road_factor.into());
+    // written only when not the paper's defaults, so existing states stay as they were:
+    // highway-env's own key, and uwdt's name of the speed term
+    if c.neighbour_vehicles_connected_lanes {
+        put("neighbour_vehicles_connected_lanes", true.into());
+    }
+    if c.speed_reward != SpeedReward::Indicator {
+        put(
+            "speed_reward",
+            serde_json::to_value(c.speed_reward).expect("an enum name"),
+        );
+    }
     m
 }
 

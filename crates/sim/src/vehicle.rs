@@ -350,6 +350,8 @@ impl Vehicle {
 pub struct Others<'a> {
     pub before: &'a [Vehicle],
     pub after: &'a [Vehicle],
+    /// Search neighbours on connected lane segments too (highway-env's roundabout-v1).
+    pub connected_lanes: bool,
 }
 
 impl<'a> Others<'a> {
@@ -358,7 +360,10 @@ impl<'a> Others<'a> {
     }
 }
 
-/// Preceding and following vehicles on `lane` of the vehicle at `s` (on that lane).
+/// Preceding and following vehicles of `me` on `lane_index` (highway-env's
+/// `Road.neighbour_vehicles`): by default only vehicles on that very lane segment; with
+/// `connected_lanes`, also those on the segments that continue it or lead into it, each
+/// vehicle counted on the first of these lanes it is on.
 fn neighbours<'a>(
     net: &RoadNetwork,
     me: &Vehicle,
@@ -367,13 +372,29 @@ fn neighbours<'a>(
 ) -> (Option<&'a Vehicle>, Option<&'a Vehicle>) {
     let lane = net.lane(lane_index);
     let s = lane.local_at(&me.here(net)).0;
+    let connected: &[(LaneIndex, f64)] = if others.connected_lanes {
+        net.connected_lanes(lane_index)
+    } else {
+        &[]
+    };
     let mut front: Option<(f64, &Vehicle)> = None;
     let mut rear: Option<(f64, &Vehicle)> = None;
     for v in others.iter() {
-        let (s_v, r_v) = lane.local_at(&v.here(net));
-        if !lane.on_lane_local(s_v, r_v, 1.0) {
-            continue;
-        }
+        let here = v.here(net);
+        let (s_v, r_v) = lane.local_at(&here);
+        let s_v = if lane.on_lane_local(s_v, r_v, 1.0) {
+            s_v
+        } else {
+            let found = connected.iter().find_map(|&(li, offset)| {
+                let l = net.lane(li);
+                let (s_c, r_c) = l.local_at(&here);
+                l.on_lane_local(s_c, r_c, 1.0).then_some(s_c + offset)
+            });
+            match found {
+                Some(s_v) => s_v,
+                None => continue,
+            }
+        };
         if s <= s_v && front.is_none_or(|(sf, _)| s_v <= sf) {
             front = Some((s_v, v));
         }

@@ -26,12 +26,21 @@ pub struct EnvConfig {
     pub lane_change_reward: f64,
     /// Inclusive speed range `[lo, hi]` of the speed indicator [m/s].
     pub reward_speed_range: [f64; 2],
+    /// What the speed term `v` measures: the paper's indicator of `reward_speed_range`, or
+    /// highway-env 1.12.1 roundabout-v0's `speed_index / (n - 1)` (0, 0.5, 1 for target
+    /// speeds 0, 8, 16 m/s).
+    pub speed_reward: SpeedReward,
     /// Map the raw reward linearly to `[0, 1]` (paper eq. 2).
     pub normalize_reward: bool,
     /// Multiply the reward by `on_road` (stock roundabout-v0 does; the paper does not).
     pub reward_on_road_factor: bool,
     /// Roads whose lanes count as "arrived at the exit" (`[from, to]` node names).
     pub arrival_roads: Vec<[String; 2]>,
+    /// Background vehicles also see vehicles on the next and previous lane segments
+    /// (highway-env 1.12's `neighbour_vehicles_connected_lanes`, on in `roundabout-v1`).
+    /// Off, as in `roundabout-v0`, a ring vehicle cannot see a vehicle just past a segment
+    /// boundary and drives into it.
+    pub neighbour_vehicles_connected_lanes: bool,
 }
 
 impl Default for EnvConfig {
@@ -44,9 +53,11 @@ impl Default for EnvConfig {
             high_speed_reward: 0.2,
             lane_change_reward: -0.05,
             reward_speed_range: [8.0, 16.0],
+            speed_reward: SpeedReward::Indicator,
             normalize_reward: true,
             reward_on_road_factor: false,
             arrival_roads: vec![["nx".into(), "nxs".into()], ["nxs".into(), "nxr".into()]],
+            neighbour_vehicles_connected_lanes: false,
         }
     }
 }
@@ -101,7 +112,17 @@ impl EnvConfig {
     }
 }
 
-/// The 0/1 reward indicators of one step.
+/// The speed term of the reward.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SpeedReward {
+    /// 1 iff `reward_speed_range[0] <= speed <= reward_speed_range[1]` (the paper's text).
+    Indicator,
+    /// The ego's target-speed index over the highest index (highway-env's roundabout-v0 code).
+    SpeedIndex,
+}
+
+/// The reward terms of one step (0/1 indicators; the speed term may be fractional).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct RewardTerms {
     pub collision_reward: f64,
@@ -240,9 +261,15 @@ impl World {
     fn reward_terms(&self, action: Option<MetaAction>) -> RewardTerms {
         let ego = self.ego();
         let [lo, hi] = self.config.reward_speed_range;
+        let high_speed_reward = match (self.config.speed_reward, &ego.driver) {
+            // highway-env divides by the size of MDPVehicle.DEFAULT_TARGET_SPEEDS (3) less
+            // one, whatever target speeds are configured
+            (SpeedReward::SpeedIndex, Driver::Ego { speed_index, .. }) => *speed_index as f64 / 2.0,
+            _ => (lo <= ego.speed && ego.speed <= hi) as u8 as f64,
+        };
         RewardTerms {
             collision_reward: ego.crashed as u8 as f64,
-            high_speed_reward: (lo <= ego.speed && ego.speed <= hi) as u8 as f64,
+            high_speed_reward,
             lane_change_reward: action.is_some_and(|a| a.is_lane_change()) as u8 as f64,
             on_road_reward: ego.on_road(&self.net) as u8 as f64,
         }
@@ -308,7 +335,14 @@ impl World {
             let (me, after) = rest.split_first_mut().expect("index in range");
             match me.driver {
                 Driver::Ego { .. } => me.act_ego(net, None),
-                Driver::Idm { .. } => me.act_idm(net, Others { before, after }),
+                Driver::Idm { .. } => me.act_idm(
+                    net,
+                    Others {
+                        before,
+                        after,
+                        connected_lanes: self.config.neighbour_vehicles_connected_lanes,
+                    },
+                ),
             }
         }
     }

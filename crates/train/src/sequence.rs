@@ -31,7 +31,10 @@ pub fn returns_to_go(rewards: &[f64], gamma: f64) -> Vec<f64> {
 pub struct Sequence {
     /// Index of the episode in the dataset.
     pub episode: usize,
+    /// The expert's decisions (the labels).
     pub actions: Vec<u8>,
+    /// The actions executed (the history tokens).
+    pub executed: Vec<u8>,
     /// Returns-to-go, unscaled.
     pub rtg: Vec<f64>,
 }
@@ -92,6 +95,7 @@ impl Sequences {
                 Sequence {
                     episode: i,
                     actions: e.steps.iter().map(|s| s.action).collect(),
+                    executed: e.steps.iter().map(|s| s.executed).collect(),
                     rtg: returns_to_go(&rewards, gamma),
                 }
             })
@@ -217,9 +221,11 @@ impl Sequences {
                 steps.timestep[i] = t as u32;
                 steps.valid[i] = true;
                 targets[i] = s.actions[t] as u32;
+                // the label is the expert's decision; the history holds what was executed
+                // (they differ only at DART-noised steps)
                 steps.action_in[i] = match token {
-                    ActionToken::Current => s.actions[t] as u32,
-                    ActionToken::Previous if t > 0 => s.actions[t - 1] as u32,
+                    ActionToken::Current => s.executed[t] as u32,
+                    ActionToken::Previous if t > 0 => s.executed[t - 1] as u32,
                     ActionToken::Previous => actions as u32,
                 };
                 refs.push((w.seq, t));

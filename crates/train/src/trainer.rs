@@ -215,6 +215,10 @@ pub struct EpochLog {
     /// Unweighted cross-entropy and accuracy on the held-out episodes.
     pub validation_loss: Option<f64>,
     pub validation_accuracy: Option<f64>,
+    /// Per action (id order): the share of held-out steps with that label that the model
+    /// predicts (greedily); `None` for an action that never is the label.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub validation_recall: Vec<Option<f64>>,
     pub seconds: f64,
     pub steps_per_s: f64,
 }
@@ -292,14 +296,27 @@ impl Teacher {
     }
 }
 
-/// Mean unweighted cross-entropy and accuracy over windows (evaluation mode).
+/// Held-out scores of a model.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ValidationScore {
+    /// Mean unweighted cross-entropy.
+    pub loss: f64,
+    /// Share of steps whose most likely action is the label.
+    pub accuracy: f64,
+    /// Per action: the accuracy over the steps with that label (`None`: no such step).
+    pub recall: Vec<Option<f64>>,
+}
+
+/// Unweighted cross-entropy, accuracy and per-action recall over windows (evaluation mode).
 pub fn evaluate_loss(
     model: &Model,
     seqs: &Sequences,
     windows: &[Window],
     rtg_scale: f64,
-) -> Result<(f64, f64), TrainError> {
+) -> Result<ValidationScore, TrainError> {
     let (mut nll, mut hits, mut n) = (0f64, 0usize, 0usize);
+    let na = model.config.actions;
+    let (mut label_n, mut label_hits) = (vec![0usize; na], vec![0usize; na]);
     let k = model.config.context;
     for chunk in windows.chunks(64) {
         let batch = seqs.batch(
@@ -318,10 +335,20 @@ pub fn evaluate_loss(
                 let best = (0..p.len()).fold(0, |b, a| if p[a] > p[b] { a } else { b });
                 hits += usize::from(best == t);
                 n += 1;
+                label_n[t] += 1;
+                label_hits[t] += usize::from(best == t);
             }
         }
     }
-    Ok((nll / n.max(1) as f64, hits as f64 / n.max(1) as f64))
+    Ok(ValidationScore {
+        loss: nll / n.max(1) as f64,
+        accuracy: hits as f64 / n.max(1) as f64,
+        recall: label_n
+            .iter()
+            .zip(&label_hits)
+            .map(|(&n, &h)| (n > 0).then(|| h as f64 / n as f64))
+            .collect(),
+    })
 }
 
 /// One update: forward in training mode, weighted cross-entropy, backward, global-norm
@@ -446,19 +473,19 @@ pub fn train(
             n_steps += 1;
             step += 1;
         }
-        let (vl, va) = if val_windows.is_empty() {
-            (None, None)
+        let score = if val_windows.is_empty() {
+            None
         } else {
-            let (l, a) = evaluate_loss(&model, seqs, &val_windows, tc.rtg_scale)?;
-            (Some(l), Some(a))
+            Some(evaluate_loss(&model, seqs, &val_windows, tc.rtg_scale)?)
         };
         let secs = t0.elapsed().as_secs_f64();
         let el = EpochLog {
             epoch,
             steps: n_steps,
             train_loss: loss_sum / n_steps.max(1) as f64,
-            validation_loss: vl,
-            validation_accuracy: va,
+            validation_loss: score.as_ref().map(|s| s.loss),
+            validation_accuracy: score.as_ref().map(|s| s.accuracy),
+            validation_recall: score.map_or(Vec::new(), |s| s.recall),
             seconds: secs,
             steps_per_s: n_steps as f64 / secs.max(1e-9),
         };

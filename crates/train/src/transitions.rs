@@ -94,7 +94,8 @@ impl DatasetTransitions {
             b,
             states: grids(&self.net, &self.grid, &now),
             next_states: grids(&self.net, &self.grid, &next),
-            actions: picks.iter().map(|p| step(p).action as u32).collect(),
+            // the transition followed the executed action
+            actions: picks.iter().map(|p| step(p).executed as u32).collect(),
             rewards: picks.iter().map(|p| step(p).reward as f32).collect(),
             done: picks
                 .iter()

@@ -43,6 +43,9 @@ pub struct RoadNetwork {
     pub lanes: Vec<Lane>,
     /// For each node, its outgoing roads in insertion order.
     outgoing: Vec<Vec<RoadId>>,
+    /// Per flat lane: the lanes that continue it and lead into it, with the offset that
+    /// maps their longitudinal coordinate into its own (highway-env's connected-lane search).
+    connected: Vec<Vec<(LaneIndex, f64)>>,
     ring_center: Vec2,
 }
 
@@ -54,6 +57,7 @@ impl RoadNetwork {
             roads: Vec::new(),
             lanes: Vec::new(),
             outgoing: Vec::new(),
+            connected: Vec::new(),
             ring_center: [0.0, 0.0],
         }
     }
@@ -108,7 +112,42 @@ impl RoadNetwork {
         for (i, r) in self.roads.iter().enumerate() {
             self.outgoing[r.from as usize].push(i as RoadId);
         }
+        self.connected = self.lane_indices().map(|li| self.connect(li)).collect();
         self.ring_center = self.ring_center();
+    }
+
+    /// highway-env 1.12's `neighbour_vehicles_connected_lanes` search order: the lane with
+    /// the same id (or lane 0) of every road leaving this lane's end node (offset: this
+    /// lane's length), then of every road entering its start node (offset: minus that
+    /// lane's length), both in graph order.
+    fn connect(&self, li: LaneIndex) -> Vec<(LaneIndex, f64)> {
+        let road = &self.roads[li.road as usize];
+        let pick = |r: RoadId| LaneIndex {
+            road: r,
+            id: if li.id < self.roads[r as usize].n_lanes {
+                li.id
+            } else {
+                0
+            },
+        };
+        let length = self.lane(li).length;
+        let mut out: Vec<(LaneIndex, f64)> = self.outgoing[road.to as usize]
+            .iter()
+            .map(|&r| (pick(r), length))
+            .collect();
+        for (r, other) in self.roads.iter().enumerate() {
+            if other.to == road.from {
+                let prev = pick(r as RoadId);
+                out.push((prev, -self.lane(prev).length));
+            }
+        }
+        out
+    }
+
+    /// The lanes searched besides `li` itself for neighbours across segment boundaries,
+    /// with their longitudinal offsets (see [`RoadNetwork::connect`]).
+    pub fn connected_lanes(&self, li: LaneIndex) -> &[(LaneIndex, f64)] {
+        &self.connected[self.flat(li)]
     }
 
     /// Node id of a name.
