@@ -37,9 +37,13 @@ pub struct GenerateArgs {
     /// the expert's (the label stays the expert's), so the data visits recovery states.
     #[arg(long, default_value_t = 0.0)]
     dart_epsilon: f64,
-    /// What a noised step executes: uniform (any of the five actions) | faster.
+    /// What a noised step executes: uniform (any of the five actions) | faster | policy (the
+    /// --behaviour policy's action; with --dart-epsilon 1, a DAgger relabelling round).
     #[arg(long, default_value = "uniform", value_parser = parse_noise)]
     dart_noise: DartNoise,
+    /// The behaviour policy of --dart-noise policy: a training run folder.
+    #[arg(long)]
+    behaviour: Option<PathBuf>,
     /// Worker threads (default: all cores). The bytes do not depend on it.
     #[arg(long)]
     threads: Option<usize>,
@@ -49,8 +53,9 @@ fn parse_noise(s: &str) -> Result<DartNoise, String> {
     match s {
         "uniform" => Ok(DartNoise::Uniform),
         "faster" => Ok(DartNoise::Faster),
+        "policy" => Ok(DartNoise::Policy),
         other => Err(format!(
-            "unknown DART noise {other:?}: expected uniform or faster"
+            "unknown DART noise {other:?}: expected uniform, faster or policy"
         )),
     }
 }
@@ -116,6 +121,23 @@ pub fn generate(a: GenerateArgs) -> Result<()> {
         expert: a.mcts.config(),
         dart_epsilon: a.dart_epsilon,
         dart_noise: a.dart_noise,
+        behaviour: match &a.behaviour {
+            None => None,
+            Some(run) => {
+                let model = run.join("model.safetensors");
+                let bytes = std::fs::read(&model).with_context(|| {
+                    format!(
+                        "--behaviour: cannot read {} (a trained run folder?)",
+                        model.display()
+                    )
+                })?;
+                Some(format!(
+                    "{} (model fnv1a64 {:016x})",
+                    run.display(),
+                    uwdt_dataset::format::fnv1a64(&bytes)
+                ))
+            }
+        },
     };
     spec.validate()?;
     eprintln!(
@@ -144,8 +166,19 @@ pub fn generate(a: GenerateArgs) -> Result<()> {
         .expect("template"),
     );
     let t0 = std::time::Instant::now();
-    let report =
-        pool.install(|| uwdt_dataset::generate(&a.out, &spec, a.shard, &net, &|| bar.inc(1)))?;
+    let behaviour = match &a.behaviour {
+        None => None,
+        Some(run) => Some(crate::policies::parse(
+            &run.to_string_lossy(),
+            &MctsOpts::default(),
+            &crate::policies::DtOpts::default(),
+        )?),
+    };
+    let report = pool.install(|| {
+        uwdt_dataset::generate_with(&a.out, &spec, a.shard, &net, behaviour.as_deref(), &|| {
+            bar.inc(1)
+        })
+    })?;
     bar.finish_and_clear();
     eprintln!(
         "{} shards: {} already there (verified), {} written, in {:.1} s with {} threads",

@@ -273,6 +273,7 @@ pub fn run(a: PipelineArgs) -> Result<()> {
             expert: cfg.expert.clone(),
             dart_epsilon: cfg.dataset_dart_epsilon,
             dart_noise: cfg.dataset_dart_noise,
+            behaviour: None,
         };
         spec.validate()?;
         let h_data = hash_of(&spec);
@@ -554,7 +555,7 @@ fn report(
         "| **all stages** | {total:.0} | {:.1} h |",
         total / 3600.0
     );
-    md.push_str("\nThe entropy stage writes `teacher/entropy.json`. Rows that coincide mean the policies chose the same action on every decision of every seed (as sequence models do when they have learned only the expert's most frequent actions, IDLE and FASTER; see `docs/method.md`).\n");
+    md.push_str("\nThe entropy stage writes `teacher/entropy.json`. Rows that coincide mean the policies chose the same action on every decision of every seed (as sequence models do when they have learned only the expert's most frequent action, FASTER; see `docs/method.md`).\n");
     md.push_str("\nEvery figure is mean ± standard deviation over episodes, then the 95% confidence interval of the mean in brackets (Student t; Wilson for rates). Definitions: `docs/metrics.md`.\n\n");
     for (gi, (group, _)) in GROUPS.iter().enumerate() {
         let title = match *group {
@@ -600,6 +601,25 @@ fn report(
         }
     }
     md.push_str("\nPaper: DT 1.14 / 1.47 / 1.15 ± 0.02; UWDT 1.14 / 1.34 / 1.15 ± 0.01.\n\n");
+    // collisions by kind
+    md.push_str("## Collisions by kind (all groups pooled)\n\nShare of episodes [%] whose ego collision was into a wreck, into a moving vehicle (ego struck) or by a moving vehicle into the ego; and of episodes with a collision between two background vehicles (`docs/metrics.md`).\n\n| method | episodes | into wreck | ego struck | struck by other | background collision |\n|---|---|---|---|---|---|\n");
+    for ((m, _), e) in METHODS.iter().zip(&evals) {
+        let all: Vec<&EpisodeRecord> = e.iter().flat_map(|f| f.episodes.iter()).collect();
+        let g = GroupSummary::of(&all);
+        let pct = |w: Option<&uwdt_eval::Wilson>| {
+            w.map_or("–".to_string(), |w| format!("{:.1}", 100.0 * w.mean))
+        };
+        let _ = writeln!(
+            md,
+            "| {m} | {} | {} | {} | {} | {} |",
+            g.episodes,
+            pct(g.collision_kinds.get("into_wreck")),
+            pct(g.collision_kinds.get("ego_struck")),
+            pct(g.collision_kinds.get("struck_by_other")),
+            pct(g.background_collision_rate.as_ref())
+        );
+    }
+    md.push('\n');
     // paired
     let idx = |name: &str| {
         METHODS

@@ -353,6 +353,7 @@ fn check_recorded_episodes(dart_epsilon: f64) {
         },
         dart_epsilon,
         dart_noise: Default::default(),
+        behaviour: None,
     };
     let dir = tmp(&format!("exact-{dart_epsilon}"));
     generate(&dir, &spec, None, &net, &|| {}).unwrap();
@@ -391,4 +392,43 @@ fn check_recorded_episodes(dart_epsilon: f64) {
     } else {
         assert!(noised > 0, "no step executed a noised action");
     }
+}
+
+/// A behaviour policy executes the steps (`dart_noise = "policy"`, ε = 1): the data is its
+/// roll-outs, labelled by the expert; naming no behaviour for it is refused.
+#[test]
+fn a_behaviour_policy_drives_and_the_expert_labels() {
+    use std::sync::Arc;
+    use uwdt_dataset::{generate, generate_with, DartNoise, Dataset, DatasetSpec};
+    use uwdt_expert::MctsConfig;
+    use uwdt_policy::{ScriptedKind, ScriptedPolicy};
+    use uwdt_sim::scenario::ScenarioConfig;
+    use uwdt_sim::RoadNetwork;
+    let net = Arc::new(RoadNetwork::roundabout());
+    let spec = DatasetSpec {
+        seed: 3,
+        episodes: 8,
+        shard_size: 4,
+        scenario: ScenarioConfig::default(),
+        expert: MctsConfig {
+            budget: 8,
+            horizon: 4,
+            ..MctsConfig::default()
+        },
+        dart_epsilon: 1.0,
+        dart_noise: DartNoise::Policy,
+        behaviour: Some("scripted faster".into()),
+    };
+    let dir = tmp("behaviour");
+    let faster = ScriptedPolicy::new(ScriptedKind::Faster);
+    generate_with(&dir, &spec, None, &net, Some(&faster), &|| {}).unwrap();
+    let d = Dataset::open(&dir).unwrap();
+    let steps: Vec<_> = d.episodes.iter().flat_map(|e| &e.steps).collect();
+    assert!(steps.iter().all(|s| s.executed == 3));
+    assert!(
+        steps.iter().any(|s| s.action != 3),
+        "the expert never disagreed"
+    );
+    let e = generate(&tmp("behaviour-missing"), &spec, None, &net, &|| {}).unwrap_err();
+    assert!(e.to_string().contains("behaviour"), "{e}");
 }

@@ -17,10 +17,10 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use uwdt_expert::{MctsConfig, MctsPolicy};
-use uwdt_policy::{episode_seed, Policy};
+use uwdt_policy::{episode_seed, Policy, PolicyFactory};
 use uwdt_sim::observation::{GridConfig, OccupancyGrid, Pose};
 use uwdt_sim::scenario::{Density, ScenarioConfig, ScenarioError};
-use uwdt_sim::{MetaAction, RoadNetwork, Role};
+use uwdt_sim::{MetaAction, Observation, ObservationKind, RoadNetwork, Role};
 
 /// One decision step of an expert episode.
 #[derive(Clone, Debug, PartialEq)]
@@ -139,6 +139,10 @@ pub struct DatasetSpec {
     /// What a noised step executes.
     #[serde(default)]
     pub dart_noise: DartNoise,
+    /// With `dart_noise = "policy"`: which policy executes the noised steps (a name that
+    /// identifies it, e.g. a run folder and its model's checksum).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub behaviour: Option<String>,
 }
 
 /// The action a DART-noised step executes instead of the expert's.
@@ -151,12 +155,21 @@ pub enum DartNoise {
     /// FASTER: the error a learner trained on this expert makes most (it keeps going where
     /// the expert would wait or brake), so the data shows the expert recovering from it.
     Faster,
+    /// The action of a behaviour policy (a learner): with `dart_epsilon = 1` the data is the
+    /// learner's own roll-outs with the expert's labels — one DAgger relabelling round.
+    Policy,
 }
 
 impl DatasetSpec {
     /// Checks the expert's settings and the noise level.
     pub fn validate(&self) -> Result<(), DatasetError> {
         self.expert.validate()?;
+        if (self.dart_noise == DartNoise::Policy) != self.behaviour.is_some() {
+            return Err(DatasetError::Setting {
+                field: "behaviour",
+                message: "a behaviour policy is named exactly when dart_noise = \"policy\"".into(),
+            });
+        }
         if !(0.0..=1.0).contains(&self.dart_epsilon) {
             return Err(DatasetError::Setting {
                 field: "dart_epsilon",
@@ -267,7 +280,10 @@ impl Meta {
         if m.config_hash != format!("{:016x}", m.spec.config_hash()) {
             return Err(DatasetError::Mismatch {
                 file,
-                message: "config_hash does not match the recorded spec (edited by hand?)".into(),
+                message: format!(
+                    "config_hash does not match the recorded spec (edited by hand, or written by a uwdt whose dataset settings differ from this one's; it says uwdt {})",
+                    m.uwdt_version
+                ),
             });
         }
         Ok(m)
@@ -295,29 +311,43 @@ pub fn expert_episode(
     spec: &DatasetSpec,
     net: &Arc<RoadNetwork>,
     policy: &mut MctsPolicy,
+    mut behaviour: Option<&mut (dyn Policy + 'static)>,
     index: usize,
 ) -> Result<EpisodeData, DatasetError> {
     let seed = episode_seed(spec.seed, index);
     let s = spec.scenario.sample(net, seed, None)?;
     let mut world = s.world;
     policy.begin_episode(seed);
+    if let Some(b) = behaviour.as_deref_mut() {
+        b.begin_episode(seed);
+    }
     let mut poses: Vec<Pose> = world.vehicles.iter().map(Pose::of).collect();
     let mut steps = Vec::new();
     // the noise has its own stream, so a noise-free dataset does not depend on it
     let mut noise = ChaCha20Rng::seed_from_u64(seed ^ 0x4441_5254_0000_0000);
     loop {
         let (action, stats) = policy.plan(&world);
+        // a behaviour policy decides at every step (its context must follow the episode)
+        let proposed = behaviour.as_deref_mut().map(|b| {
+            let kind = b.observation();
+            let obs = (kind != ObservationKind::None).then(|| Observation::of(kind, &world));
+            b.decide(&world, obs.as_ref()).action
+        });
         let executed = if spec.dart_epsilon > 0.0 && noise.gen_bool(spec.dart_epsilon) {
             match spec.dart_noise {
                 DartNoise::Uniform => {
                     MetaAction::from_id(noise.gen_range(0..5)).expect("action id")
                 }
                 DartNoise::Faster => MetaAction::Faster,
+                DartNoise::Policy => proposed.expect("behaviour checked by generate"),
             }
         } else {
             action
         };
         let r = world.step(executed);
+        if let Some(b) = behaviour.as_deref_mut() {
+            b.observe_reward(r.reward);
+        }
         poses.extend(world.vehicles.iter().map(Pose::of));
         steps.push(StepData {
             action: action.id() as u8,
@@ -408,9 +438,27 @@ pub fn generate(
     net: &Arc<RoadNetwork>,
     progress: &dyn Progress,
 ) -> Result<GenerateReport, DatasetError> {
+    generate_with(dir, spec, part, net, None, progress)
+}
+
+/// [`generate`] with the behaviour policy that `dart_noise = "policy"` executes.
+pub fn generate_with(
+    dir: &Path,
+    spec: &DatasetSpec,
+    part: Option<(usize, usize)>,
+    net: &Arc<RoadNetwork>,
+    behaviour: Option<&dyn PolicyFactory>,
+    progress: &dyn Progress,
+) -> Result<GenerateReport, DatasetError> {
     use rayon::prelude::*;
     spec.scenario.validate(net)?;
-    spec.expert.validate()?;
+    spec.validate()?;
+    if (spec.dart_noise == DartNoise::Policy) != behaviour.is_some() {
+        return Err(DatasetError::Setting {
+            field: "behaviour",
+            message: "dart_noise = \"policy\" needs a behaviour policy, and only it".into(),
+        });
+    }
     std::fs::create_dir_all(dir).map_err(io(dir))?;
     let meta = Meta::new(spec.clone(), part);
     let mfile = dir.join(META);
@@ -452,9 +500,9 @@ pub fn generate(
             .shard_episodes(k)
             .into_par_iter()
             .map_init(
-                || template.clone(),
-                |p, i| {
-                    let e = expert_episode(spec, net, p, i);
+                || (template.clone(), behaviour.map(|f| f.build())),
+                |(p, b), i| {
+                    let e = expert_episode(spec, net, p, b.as_deref_mut(), i);
                     progress.episode_done();
                     e
                 },
