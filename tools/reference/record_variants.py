@@ -2,8 +2,8 @@
 
 Made tests/fixtures/traces_v1 and tests/fixtures/traces_speed_index (seeds 100..102 of
 the output were copied there; see tests/fixtures/README.md). Needs the reference scenario
-(paper_env.py, golden.py) in $UWDT_REFERENCE (default ../shared/reference beside the
-repository) and a venv with highway-env==1.12.1.
+(paper_env.py, golden.py) in the folder $UWDT_REFERENCE names, and a venv with
+highway-env==1.12.1.
 
     venv/bin/python record_variants.py plain       -> traces_plain/
     venv/bin/python record_variants.py v1          -> traces_v1/          (neighbour_vehicles_connected_lanes=True)
@@ -18,10 +18,9 @@ import os
 import shutil
 import sys
 
-REF = os.environ.get(
-    "UWDT_REFERENCE",
-    os.path.join(os.path.dirname(os.path.abspath(__file__)), "../../../shared/reference"),
-)
+REF = os.environ.get("UWDT_REFERENCE")
+if not REF:
+    sys.exit("set UWDT_REFERENCE to the folder holding the reference scenario (paper_env.py, golden.py)")
 sys.path.insert(0, REF)
 
 import numpy as np  # noqa: E402
