@@ -194,7 +194,7 @@ pub fn parse(name: &str, mcts: &MctsOpts, dt: &DtOpts) -> Result<Box<dyn PolicyF
     let path = Path::new(name);
     if path.join("config.json").is_file() {
         if mcts.any_set() {
-            bail!("--budget, --horizon, --gamma, --exploration, --rollout, --reuse-tree and --progress-weight apply only to --policy mcts");
+            bail!("the MCTS options (--budget, --horizon, --gamma, --exploration, --rollout, --reuse-tree, --progress-weight, --decision, --value-tolerance, --expansion, --belief, --safety-margin, --margin-penalty, --legacy-expert) apply only to --policy mcts");
         }
         return run_policy(path, dt);
     }
@@ -205,7 +205,7 @@ pub fn parse(name: &str, mcts: &MctsOpts, dt: &DtOpts) -> Result<Box<dyn PolicyF
         return Ok(Box::new(MctsPolicy::new(mcts.config())?));
     }
     if mcts.any_set() {
-        bail!("--budget, --horizon, --gamma, --exploration, --rollout, --reuse-tree and --progress-weight apply only to --policy mcts");
+        bail!("the MCTS options (--budget, --horizon, --gamma, --exploration, --rollout, --reuse-tree, --progress-weight, --decision, --value-tolerance, --expansion, --belief, --safety-margin, --margin-penalty, --legacy-expert) apply only to --policy mcts");
     }
     match ScriptedKind::parse(name) {
         Some(k) => Ok(Box::new(ScriptedPolicy::new(k))),
