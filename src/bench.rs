@@ -7,7 +7,7 @@ use clap::{Args, Subcommand};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha20Rng;
 use rayon::prelude::*;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 use uwdt_sim::observation::{GridConfig, OccupancyGrid};
@@ -79,9 +79,9 @@ pub struct ExpertArgs {
     /// Decisions timed in Python.
     #[arg(long, default_value_t = 5)]
     reference_decisions: usize,
-    /// Folder holding `paper_env.py`.
-    #[arg(long, default_value = "../shared/reference")]
-    reference_dir: PathBuf,
+    /// Folder holding the reference scenario `paper_env.py` (needed with --reference-python).
+    #[arg(long)]
+    reference_dir: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -98,9 +98,18 @@ pub struct SimArgs {
     /// Also time highway-env with this Python (a venv with highway-env 1.12.1).
     #[arg(long)]
     reference_python: Option<PathBuf>,
-    /// Folder holding `speed.py` and `paper_env.py`.
-    #[arg(long, default_value = "../shared/reference")]
-    reference_dir: PathBuf,
+    /// Folder holding the reference's `speed.py` and `paper_env.py` (needed with
+    /// --reference-python).
+    #[arg(long)]
+    reference_dir: Option<PathBuf>,
+}
+
+/// The reference scenario's folder, which a side-by-side run with highway-env needs (it is
+/// not part of the repository, so there is no default).
+fn reference_dir(d: &Option<PathBuf>) -> Result<&Path> {
+    d.as_deref().context(
+        "--reference-python needs --reference-dir: the folder holding the reference scenario (paper_env.py, speed.py)",
+    )
 }
 
 pub fn run(cmd: BenchCommand) -> Result<()> {
@@ -327,6 +336,9 @@ fn conv(a: ConvArgs) -> Result<()> {
 }
 
 fn expert(a: ExpertArgs) -> Result<()> {
+    if a.reference_python.is_some() {
+        reference_dir(&a.reference_dir)?; // before minutes of timing, not after
+    }
     use uwdt_policy::Policy;
     if a.decisions == 0 {
         bail!("--decisions must be at least 1");
@@ -381,7 +393,7 @@ fn expert(a: ExpertArgs) -> Result<()> {
                 &a.reference_decisions.to_string(),
                 "--reference",
             ])
-            .arg(&a.reference_dir)
+            .arg(reference_dir(&a.reference_dir)?)
             .stderr(std::process::Stdio::inherit())
             .output()
             .with_context(|| format!("cannot run {}", py.display()))?;
@@ -484,6 +496,9 @@ fn parallel(
 }
 
 fn sim(a: SimArgs) -> Result<()> {
+    if a.reference_python.is_some() {
+        reference_dir(&a.reference_dir)?; // before minutes of timing, not after
+    }
     if a.steps == 0 || a.runs == 0 {
         bail!("--steps and --runs must be at least 1");
     }
@@ -518,7 +533,7 @@ fn sim(a: SimArgs) -> Result<()> {
         let out =
             std::env::temp_dir().join(format!("uwdt-hwenv-speed-{}.json", std::process::id()));
         let status = std::process::Command::new(py)
-            .arg(a.reference_dir.join("speed.py"))
+            .arg(reference_dir(&a.reference_dir)?.join("speed.py"))
             .args(["--steps", "200", "--runs", "3", "--out"])
             .arg(&out)
             .stdout(std::process::Stdio::null())

@@ -1,16 +1,17 @@
-//! Parity with highway-env 1.12.1: replay every recorded trace (the shared golden traces
-//! and this repository's own fixtures) and compare every vehicle, frame, reward and grid.
+//! Parity with highway-env 1.12.1: replay every recorded trace (the reference's golden
+//! traces, copied into `tests/fixtures/golden`, and this repository's own fixtures) and
+//! compare every vehicle, frame, reward and grid.
 
 use std::path::{Path, PathBuf};
+
+fn fixtures(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name)
+}
 use std::sync::Arc;
 use uwdt_sim::trace::{check_trace, Tolerance};
 use uwdt_sim::RoadNetwork;
-
-fn shared_dir() -> PathBuf {
-    std::env::var_os("UWDT_SHARED")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared"))
-}
 
 fn traces_in(dir: &Path) -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
@@ -55,31 +56,22 @@ fn check_dir(dir: &Path, min_traces: usize) {
 
 #[test]
 fn golden_traces_match_highway_env() {
-    check_dir(&shared_dir().join("reference/golden"), 28);
+    check_dir(&fixtures("golden"), 28);
 }
 
 #[test]
 fn fixture_traces_match_highway_env() {
-    check_dir(
-        &Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/traces"),
-        80,
-    );
+    check_dir(&fixtures("traces"), 80);
 }
 
 /// highway-env's roundabout-v1 neighbour search (`neighbour_vehicles_connected_lanes`).
 #[test]
 fn connected_lane_variant_matches_highway_env() {
-    check_dir(
-        &Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/traces_v1"),
-        12,
-    );
+    check_dir(&fixtures("traces_v1"), 12);
 }
 
 /// highway-env's own speed term (`speed_index / 2`) instead of the paper's indicator.
 #[test]
 fn speed_index_reward_variant_matches_highway_env() {
-    check_dir(
-        &Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/traces_speed_index"),
-        12,
-    );
+    check_dir(&fixtures("traces_speed_index"), 12);
 }

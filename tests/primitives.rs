@@ -1,8 +1,8 @@
 //! Point checks of the low-level functions against highway-env 1.12.1
-//! (`shared/reference/golden/primitives.json` and `network.json`).
+//! (`tests/fixtures/golden/primitives.json` and `network.json`, copied from the reference).
 
 use serde_json::Value;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 use uwdt_sim::collision::{polygon, polygons_intersecting};
 use uwdt_sim::math::{not_zero, wrap_to_pi};
@@ -11,10 +11,9 @@ use uwdt_sim::vehicle::{idm_point, speed_to_index, Control, Driver, IdmParams, R
 use uwdt_sim::RoadNetwork;
 
 fn golden(name: &str) -> Value {
-    let dir = std::env::var_os("UWDT_SHARED")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared"));
-    let p = dir.join("reference/golden").join(name);
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/golden")
+        .join(name);
     serde_json::from_str(
         &std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display())),
     )

@@ -2,9 +2,11 @@
 (rl-agents style: `copy.deepcopy(env)` per simulation, stepping the copy without an
 observation), with the same algorithm and settings as uwdt's expert: budget simulations per
 decision, horizon in decisions, discount gamma, UCB1 on values normalised to [0, 1],
-uniform random roll-outs, root action = most visited.
+uniform random roll-outs, root action = most visited (uwdt's `--legacy-expert`).
 
-    python tools/reference/mcts_speed.py --budget 50 --decisions 10 [--reference ../shared/reference]
+    python tools/reference/mcts_speed.py --budget 50 --decisions 10 --reference DIR
+
+DIR holds the reference scenario (paper_env.py).
 
 Prints JSON: per-decision latencies (s) and their median.
 """
@@ -14,7 +16,6 @@ import argparse
 import copy
 import json
 import math
-import os
 import statistics
 import sys
 import time
@@ -78,8 +79,7 @@ def main():
     ap.add_argument("--exploration", type=float, default=0.7)
     ap.add_argument("--decisions", type=int, default=10)
     ap.add_argument("--seed", type=int, default=0)
-    here = os.path.dirname(os.path.abspath(__file__))
-    ap.add_argument("--reference", default=os.path.join(here, "..", "..", "..", "shared", "reference"))
+    ap.add_argument("--reference", required=True, help="folder holding paper_env.py")
     args = ap.parse_args()
     sys.path.insert(0, args.reference)
     from paper_env import make_env

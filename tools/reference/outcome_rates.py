@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
 """
 Outcome-rate reference for the UWDT roundabout scenario, measured on the Python
-reference (highway-env 1.12.1 + /work/shared/reference/paper_env.py).
+reference (highway-env 1.12.1 + the reference scenario's paper_env.py, in the folder --reference names).
 
-    $HOME/.cache/hwenv/bin/python tools/reference/outcome_rates.py --seeds 1000
+    $HOME/.cache/hwenv/bin/python tools/reference/outcome_rates.py --reference DIR --seeds 1000
 
 For every policy (--policies, default all four) and every seed K..K+N-1 (--seed-start K,
 default 0; --seeds N, default 1000) it runs one episode of `make_env("none")`
@@ -43,7 +43,7 @@ Single process, sequential; progress on stderr.  --out / --episodes-out choose t
 output files (defaults: tests/fixtures/reference_rates.json, reference_episodes.json).  A
 partial sample, e.g. more seeds of one policy, goes to other files:
 
-    $HOME/.cache/hwenv/bin/python tools/reference/outcome_rates.py --policies random \\
+    $HOME/.cache/hwenv/bin/python tools/reference/outcome_rates.py --reference DIR --policies random \\
         --seed-start 1000 --seeds 2000 --out /tmp/rates.json --episodes-out /tmp/episodes.json
 """
 from __future__ import annotations
@@ -59,7 +59,6 @@ import sys
 import time
 
 REPO_ROOT = os.path.abspath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
-DEFAULT_REFERENCE = os.path.normpath(os.path.join(REPO_ROOT, "..", "shared", "reference"))
 DEFAULT_OUT_RATES = os.path.join(REPO_ROOT, "tests", "fixtures", "reference_rates.json")
 DEFAULT_OUT_EPISODES = os.path.join(REPO_ROOT, "tests", "fixtures", "reference_episodes.json")
 
@@ -193,8 +192,8 @@ def main() -> None:
                     help="number of seeds N: run seeds K..K+N-1 (default 1000)")
     ap.add_argument("--seed-start", type=int, default=0, metavar="K",
                     help="first seed K (default 0)")
-    ap.add_argument("--reference", default=DEFAULT_REFERENCE,
-                    help="folder holding paper_env.py (default: ../shared/reference relative to the repo root)")
+    ap.add_argument("--reference", required=True,
+                    help="folder holding the reference scenario paper_env.py")
     ap.add_argument("--policies", nargs="*", default=POLICIES, choices=POLICIES,
                     help="policies to run, in this order (default: all four)")
     ap.add_argument("--out", default=DEFAULT_OUT_RATES,
