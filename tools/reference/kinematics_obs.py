@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """
 Kinematics-observation fixtures for the UWDT roundabout scenario, recorded on the Python
-reference (highway-env 1.12.1 + /work/shared/reference/paper_env.py).
+reference (highway-env 1.12.1 + tools/reference/scenario.py).
 
     $HOME/.cache/hwenv/bin/python tools/reference/kinematics_obs.py
 
@@ -20,7 +20,7 @@ idle, faster, scripted, random; --seeds and --policies choose others) it
      axis 1 = observed vehicle, ego first; axis 2 = feature [presence, x, y, vx, vy]).
 
 It also checks that the Kinematics env runs the same simulation as the grid env that
-golden.py used to write the traces: after every step the ego position (env.vehicle.position)
+recorded the traces (record.py): after every step the ego position (env.vehicle.position)
 must equal the trace's step["vehicles"][0]["position"] bit for bit, and terminated /
 truncated must equal the trace's.  Mismatches are reported (stderr and index.json) and make
 the exit status 1; the files are still written.
@@ -45,7 +45,7 @@ import platform
 import sys
 
 REPO_ROOT = os.path.abspath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
-DEFAULT_REFERENCE = os.path.normpath(os.path.join(REPO_ROOT, "..", "shared", "reference"))
+DEFAULT_REFERENCE = os.path.dirname(os.path.abspath(__file__))  # scenario.py beside this file
 DEFAULT_TRACES = os.path.join(REPO_ROOT, "tests", "fixtures", "traces")
 DEFAULT_OUT = os.path.join(REPO_ROOT, "tests", "fixtures", "kinematics")
 
@@ -154,7 +154,8 @@ def record(make_env, np, trace: dict):
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--reference", default=DEFAULT_REFERENCE, help="dir with paper_env.py (default: %(default)s)")
+    ap.add_argument("--reference", default=DEFAULT_REFERENCE,
+                    help="folder holding scenario.py (default: this script's folder, %(default)s)")
     ap.add_argument("--traces", default=DEFAULT_TRACES, help="dir with the trace JSONs (default: %(default)s)")
     ap.add_argument("--out", default=DEFAULT_OUT, help="output dir (default: %(default)s)")
     ap.add_argument("--seeds", type=int, nargs="+", default=list(range(100, 120)))
@@ -165,7 +166,7 @@ def main() -> int:
     import numpy as np
     import highway_env
     import gymnasium
-    from paper_env import make_env
+    from scenario import make_env
 
     os.makedirs(args.out, exist_ok=True)
     entries = []

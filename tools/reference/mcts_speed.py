@@ -4,9 +4,10 @@ observation), with the same algorithm and settings as uwdt's expert: budget simu
 decision, horizon in decisions, discount gamma, UCB1 on values normalised to [0, 1],
 uniform random roll-outs, root action = most visited (uwdt's `--legacy-expert`).
 
-    python tools/reference/mcts_speed.py --budget 50 --decisions 10 --reference DIR
+    python tools/reference/mcts_speed.py --budget 50 --decisions 10
 
-DIR holds the reference scenario (paper_env.py).
+The env is `make_env("none")` of the scenario in scenario.py beside this script (--reference DIR
+takes scenario.py from another folder instead).
 
 Prints JSON: per-decision latencies (s) and their median.
 """
@@ -16,11 +17,14 @@ import argparse
 import copy
 import json
 import math
+import os
 import statistics
 import sys
 import time
 
 import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
 
 
 class Node:
@@ -79,10 +83,11 @@ def main():
     ap.add_argument("--exploration", type=float, default=0.7)
     ap.add_argument("--decisions", type=int, default=10)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--reference", required=True, help="folder holding paper_env.py")
+    ap.add_argument("--reference", default=HERE,
+                    help="folder holding scenario.py (default: this script's folder, %(default)s)")
     args = ap.parse_args()
-    sys.path.insert(0, args.reference)
-    from paper_env import make_env
+    sys.path.insert(0, os.path.abspath(args.reference))
+    from scenario import make_env
 
     env = make_env("none")
     env.reset(seed=args.seed)

@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
 """
 Outcome-rate reference for the UWDT roundabout scenario, measured on the Python
-reference (highway-env 1.12.1 + the reference scenario's paper_env.py, in the folder --reference names).
+reference (highway-env 1.12.1 + tools/reference/scenario.py; --reference DIR takes scenario.py
+from another folder).
 
-    $HOME/.cache/hwenv/bin/python tools/reference/outcome_rates.py --reference DIR --seeds 1000
+    $HOME/.cache/hwenv/bin/python tools/reference/outcome_rates.py --seeds 1000
 
 For every policy (--policies, default all four) and every seed K..K+N-1 (--seed-start K,
 default 0; --seeds N, default 1000) it runs one episode of `make_env("none")`
@@ -16,14 +17,14 @@ Policies (action ids: 0 LANE_LEFT, 1 IDLE, 2 LANE_RIGHT, 3 FASTER, 4 SLOWER):
   slower  action 4 at every step
   random  actions = numpy.random.default_rng(seed + 777).integers(0, 5, size=22),
           drawn once per episode before the first step (a fresh generator per episode);
-          step t (1-based) applies actions[t-1].  Note: golden.py's "random" traces use
+          step t (1-based) applies actions[t-1].  Note: the "random" traces (record.py) use
           a different stream (default_rng(10000 + seed)), so they are not comparable
           one-to-one with this file's "random" episodes.
 
 Per episode (reference_episodes.json; episodes[policy][i] has seed K + i):
   seed, n_circ, n_interact, n_interact_spawned   from env.scenario (== the info keys)
   crashed      info["crashed"] after the last step taken
-  arrived      info["arrived"] after the last step taken (sticky flag of paper_env)
+  arrived      info["arrived"] after the last step taken (sticky flag of scenario.py)
   success      arrived and not crashed
   steps        number of decision steps taken (1..22)
   mean_speed   mean over the steps taken of info["speed"] (ego speed after each step)
@@ -43,7 +44,7 @@ Single process, sequential; progress on stderr.  --out / --episodes-out choose t
 output files (defaults: tests/fixtures/reference_rates.json, reference_episodes.json).  A
 partial sample, e.g. more seeds of one policy, goes to other files:
 
-    $HOME/.cache/hwenv/bin/python tools/reference/outcome_rates.py --reference DIR --policies random \\
+    $HOME/.cache/hwenv/bin/python tools/reference/outcome_rates.py --policies random \\
         --seed-start 1000 --seeds 2000 --out /tmp/rates.json --episodes-out /tmp/episodes.json
 """
 from __future__ import annotations
@@ -58,7 +59,8 @@ import shlex
 import sys
 import time
 
-REPO_ROOT = os.path.abspath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
+HERE = os.path.dirname(os.path.abspath(__file__))
+REPO_ROOT = os.path.abspath(os.path.join(HERE, "..", ".."))
 DEFAULT_OUT_RATES = os.path.join(REPO_ROOT, "tests", "fixtures", "reference_rates.json")
 DEFAULT_OUT_EPISODES = os.path.join(REPO_ROOT, "tests", "fixtures", "reference_episodes.json")
 
@@ -104,7 +106,7 @@ def run_episode(env, np, policy: str, seed: int) -> dict:
         if term or trunc:
             break
     assert info is not None
-    # the scenario keys are merged into info by paper_env._info; sanity-check they agree
+    # the scenario counts are merged into info by the env's _info; sanity-check they agree
     assert info["n_circ"] == sc["n_circ"] and info["n_interact"] == sc["n_interact"]
     crashed = bool(info["crashed"])
     arrived = bool(info["arrived"])
@@ -192,8 +194,8 @@ def main() -> None:
                     help="number of seeds N: run seeds K..K+N-1 (default 1000)")
     ap.add_argument("--seed-start", type=int, default=0, metavar="K",
                     help="first seed K (default 0)")
-    ap.add_argument("--reference", required=True,
-                    help="folder holding the reference scenario paper_env.py")
+    ap.add_argument("--reference", default=HERE,
+                    help="folder holding scenario.py (default: this script's folder)")
     ap.add_argument("--policies", nargs="*", default=POLICIES, choices=POLICIES,
                     help="policies to run, in this order (default: all four)")
     ap.add_argument("--out", default=DEFAULT_OUT_RATES,
@@ -211,7 +213,7 @@ def main() -> None:
     import numpy as np
     import gymnasium
     import highway_env
-    from paper_env import make_env
+    from scenario import make_env
 
     command = " ".join(shlex.quote(x) for x in [os.path.basename(sys.executable)] + sys.argv)
     started = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
@@ -251,7 +253,7 @@ def main() -> None:
         "gymnasium_version": gymnasium.__version__,
         "python_version": platform.python_version(),
         "reference_dir": ref,
-        "env": 'paper_env.make_env("none") (defaults of PaperRoundaboutEnv, no observation)',
+        "env": 'scenario.make_env("none") (defaults of UwdtRoundaboutEnv, no observation)',
         "seeds": f"{seeds[0]}..{seeds[-1]}",
         "seed_start": args.seed_start,
         "n_seeds": args.seeds,
