@@ -79,9 +79,10 @@ impl Observation {
     }
 }
 
-/// Occupancy-grid settings. Defaults are the paper's (`paper_env.GRID_OBS`): features
-/// `[presence, vx, vy, on_road]`, x in [-50, 50), y in [-41, 41), 2 m cells, velocities
-/// mapped from [-80, 80] m/s to [-1, 1], clipped, world-axis aligned, relative to the ego.
+/// Occupancy-grid settings. Defaults are the paper's (`OBSERVATIONS["grid"]` in
+/// `tools/reference/scenario.py`): features `[presence, vx, vy, on_road]`, x in [-50, 50),
+/// y in [-41, 41), 2 m cells, velocities mapped from [-80, 80] m/s to [-1, 1], clipped,
+/// world-axis aligned, relative to the ego.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct GridConfig {

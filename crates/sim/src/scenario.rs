@@ -2,7 +2,7 @@
 //! traffic from the west, interacting traffic on the ring upstream of the south entry and
 //! two exiting vehicles on the east approach — sampled from an explicit seed (ChaCha20).
 //! Every choice the paper leaves open is a field of [`ScenarioConfig`], defaults as in
-//! `shared/reference/SCENARIO_NOTES.md`.
+//! `docs/reference-scenario.md` (the Python reference: `tools/reference/scenario.py`).
 
 use crate::math::{floored_mod, norm, sub};
 use crate::road::{LaneIndex, RoadNetwork, RouteLane};
@@ -74,7 +74,8 @@ impl std::str::FromStr for Density {
 /// `[from, to, id]` lane as configured.
 pub type LaneSpec = (String, String, usize);
 
-/// Every parameter of the scenario. Defaults reproduce the paper (and `paper_env.py`).
+/// Every parameter of the scenario. Defaults reproduce the paper (and
+/// `tools/reference/scenario.py`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ScenarioConfig {

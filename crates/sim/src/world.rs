@@ -8,7 +8,8 @@ use crate::vehicle::{Driver, MetaAction, Others, Vehicle};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
-/// Timing and reward of the environment. Defaults reproduce the paper (and `paper_env.py`).
+/// Timing and reward of the environment. Defaults reproduce the paper (and
+/// `tools/reference/scenario.py`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EnvConfig {
