@@ -1,6 +1,6 @@
 //! `uwdt bench sim`: decision steps per second of the simulator, with and without the
 //! occupancy grid, on one thread and on all threads — optionally side by side with
-//! highway-env (`shared/reference/speed.py`) in the same run.
+//! highway-env (`tools/reference/speed.py`) in the same run.
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
@@ -79,9 +79,10 @@ pub struct ExpertArgs {
     /// Decisions timed in Python.
     #[arg(long, default_value_t = 5)]
     reference_decisions: usize,
-    /// Folder holding the reference scenario `paper_env.py` (needed with --reference-python).
-    #[arg(long)]
-    reference_dir: Option<PathBuf>,
+    /// Folder holding the reference scenario `scenario.py` and `mcts_speed.py` (used with
+    /// --reference-python).
+    #[arg(long, default_value = "tools/reference")]
+    reference_dir: PathBuf,
 }
 
 #[derive(Args)]
@@ -98,18 +99,22 @@ pub struct SimArgs {
     /// Also time highway-env with this Python (a venv with highway-env 1.12.1).
     #[arg(long)]
     reference_python: Option<PathBuf>,
-    /// Folder holding the reference's `speed.py` and `paper_env.py` (needed with
+    /// Folder holding the reference's `speed.py` and `scenario.py` (used with
     /// --reference-python).
-    #[arg(long)]
-    reference_dir: Option<PathBuf>,
+    #[arg(long, default_value = "tools/reference")]
+    reference_dir: PathBuf,
 }
 
-/// The reference scenario's folder, which a side-by-side run with highway-env needs (it is
-/// not part of the repository, so there is no default).
-fn reference_dir(d: &Option<PathBuf>) -> Result<&Path> {
-    d.as_deref().context(
-        "--reference-python needs --reference-dir: the folder holding the reference scenario (paper_env.py, speed.py)",
-    )
+/// The reference scenario's folder, which a side-by-side run with highway-env needs: it
+/// must hold `script` (checked before minutes of timing, not after).
+fn reference_dir<'a>(d: &'a Path, script: &str) -> Result<&'a Path> {
+    if !(d.join(script).is_file() && d.join("scenario.py").is_file()) {
+        bail!(
+            "--reference-dir {}: expected {script} and scenario.py there (the repository's tools/reference: run from the repository root, or name the folder)",
+            d.display()
+        );
+    }
+    Ok(d)
 }
 
 pub fn run(cmd: BenchCommand) -> Result<()> {
@@ -157,6 +162,7 @@ fn time_ours(batch: usize, runs: usize) -> Result<(f64, f64, usize)> {
             &mut model,
             &mut opt,
             &b,
+            uwdt_train::trainer::Targets::Labels,
             &weights,
             1e-5,
             tc.grad_clip,
@@ -272,26 +278,32 @@ fn train(a: TrainBenchArgs) -> Result<()> {
         "decision_ratio": decision_ratio,
     });
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&result)?);
+        outln!("{}", serde_json::to_string_pretty(&result)?);
         return Ok(());
     }
-    println!(
+    outln!(
         "uwdt bench train: B={} K=20, {} threads, medians of {} steps per round, {} rounds",
-        a.batch, a.threads, a.runs, a.rounds
+        a.batch,
+        a.threads,
+        a.runs,
+        a.rounds
     );
-    println!(
+    outln!(
         "{:<28} {:>14} {:>14} {:>10}",
-        "", "uwdt (ms)", "PyTorch (ms)", "ratio"
+        "",
+        "uwdt (ms)",
+        "PyTorch (ms)",
+        "ratio"
     );
     let fmt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
-    println!(
+    outln!(
         "{:<28} {:>14.2} {:>14} {:>10}",
         "training step",
         train_ms,
         fmt(rt),
         fmt(rt.map(|r| train_ms / r))
     );
-    println!(
+    outln!(
         "{:<28} {:>14.3} {:>14} {:>10}",
         "decision (B=1, K=20)",
         decision_ms,
@@ -306,18 +318,22 @@ fn conv(a: ConvArgs) -> Result<()> {
         bail!("--batch and --runs must be at least 1");
     }
     let t = uwdt_nn::conv::bench_encoder(a.batch, a.runs)?;
-    println!(
+    outln!(
         "uwdt bench conv: 3x3 stride 2 padding 1, batch {}, median of {} runs, ms ({} threads)",
         a.batch,
         a.runs,
         rayon::current_num_threads()
     );
-    println!(
+    outln!(
         "{:<22} {:>12} {:>12} {:>14} {:>14}",
-        "layer", "uwdt fwd", "candle fwd", "uwdt fwd+bwd", "candle fwd+bwd"
+        "layer",
+        "uwdt fwd",
+        "candle fwd",
+        "uwdt fwd+bwd",
+        "candle fwd+bwd"
     );
     for l in &t {
-        println!(
+        outln!(
             "{:<22} {:>12.2} {:>12.2} {:>14.2} {:>14}",
             format!("{:?}->{}", &l.input[1..], l.out_channels),
             l.ours_forward_ms,
@@ -328,16 +344,16 @@ fn conv(a: ConvArgs) -> Result<()> {
         );
     }
     // the fused encoder's phases (what a training step spends in the encoder)
-    println!("fused encoder, phases of one training pass (ms):");
+    outln!("fused encoder, phases of one training pass (ms):");
     for (name, ms) in uwdt_nn::encoder::phase_timings(a.batch, a.runs)? {
-        println!("  {name:<34} {ms:>8.2}");
+        outln!("  {name:<34} {ms:>8.2}");
     }
     Ok(())
 }
 
 fn expert(a: ExpertArgs) -> Result<()> {
     if a.reference_python.is_some() {
-        reference_dir(&a.reference_dir)?; // before minutes of timing, not after
+        reference_dir(&a.reference_dir, "mcts_speed.py")?; // before minutes of timing, not after
     }
     use uwdt_policy::Policy;
     if a.decisions == 0 {
@@ -369,11 +385,10 @@ fn expert(a: ExpertArgs) -> Result<()> {
     let mut res = serde_json::json!({
         "budget": cfg.budget, "horizon": cfg.horizon, "decisions": a.decisions,
         "median_decision_ms": 1000.0 * med,
-        "p90_decision_ms": 1000.0 * { let mut l = lat.clone(); l.sort_by(f64::total_cmp); l[(l.len() - 1) * 9 / 10] },
+        "p90_decision_ms": 1000.0 * { let mut l = lat.clone(); l.sort_by(f64::total_cmp); uwdt_eval::stats::quantile_sorted(&l, 0.9) },
     });
     if let Some(py) = &a.reference_python {
-        let script =
-            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tools/reference/mcts_speed.py");
+        let script = a.reference_dir.join("mcts_speed.py");
         let out = std::process::Command::new(py)
             .arg(&script)
             .args([
@@ -393,7 +408,7 @@ fn expert(a: ExpertArgs) -> Result<()> {
                 &a.reference_decisions.to_string(),
                 "--reference",
             ])
-            .arg(reference_dir(&a.reference_dir)?)
+            .arg(reference_dir(&a.reference_dir, "mcts_speed.py")?)
             .stderr(std::process::Stdio::inherit())
             .output()
             .with_context(|| format!("cannot run {}", py.display()))?;
@@ -410,24 +425,26 @@ fn expert(a: ExpertArgs) -> Result<()> {
         res["ratio"] = (py_med / med).into();
     }
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&res)?);
+        outln!("{}", serde_json::to_string_pretty(&res)?);
     } else {
-        println!(
+        outln!(
             "uwdt bench expert: budget {}, horizon {}, {} decisions, 1 thread",
-            cfg.budget, cfg.horizon, a.decisions
+            cfg.budget,
+            cfg.horizon,
+            a.decisions
         );
-        println!("  median decision latency   {:>10.3} ms", 1000.0 * med);
-        println!(
+        outln!("  median decision latency   {:>10.3} ms", 1000.0 * med);
+        outln!(
             "  p90 decision latency      {:>10.3} ms",
             res["p90_decision_ms"].as_f64().unwrap_or(0.0)
         );
         if let Some(p) = res.get("python_median_decision_ms") {
-            println!(
+            outln!(
                 "  Python planner (median)   {:>10.1} ms over {} decisions",
                 p.as_f64().unwrap_or(0.0),
                 res["python_decisions"]
             );
-            println!(
+            outln!(
                 "  ratio                     {:>10.0}x",
                 res["ratio"].as_f64().unwrap_or(0.0)
             );
@@ -468,15 +485,7 @@ fn stream(
     steps as f64 / timed
 }
 
-fn median(mut xs: Vec<f64>) -> f64 {
-    xs.sort_by(f64::total_cmp);
-    let n = xs.len();
-    if n % 2 == 1 {
-        xs[n / 2]
-    } else {
-        0.5 * (xs[n / 2 - 1] + xs[n / 2])
-    }
-}
+use uwdt_eval::stats::median;
 
 /// Aggregate steps/s of one stream per thread, by wall time (resets included).
 fn parallel(
@@ -497,7 +506,7 @@ fn parallel(
 
 fn sim(a: SimArgs) -> Result<()> {
     if a.reference_python.is_some() {
-        reference_dir(&a.reference_dir)?; // before minutes of timing, not after
+        reference_dir(&a.reference_dir, "speed.py")?; // before minutes of timing, not after
     }
     if a.steps == 0 || a.runs == 0 {
         bail!("--steps and --runs must be at least 1");
@@ -533,7 +542,7 @@ fn sim(a: SimArgs) -> Result<()> {
         let out =
             std::env::temp_dir().join(format!("uwdt-hwenv-speed-{}.json", std::process::id()));
         let status = std::process::Command::new(py)
-            .arg(reference_dir(&a.reference_dir)?.join("speed.py"))
+            .arg(reference_dir(&a.reference_dir, "speed.py")?.join("speed.py"))
             .args(["--steps", "200", "--runs", "3", "--out"])
             .arg(&out)
             .stdout(std::process::Stdio::null())
@@ -561,11 +570,13 @@ fn sim(a: SimArgs) -> Result<()> {
         res.insert("ratio_noobs_1thread".into(), (n1 / hw_none).into());
     }
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&res)?);
+        outln!("{}", serde_json::to_string_pretty(&res)?);
     } else {
-        println!(
+        outln!(
             "uwdt bench sim: median of {} runs x {} decision steps ({} threads available)",
-            a.runs, a.steps, threads
+            a.runs,
+            a.steps,
+            threads
         );
         for k in [
             "grid_1thread_steps_per_s",
@@ -573,7 +584,7 @@ fn sim(a: SimArgs) -> Result<()> {
             "grid_all_threads_steps_per_s",
             "noobs_all_threads_steps_per_s",
         ] {
-            println!("  {:<34} {:>12.0}", k, res[k].as_f64().unwrap_or(0.0));
+            outln!("  {:<34} {:>12.0}", k, res[k].as_f64().unwrap_or(0.0));
         }
         if res.contains_key("highway_env_grid_steps_per_s") {
             for k in [
@@ -582,7 +593,7 @@ fn sim(a: SimArgs) -> Result<()> {
                 "ratio_grid_1thread",
                 "ratio_noobs_1thread",
             ] {
-                println!("  {:<34} {:>12.1}", k, res[k].as_f64().unwrap_or(0.0));
+                outln!("  {:<34} {:>12.1}", k, res[k].as_f64().unwrap_or(0.0));
             }
         }
     }

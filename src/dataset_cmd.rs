@@ -106,8 +106,13 @@ pub enum DatasetCommand {
 
 pub fn generate(a: GenerateArgs) -> Result<()> {
     let net = Arc::new(RoadNetwork::roundabout());
-    if a.episodes == 0 || a.shard_size == 0 {
-        bail!("--episodes and --shard-size must be at least 1");
+    crate::check_episodes(a.episodes)?;
+    if !(1..=uwdt_dataset::MAX_EPISODES).contains(&a.shard_size) {
+        bail!(
+            "--shard-size {}: expected 1 to {}",
+            a.shard_size,
+            uwdt_dataset::MAX_EPISODES
+        );
     }
     if a.scenario.density.is_some() {
         bail!("--density does not apply to generate: the dataset uses the mixed training distribution (set n_interact_range in --config to change it)");
@@ -286,11 +291,9 @@ fn stats(dir: &std::path::Path, json: bool) -> Result<()> {
     };
     let mut returns: Vec<f64> = eps.iter().map(|e| e.episode_return()).collect();
     returns.sort_by(f64::total_cmp);
-    let q = |p: f64| returns[((returns.len() - 1) as f64 * p).round() as usize];
-    let mean = returns.iter().sum::<f64>() / returns.len() as f64;
-    let std = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>()
-        / (returns.len().max(2) - 1) as f64)
-        .sqrt();
+    let q = |p: f64| uwdt_eval::stats::quantile_sorted(&returns, p);
+    let uwdt_eval::Stat { mean, std, .. } =
+        uwdt_eval::Stat::of(&returns).context("the dataset has no episode")?;
     let mut bins = [0usize; 12];
     for r in &returns {
         bins[((r / 2.0).floor().clamp(0.0, 11.0)) as usize] += 1;
@@ -309,29 +312,29 @@ fn stats(dir: &std::path::Path, json: bool) -> Result<()> {
                    "histogram_bins_of_2": bins},
     });
     if json {
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        outln!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(());
     }
-    println!(
+    outln!(
         "dataset {}  ({} episodes, {} steps, checksum {})",
         dir.display(),
         eps.len(),
         steps,
         d.meta.checksum.unwrap_or_default()
     );
-    println!(
+    outln!(
         "actions (the expert's labels; {noised} steps executed another action, DART ε = {}):",
         d.meta.spec.dart_epsilon
     );
     for (n, c) in names.iter().zip(hist) {
-        println!(
+        outln!(
             "  {n:<11} {c:>8}  {:5.1}%",
             100.0 * c as f64 / steps.max(1) as f64
         );
     }
-    println!("expert outcomes:   episodes  success  collision  exit");
+    outln!("expert outcomes:   episodes  success  collision  exit");
     let row = |name: &str, g: &serde_json::Value| {
-        println!(
+        outln!(
             "  {name:<14} {:>9} {:>8.3} {:>10.3} {:>5.3}",
             g["episodes"],
             g["success_rate"].as_f64().unwrap_or(f64::NAN),
@@ -343,7 +346,7 @@ fn stats(dir: &std::path::Path, json: bool) -> Result<()> {
     for dd in Density::ALL {
         row(dd.name(), &v["by_density"][dd.name()]);
     }
-    println!("return: mean {mean:.2} ± {std:.2}, min {:.2}, p10 {:.2}, median {:.2}, p90 {:.2}, max {:.2}", q(0.0), q(0.1), q(0.5), q(0.9), q(1.0));
-    println!("return histogram (bins of 2): {bins:?}");
+    outln!("return: mean {mean:.2} ± {std:.2}, min {:.2}, p10 {:.2}, median {:.2}, p90 {:.2}, max {:.2}", q(0.0), q(0.1), q(0.5), q(0.9), q(1.0));
+    outln!("return histogram (bins of 2): {bins:?}");
     Ok(())
 }

@@ -54,6 +54,10 @@ pub struct ConsistencyArgs {
     /// Re-plans per state, each with another planner seed.
     #[arg(long, default_value_t = 4)]
     replans: usize,
+    /// Re-plan on worlds whose background vehicles are moved along their heading by a
+    /// uniform draw in ± this many metres (0 = the exact state; 1 = half a grid cell).
+    #[arg(long, default_value_t = 0.0)]
+    jitter: f64,
     #[command(flatten)]
     mcts: MctsOpts,
     #[command(flatten)]
@@ -117,7 +121,7 @@ fn cmd_relabel(a: RelabelArgs) -> Result<()> {
     bar.finish_and_clear();
     let r = report(&episodes, &labels);
     let f = |x: Option<f64>| x.map_or("-".into(), |x| format!("{x:.3}"));
-    println!(
+    outln!(
         "{} episodes, {} states: agreement with the expert {:.3} (crashed episodes {}, others {})",
         r.episodes,
         r.states,
@@ -126,15 +130,15 @@ fn cmd_relabel(a: RelabelArgs) -> Result<()> {
         f(r.agreement_not_crashed)
     );
     for (k, (n, s)) in &r.by_expert_label {
-        println!("  expert label {k:<10} {n:>6} states, policy agreed {s:.3}");
+        outln!("  expert label {k:<10} {n:>6} states, policy agreed {s:.3}");
     }
-    println!("crashes by decisions since the policy last departed from the expert:");
+    outln!("crashes by decisions since the policy last departed from the expert:");
     for (k, n) in &r.crashes_by_last_departure {
-        println!("  {k:>5}: {n}");
+        outln!("  {k:>5}: {n}");
     }
-    println!("the expert's label at that last departure:");
+    outln!("the expert's label at that last departure:");
     for (k, n) in &r.expert_label_at_last_departure {
-        println!("  {k:<10} {n}");
+        outln!("  {k:<10} {n}");
     }
     if let Some(p) = &a.json {
         let text = serde_json::to_string_pretty(&serde_json::json!({
@@ -173,6 +177,7 @@ fn cmd_consistency(a: ConsistencyArgs) -> Result<()> {
         episodes: a.episodes,
         seed: a.seed,
         replans: a.replans,
+        jitter: a.jitter,
     };
     let pool = crate::thread_pool(a.threads)?;
     let bar = ProgressBar::new(a.episodes as u64);
@@ -183,18 +188,28 @@ fn cmd_consistency(a: ConsistencyArgs) -> Result<()> {
     let report = pool.install(|| consistency(&expert, &scenario, &net, &spec, &|| bar.inc(1)))?;
     bar.finish_and_clear();
     let row = |name: &str, g: &Agreement| {
-        println!(
+        outln!(
             "{name:<10} {:>7} {:>10.3} {:>10.3} {:>14.3}",
-            g.states, g.agreement, g.exact_agreement, g.label_entropy
+            g.states,
+            g.agreement,
+            g.exact_agreement,
+            g.label_entropy
         );
     };
-    println!(
-        "expert consistency: {} episodes, seed {}, {} replans per state",
-        a.episodes, a.seed, a.replans
+    outln!(
+        "expert consistency: {} episodes, seed {}, {} replans per state, jitter {} m",
+        a.episodes,
+        a.seed,
+        a.replans,
+        a.jitter
     );
-    println!(
+    outln!(
         "{:<10} {:>7} {:>10} {:>10} {:>14}",
-        "group", "states", "agreement", "exact", "label entropy"
+        "group",
+        "states",
+        "agreement",
+        "exact",
+        "label entropy"
     );
     row("overall", &report.overall);
     for (k, g) in &report.by_density {

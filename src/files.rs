@@ -1,7 +1,6 @@
-//! Output files: early writability checks and atomic writes (temp file + rename).
+//! Output files: early writability checks and atomic writes (`uwdt_store`).
 
 use anyhow::{Context, Result};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 fn parent_of(p: &Path) -> PathBuf {
@@ -24,6 +23,7 @@ pub fn check_writable(p: &Path) -> Result<()> {
     if p.is_dir() {
         anyhow::bail!("cannot write {}: it is a folder", p.display());
     }
+    uwdt_store::destination(p).map_err(|e| anyhow::anyhow!("cannot write {e}"))?;
     let probe = dir.join(format!(".uwdt-write-test-{}", std::process::id()));
     std::fs::File::create(&probe).with_context(|| {
         format!(
@@ -38,21 +38,7 @@ pub fn check_writable(p: &Path) -> Result<()> {
 
 /// Writes `bytes` to `p` atomically: a temporary file in the same folder, then a rename.
 pub fn write_atomic(p: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = parent_of(p);
-    let name = p
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "out".into());
-    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
-    let mut f =
-        std::fs::File::create(&tmp).with_context(|| format!("cannot write {}", tmp.display()))?;
-    f.write_all(bytes)
-        .with_context(|| format!("cannot write {}", tmp.display()))?;
-    f.sync_all().ok();
-    drop(f);
-    std::fs::rename(&tmp, p)
-        .with_context(|| format!("cannot move {} to {}", tmp.display(), p.display()))?;
-    Ok(())
+    uwdt_store::write_atomic(p, bytes).map_err(|e| anyhow::anyhow!("cannot write {e}"))
 }
 
 /// Reads a TOML configuration file; errors name the file and what it should have been.

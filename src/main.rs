@@ -1,6 +1,28 @@
 //! `uwdt`: the command-line front end of the study. Each subcommand is one stage of the data
 //! flow (scenario → simulator → policy → evaluation); see ARCHITECTURE.md.
 
+/// `println!` for the program's output: a closed pipe (`uwdt … | head`) ends the program
+/// quietly, as Unix tools do; any other failure (a full disk) is an error naming standard
+/// output, exit code 2 — never a panic.
+macro_rules! outln {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        if let Err(e) = writeln!(std::io::stdout().lock(), $($t)*) {
+            $crate::stdout_failed(e)
+        }
+    }};
+}
+
+/// `print!` with [`outln!`]'s handling of a closed or full standard output.
+macro_rules! out {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        if let Err(e) = write!(std::io::stdout().lock(), $($t)*) {
+            $crate::stdout_failed(e)
+        }
+    }};
+}
+
 mod bench;
 mod dataset_cmd;
 mod expert_cmd;
@@ -107,7 +129,7 @@ struct EvalArgs {
 
 #[derive(Args)]
 struct ParityArgs {
-    /// Folder of traces (`<name>.json` with `<name>_grid.npy`), e.g. made by golden.py.
+    /// Folder of traces (`<name>.json` with `<name>_grid.npy`), e.g. made by tools/reference/record.py.
     #[arg(long)]
     fixtures: PathBuf,
     /// Print every mismatch, not only the first of each trace.
@@ -183,6 +205,16 @@ fn keep_freed_memory() {
 #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
 fn keep_freed_memory() {}
 
+/// Standard output could not be written: a reader that went away (a closed pipe) ends the
+/// program quietly with success; anything else is an error.
+fn stdout_failed(e: std::io::Error) -> ! {
+    if e.kind() == std::io::ErrorKind::BrokenPipe {
+        std::process::exit(0);
+    }
+    eprintln!("error: cannot write to standard output: {e}");
+    std::process::exit(2);
+}
+
 fn main() -> ExitCode {
     keep_freed_memory();
     // candle's element-wise thread pool spins 25,000 times after each op by default, taking
@@ -204,13 +236,16 @@ fn main() -> ExitCode {
         Command::Entropy(a) => train_cmd::entropy(a),
         Command::Pipeline(a) => pipeline::run(a),
         Command::Config => {
-            print!(
+            out!(
                 "{}",
                 toml::to_string(&ScenarioConfig::default()).expect("config serialises")
             );
             Ok(())
         }
     };
+    if let Err(e) = std::io::Write::flush(&mut std::io::stdout()) {
+        stdout_failed(e);
+    }
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) if e.downcast_ref::<CheckFailed>().is_some() => {
@@ -243,11 +278,23 @@ fn load_scenario(opts: &ScenarioOpts, net: &RoadNetwork) -> Result<ScenarioConfi
     Ok(config)
 }
 
+/// `--episodes` within [1, `uwdt_dataset::MAX_EPISODES`] (results are kept per episode).
+fn check_episodes(n: usize) -> Result<()> {
+    let most = uwdt_dataset::MAX_EPISODES;
+    if !(1..=most).contains(&n) {
+        bail!("--episodes {n}: expected 1 to {most}");
+    }
+    Ok(())
+}
+
 fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
     let mut b = rayon::ThreadPoolBuilder::new();
     if let Some(n) = threads {
-        if n == 0 {
-            bail!("--threads must be at least 1");
+        // a bound, so that a typo cannot start a hundred thousand threads
+        let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+        let most = (4 * cores).max(64);
+        if !(1..=most).contains(&n) {
+            bail!("--threads {n}: expected 1 to {most} (this machine has {cores} cores)");
         }
         b = b.num_threads(n);
     }
@@ -257,9 +304,7 @@ fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
 fn cmd_eval(a: EvalArgs) -> Result<()> {
     let net = Arc::new(RoadNetwork::roundabout());
     let factory = policies::parse(&a.policy, &a.mcts, &a.dt)?;
-    if a.episodes == 0 {
-        bail!("--episodes must be at least 1");
-    }
+    check_episodes(a.episodes)?;
     let scenario = load_scenario(&a.scenario, &net)?;
     for p in [&a.json, &a.episodes_out].into_iter().flatten() {
         files::check_writable(p)?;
@@ -322,8 +367,8 @@ fn cmd_eval(a: EvalArgs) -> Result<()> {
 }
 
 fn print_summary(s: &EvalSummary) {
-    println!("policy {}  (mean ± std, [95% CI])", s.policy);
-    println!(
+    outln!("policy {}  (mean ± std, [95% CI])", s.policy);
+    outln!(
         "{:<8} {:>5} {:>22} {:>22} {:>22} {:>20} {:>20} {:>18} {:>20} {:>18} {:>18}",
         "group",
         "n",
@@ -346,7 +391,7 @@ fn print_summary(s: &EvalSummary) {
         s.map_or("-".into(), |s| format!("{:.2} ± {:.2}", s.mean, s.std))
     };
     let row = |name: &str, g: &GroupSummary| {
-        println!(
+        outln!(
             "{:<8} {:>5} {:>22} {:>22} {:>22} {:>20} {:>20} {:>18} {:>20} {:>18} {:>18}",
             name,
             g.episodes,
@@ -373,7 +418,7 @@ fn print_summary(s: &EvalSummary) {
         .iter()
         .map(|(k, w)| format!("{k} {:.3}", w.mean))
         .collect();
-    println!(
+    outln!(
         "ego collisions by kind: {}; episodes with a background collision: {}",
         kinds.join(", "),
         rate(&g.background_collision_rate)
@@ -403,7 +448,7 @@ fn cmd_parity(a: ParityArgs) -> Result<()> {
     if traces.is_empty() {
         bail!("no trace files (*.json) in {}", dir.display());
     }
-    println!(
+    outln!(
         "{:<24} {:>5} {:>6} {:>5} {:>10} {:>10} {:>10} {:>9} {:>6}  result",
         "trace",
         "steps",
@@ -418,7 +463,7 @@ fn cmd_parity(a: ParityArgs) -> Result<()> {
     let mut bad = 0;
     for p in &traces {
         let r = uwdt_sim::trace::check_trace(p, &net, Default::default())?;
-        println!(
+        outln!(
             "{:<24} {:>5} {:>6} {:>5} {:>10.1e} {:>10.1e} {:>10.1e} {:>9.1e} {:>6}  {}",
             r.name,
             r.steps,
@@ -439,12 +484,12 @@ fn cmd_parity(a: ParityArgs) -> Result<()> {
             bad += 1;
             if a.verbose {
                 for m in &r.mismatches[1..] {
-                    println!("    {m}");
+                    outln!("    {m}");
                 }
             }
         }
     }
-    println!("{} traces: {} ok, {} mismatched (tolerance 1e-6 on positions, headings, speeds and grid cells)", traces.len(), traces.len() - bad, bad);
+    outln!("{} traces: {} ok, {} mismatched (tolerance 1e-6 on positions, headings, speeds and grid cells)", traces.len(), traces.len() - bad, bad);
     if bad > 0 {
         return Err(CheckFailed(format!(
             "{bad} of {} traces differ from highway-env",
@@ -512,7 +557,7 @@ fn cmd_scenario(a: ScenarioArgs) -> Result<()> {
             files::write_atomic(p, text.as_bytes())?;
             eprintln!("wrote {}", p.display());
         }
-        None => println!("{text}"),
+        None => outln!("{text}"),
     }
     Ok(())
 }

@@ -121,11 +121,7 @@ impl StudyConfig {
 /// FNV-1a over the JSON of a value: the stage's identity.
 fn hash_of(v: &impl Serialize) -> String {
     let bytes = serde_json::to_vec(v).expect("serialisable");
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in bytes {
-        h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
-    }
-    format!("{h:016x}")
+    format!("{:016x}", uwdt_store::fnv1a64(&bytes))
 }
 
 #[derive(Serialize, Deserialize)]
@@ -237,7 +233,7 @@ pub fn run(a: PipelineArgs) -> Result<()> {
         cfg.eval_episodes_per_density = n;
     }
     if a.print_config {
-        print!("{}", toml::to_string(&cfg)?);
+        out!("{}", toml::to_string(&cfg)?);
         return Ok(());
     }
     let root = a.out.clone().unwrap_or_else(|| {

@@ -3,7 +3,9 @@
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use std::path::Path;
-use uwdt_expert::{Belief, DecisionRule, Expansion, MctsConfig, MctsPolicy, RolloutPolicy};
+use uwdt_expert::{
+    Belief, DecisionRule, Expansion, MctsConfig, MctsPolicy, RolloutPolicy, Visibility,
+};
 use uwdt_nn::{ActionNet, ActionNetPolicyFactory, DtPolicyFactory, Outputs, PlaySettings};
 use uwdt_policy::{PolicyFactory, ScriptedKind, ScriptedPolicy};
 
@@ -51,6 +53,10 @@ pub struct MctsOpts {
     /// MCTS: the cost of a step inside the safety margin.
     #[arg(long)]
     pub margin_penalty: Option<f64>,
+    /// MCTS: which other vehicles the planner knows of, all | grid (only those inside the
+    /// learners' occupancy-grid window).
+    #[arg(long, value_parser = parse_choice::<Visibility>)]
+    pub visibility: Option<Visibility>,
     /// MCTS: start from the earlier expert (most visited, random expansion) instead of
     /// the current defaults; other MCTS options still apply on top.
     #[arg(long)]
@@ -95,6 +101,7 @@ impl MctsOpts {
             destinations: d.destinations,
             safety_margin: self.safety_margin.unwrap_or(d.safety_margin),
             margin_penalty: self.margin_penalty.unwrap_or(d.margin_penalty),
+            visibility: self.visibility.unwrap_or(d.visibility),
         }
     }
 
@@ -112,6 +119,7 @@ impl MctsOpts {
             || self.belief.is_some()
             || self.safety_margin.is_some()
             || self.margin_penalty.is_some()
+            || self.visibility.is_some()
             || self.legacy_expert
     }
 }
@@ -194,7 +202,7 @@ pub fn parse(name: &str, mcts: &MctsOpts, dt: &DtOpts) -> Result<Box<dyn PolicyF
     let path = Path::new(name);
     if path.join("config.json").is_file() {
         if mcts.any_set() {
-            bail!("the MCTS options (--budget, --horizon, --gamma, --exploration, --rollout, --reuse-tree, --progress-weight, --decision, --value-tolerance, --expansion, --belief, --safety-margin, --margin-penalty, --legacy-expert) apply only to --policy mcts");
+            bail!("the MCTS options (--budget, --horizon, --gamma, --exploration, --rollout, --reuse-tree, --progress-weight, --decision, --value-tolerance, --expansion, --belief, --safety-margin, --margin-penalty, --visibility, --legacy-expert) apply only to --policy mcts");
         }
         return run_policy(path, dt);
     }
@@ -205,7 +213,7 @@ pub fn parse(name: &str, mcts: &MctsOpts, dt: &DtOpts) -> Result<Box<dyn PolicyF
         return Ok(Box::new(MctsPolicy::new(mcts.config())?));
     }
     if mcts.any_set() {
-        bail!("the MCTS options (--budget, --horizon, --gamma, --exploration, --rollout, --reuse-tree, --progress-weight, --decision, --value-tolerance, --expansion, --belief, --safety-margin, --margin-penalty, --legacy-expert) apply only to --policy mcts");
+        bail!("the MCTS options (--budget, --horizon, --gamma, --exploration, --rollout, --reuse-tree, --progress-weight, --decision, --value-tolerance, --expansion, --belief, --safety-margin, --margin-penalty, --visibility, --legacy-expert) apply only to --policy mcts");
     }
     match ScriptedKind::parse(name) {
         Some(k) => Ok(Box::new(ScriptedPolicy::new(k))),

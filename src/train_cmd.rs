@@ -100,10 +100,10 @@ fn read_train_file(p: &Option<PathBuf>) -> Result<TrainFile> {
 pub fn run(cmd: TrainCommand) -> Result<()> {
     match cmd {
         TrainCommand::Defaults => {
-            println!("# dt, uwdt, bc (--config of those):");
-            print!("{}", toml::to_string(&TrainFile::default())?);
-            println!("\n# cql, sac (--config of those):");
-            print!("{}", toml::to_string(&BaselineFile::default())?);
+            outln!("# dt, uwdt, bc (--config of those):");
+            out!("{}", toml::to_string(&TrainFile::default())?);
+            outln!("\n# cql, sac (--config of those):");
+            out!("{}", toml::to_string(&BaselineFile::default())?);
             Ok(())
         }
         TrainCommand::Cql(a) => {
@@ -628,9 +628,7 @@ pub fn entropy(a: EntropyArgs) -> Result<()> {
 pub fn entropy_in(a: EntropyArgs, scenario: uwdt_sim::scenario::ScenarioConfig) -> Result<()> {
     let net = Arc::new(RoadNetwork::roundabout());
     let factory = crate::policies::run_policy(&a.teacher, &crate::policies::DtOpts::default())?;
-    if a.episodes == 0 {
-        bail!("--episodes must be at least 1");
-    }
+    crate::check_episodes(a.episodes)?;
     let out = a
         .out
         .clone()
@@ -664,10 +662,8 @@ pub fn entropy_in(a: EntropyArgs, scenario: uwdt_sim::scenario::ScenarioConfig) 
         bail!("the teacher made no decision");
     }
     h.sort_by(f64::total_cmp);
-    let n = h.len() as f64;
-    let mean = h.iter().sum::<f64>() / n;
-    let std = (h.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
-    let q = |p: f64| h[((p * (n - 1.0)).round() as usize).min(h.len() - 1)];
+    let uwdt_eval::Stat { mean, std, .. } = uwdt_eval::Stat::of(&h).expect("not empty");
+    let q = |p: f64| uwdt_eval::stats::quantile_sorted(&h, p);
     let top = 5f64.ln();
     let bins = 50;
     let mut counts = vec![0usize; bins];
@@ -693,9 +689,13 @@ pub fn entropy_in(a: EntropyArgs, scenario: uwdt_sim::scenario::ScenarioConfig) 
         histogram_counts: counts,
         summary: serde_json::to_value(&summary)?,
     };
-    println!(
+    outln!(
         "teacher entropy over {} decisions: H_min {:.5}  H_max {:.5}  mean {:.4} ± {:.4} (nats)",
-        report.steps, report.h_min, report.h_max, mean, std
+        report.steps,
+        report.h_min,
+        report.h_max,
+        mean,
+        std
     );
     files::write_atomic(&out, serde_json::to_string_pretty(&report)?.as_bytes())?;
     eprintln!("wrote {}", out.display());

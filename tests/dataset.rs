@@ -92,8 +92,15 @@ fn killed_and_resumed_runs_and_split_runs_give_the_same_bytes() {
         (1..6).contains(&present),
         "the run was to be killed part-way, found {present} of 6 shards"
     );
-    std::fs::write(resumed.join("shard-00005.tmp"), b"half a shard").unwrap(); // an interrupted write
+    // an interrupted write of ours is cleaned up; a file of the user's is never touched
+    std::fs::write(resumed.join(".uwdt-99999-0.tmp"), b"half a shard").unwrap();
+    std::fs::write(resumed.join("notes.tmp"), b"the user's").unwrap();
     generate(&resumed, &["--threads", "1"]);
+    assert_eq!(
+        std::fs::read(resumed.join("notes.tmp")).unwrap(),
+        b"the user's"
+    );
+    std::fs::remove_file(resumed.join("notes.tmp")).unwrap();
     assert_eq!(
         files(&resumed),
         reference,

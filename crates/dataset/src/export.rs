@@ -174,12 +174,13 @@ pub fn write_npz(
 ) -> Result<(), DatasetError> {
     let eps = &dataset.episodes
         [range.start.min(dataset.episodes.len())..range.end.min(dataset.episodes.len())];
-    let tmp = path.with_extension("npz.tmp");
+    let mut out = uwdt_store::AtomicFile::create(path)?;
+    let tmp = out.temp_path().to_path_buf();
     let ioe = |source| DatasetError::Io {
         file: tmp.clone(),
         source,
     };
-    let f = std::io::BufWriter::with_capacity(1 << 20, std::fs::File::create(&tmp).map_err(ioe)?);
+    let f = std::io::BufWriter::with_capacity(1 << 20, out.file().try_clone().map_err(ioe)?);
     let mut z = Zip::new(f);
     let t_total: usize = eps.iter().map(|e| e.steps.len()).sum();
     let n_eps = eps.len();
@@ -341,8 +342,6 @@ pub fn write_npz(
     let mut f = z.finish().map_err(ioe)?;
     f.flush().map_err(ioe)?;
     drop(f);
-    std::fs::rename(&tmp, path).map_err(|source| DatasetError::Io {
-        file: path.to_path_buf(),
-        source,
-    })
+    out.commit()?;
+    Ok(())
 }

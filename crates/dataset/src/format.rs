@@ -26,14 +26,7 @@ pub const END: &[u8; 4] = b"SDWU";
 pub const VERSION: u32 = 2;
 
 /// 64-bit FNV-1a, the content checksum of shards and datasets.
-pub fn fnv1a64(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in bytes {
-        h ^= *b as u64;
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    h
-}
+pub use uwdt_store::fnv1a64;
 
 struct W(Vec<u8>);
 

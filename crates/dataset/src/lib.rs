@@ -122,6 +122,10 @@ fn io(file: &Path) -> impl FnOnce(std::io::Error) -> DatasetError + '_ {
     }
 }
 
+/// Most episodes one dataset may hold (a bound on every count read from a flag or a file
+/// before anything is allocated for it).
+pub const MAX_EPISODES: usize = 10_000_000;
+
 /// What a dataset is made of: everything that determines its bytes.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -174,6 +178,18 @@ impl DatasetSpec {
             return Err(DatasetError::Setting {
                 field: "dart_epsilon",
                 message: format!("must be a probability in [0, 1], got {}", self.dart_epsilon),
+            });
+        }
+        if !(1..=MAX_EPISODES).contains(&self.episodes) {
+            return Err(DatasetError::Setting {
+                field: "episodes",
+                message: format!("must be in [1, {MAX_EPISODES}], got {}", self.episodes),
+            });
+        }
+        if !(1..=MAX_EPISODES).contains(&self.shard_size) {
+            return Err(DatasetError::Setting {
+                field: "shard_size",
+                message: format!("must be in [1, {MAX_EPISODES}], got {}", self.shard_size),
             });
         }
         Ok(())
@@ -295,15 +311,21 @@ impl Meta {
     }
 }
 
-/// Writes a file atomically: temp file in the same folder, fsync, rename.
+/// Writes a file atomically (`uwdt_store::write_atomic`).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), DatasetError> {
-    use std::io::Write;
-    let tmp = path.with_extension("tmp");
-    let mut f = std::fs::File::create(&tmp).map_err(io(&tmp))?;
-    f.write_all(bytes).map_err(io(&tmp))?;
-    f.sync_all().map_err(io(&tmp))?;
-    drop(f);
-    std::fs::rename(&tmp, path).map_err(io(path))
+    uwdt_store::write_atomic(path, bytes).map_err(DatasetError::from)
+}
+
+impl From<uwdt_store::StoreError> for DatasetError {
+    fn from(e: uwdt_store::StoreError) -> Self {
+        match e {
+            uwdt_store::StoreError::Io { path, source } => DatasetError::Io { file: path, source },
+            e @ uwdt_store::StoreError::NotRegular { .. } => DatasetError::Corrupt {
+                file: e.path().to_path_buf(),
+                message: "not a regular file: refusing to replace it".into(),
+            },
+        }
+    }
 }
 
 /// Plays one expert episode and records it.
@@ -473,9 +495,9 @@ pub fn generate_with(
     } else {
         meta.write(dir)?;
     }
-    // leftovers of an interrupted write
+    // leftovers of an interrupted write: only uwdt's own temporaries, never a user's file
     for e in std::fs::read_dir(dir).map_err(io(dir))?.flatten() {
-        if e.path().extension().is_some_and(|x| x == "tmp") {
+        if uwdt_store::is_temporary(&e.path()) {
             let _ = std::fs::remove_file(e.path());
         }
     }

@@ -19,6 +19,27 @@ pub struct Wilson {
     pub ci95: [f64; 2],
 }
 
+/// The `p`-quantile of an ascending sample by the nearest rank round((n − 1)·p); NaN when
+/// the sample is empty.
+pub fn quantile_sorted(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((sorted.len() - 1) as f64 * p.clamp(0.0, 1.0)).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
+/// The median (the mean of the two middle values of an even sample); NaN when empty.
+pub fn median(mut xs: Vec<f64>) -> f64 {
+    xs.sort_by(f64::total_cmp);
+    let n = xs.len();
+    match n {
+        0 => f64::NAN,
+        _ if n % 2 == 1 => xs[n / 2],
+        _ => 0.5 * (xs[n / 2 - 1] + xs[n / 2]),
+    }
+}
+
 /// Two-sided 97.5% quantile of Student's t with `df` degrees of freedom.
 pub fn t_quantile_975(df: usize) -> f64 {
     const TABLE: [f64; 30] = [
@@ -105,6 +126,19 @@ mod tests {
         let w = Wilson::of(5, 10).unwrap();
         assert!((w.ci95[0] - 0.2366).abs() < 1e-3 && (w.ci95[1] - 0.7634).abs() < 1e-3);
         assert!(Wilson::of(0, 0).is_none());
+    }
+
+    #[test]
+    fn quantiles_and_medians_by_rank() {
+        let xs = [1.0, 2.0, 3.0, 4.0, 5.0];
+        assert_eq!(quantile_sorted(&xs, 0.0), 1.0);
+        assert_eq!(quantile_sorted(&xs, 0.5), 3.0);
+        assert_eq!(quantile_sorted(&xs, 0.9), 5.0); // round(3.6)
+        assert_eq!(quantile_sorted(&xs, 1.0), 5.0);
+        assert!(quantile_sorted(&[], 0.5).is_nan());
+        assert_eq!(median(vec![3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(vec![4.0, 1.0, 2.0, 3.0]), 2.5);
+        assert!(median(Vec::new()).is_nan());
     }
 
     #[test]

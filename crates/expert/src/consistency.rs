@@ -9,6 +9,8 @@
 //! still pays the lane-change penalty, so it never agrees with IDLE.
 
 use crate::{MctsConfig, MctsConfigError, MctsPolicy, N_ACTIONS};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha20Rng;
 use rayon::prelude::*;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -24,6 +26,11 @@ pub struct ConsistencySpec {
     pub seed: u64,
     /// Re-plans per recorded state, each with another planner seed.
     pub replans: usize,
+    /// Each re-plan sees every background vehicle moved along its heading by a uniform
+    /// draw in ±`jitter` metres (0 = the exact state). With jitter ≤ 1 m (half a grid
+    /// cell) the moved world gives the same occupancy grid positions as often as not, so
+    /// the agreement says how far the label is a function of what the grid resolves.
+    pub jitter: f64,
 }
 
 /// Agreement over a group of states.
@@ -163,6 +170,12 @@ pub fn consistency(
             message: "must be at least 1".into(),
         });
     }
+    if !(spec.jitter.is_finite() && (0.0..=4.0).contains(&spec.jitter)) {
+        return Err(ConsistencyError::Setting {
+            field: "jitter",
+            message: "must be a number of metres in [0, 4] (vehicles spawn 8 m apart)".into(),
+        });
+    }
     // (density, recorded action, Acc) per state, in episode order
     let per_episode: Vec<Vec<(Density, usize, Acc)>> = (0..spec.episodes)
         .into_par_iter()
@@ -189,7 +202,21 @@ pub fn consistency(
                 for m in 0..spec.replans {
                     // a fresh tree with another seed, at the same decision index
                     replanner.begin_episode(episode_seed(seed, m + 1));
-                    let (b, _) = replanner.plan_at(&world, step);
+                    let (b, _) = if spec.jitter > 0.0 {
+                        let mut rng = ChaCha20Rng::seed_from_u64(episode_seed(
+                            episode_seed(seed, m + 1),
+                            step as usize,
+                        ));
+                        let mut moved = world.clone();
+                        for v in moved.vehicles.iter_mut().skip(1) {
+                            let d = rng.gen_range(-spec.jitter..=spec.jitter);
+                            v.position[0] += d * v.heading.cos();
+                            v.position[1] += d * v.heading.sin();
+                        }
+                        replanner.plan_at(&moved, step)
+                    } else {
+                        replanner.plan_at(&world, step)
+                    };
                     let b = b.id();
                     counts[b] += 1;
                     acc.exact += (b == a) as u8 as f64;

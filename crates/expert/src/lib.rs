@@ -72,6 +72,25 @@ pub enum Belief {
     Observer,
 }
 
+/// Which background vehicles the planner knows of.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Visibility {
+    /// Every vehicle of the world.
+    #[default]
+    All,
+    /// Only the vehicles whose centre lies in the window of the policies' occupancy grid
+    /// (100 m × 82 m around the ego, `GridConfig::default()`): the others are removed from
+    /// the planning copy, so the decision depends on what the learners see.
+    Grid,
+}
+
+impl Visibility {
+    fn is_all(&self) -> bool {
+        *self == Visibility::All
+    }
+}
+
 /// Order of preference among near-equal actions: keep moving (FASTER, IDLE), then brake,
 /// then lane changes (each costs reward).
 pub const PREFERENCE: [MetaAction; N_ACTIONS] = [
@@ -119,6 +138,10 @@ pub struct MctsConfig {
     /// records the paper's reward.
     pub safety_margin: f64,
     pub margin_penalty: f64,
+    /// Which background vehicles the planner knows of (written only when not `all`, so
+    /// the settings of earlier datasets keep their hash).
+    #[serde(skip_serializing_if = "Visibility::is_all")]
+    pub visibility: Visibility,
 }
 
 impl Default for MctsConfig {
@@ -138,6 +161,7 @@ impl Default for MctsConfig {
             destinations: vec!["exr".into(), "nxr".into(), "wxr".into()],
             safety_margin: 0.0,
             margin_penalty: 0.5,
+            visibility: Visibility::All,
         }
     }
 }
@@ -156,6 +180,11 @@ impl MctsConfig {
     }
 }
 
+/// Most simulations per decision.
+pub const MAX_BUDGET: usize = 1_000_000;
+/// Longest look-ahead, in decision steps.
+pub const MAX_HORIZON: usize = 1_000;
+
 /// A bad planner setting, naming the field.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("MCTS config field `{field}`: {message}")]
@@ -172,11 +201,11 @@ impl MctsConfig {
                 message: message.into(),
             })
         };
-        if self.budget == 0 {
-            return bad("budget", "must be at least 1 simulation");
+        if !(1..=MAX_BUDGET).contains(&self.budget) {
+            return bad("budget", "must be in [1, 1000000] simulations");
         }
-        if self.horizon == 0 {
-            return bad("horizon", "must be at least 1 decision step");
+        if !(1..=MAX_HORIZON).contains(&self.horizon) {
+            return bad("horizon", "must be in [1, 1000] decision steps");
         }
         if !(self.gamma > 0.0 && self.gamma <= 1.0) {
             return bad("gamma", "must be in (0, 1]");
@@ -323,6 +352,14 @@ impl Mcts {
         if self.config.belief == Belief::Observer && self.belief.is_none() {
             self.belief = Some(ObserverBelief::new(&world.net, &self.config.destinations));
         }
+        let seen;
+        let world = match self.config.visibility {
+            Visibility::All => world,
+            Visibility::Grid => {
+                seen = visible_part(world);
+                &seen
+            }
+        };
         for _ in 0..self.config.budget {
             let mut w = world.clone();
             if let Some(b) = &mut self.belief {
@@ -455,6 +492,29 @@ impl Mcts {
         }
         g
     }
+}
+
+/// `world` without the background vehicles outside the occupancy grid's window.
+fn visible_part(world: &World) -> World {
+    let g = uwdt_sim::observation::GridConfig::default();
+    let mut w = world.clone();
+    let ego = w.vehicles[0].position;
+    let inside = |p: uwdt_sim::math::Vec2| {
+        let (dx, dy) = (p[0] - ego[0], p[1] - ego[1]);
+        // the grid's own cell rule: floor((d - min) / step) in [0, n)
+        let cx = ((dx - g.grid_size[0][0]) / g.grid_step[0]).floor();
+        let cy = ((dy - g.grid_size[1][0]) / g.grid_step[1]).floor();
+        let nx = ((g.grid_size[0][1] - g.grid_size[0][0]) / g.grid_step[0]).floor();
+        let ny = ((g.grid_size[1][1] - g.grid_size[1][0]) / g.grid_step[1]).floor();
+        (0.0..nx).contains(&cx) && (0.0..ny).contains(&cy)
+    };
+    let mut first = true;
+    w.vehicles.retain(|v| {
+        let keep = first || inside(v.position);
+        first = false;
+        keep
+    });
+    w
 }
 
 /// The observer's model of the background vehicles: their routes to each possible
@@ -647,6 +707,7 @@ mod tests {
             episodes: 3,
             seed: 4,
             replans: 3,
+            jitter: 0.0,
         };
         let small = |c: MctsConfig| MctsConfig {
             budget: 12,
@@ -692,6 +753,48 @@ mod tests {
         );
         assert_ne!(c[MetaAction::Slower.id()], c[MetaAction::Idle.id()]);
         assert_ne!(c[MetaAction::LaneLeft.id()], c[MetaAction::Idle.id()]);
+    }
+
+    /// With `visibility = "grid"` the planner forgets exactly the vehicles outside the
+    /// occupancy grid's window: moving one far away does not change the plan, and the
+    /// setting is left out of the serialised config when off (earlier hashes stand).
+    #[test]
+    fn grid_visibility_ignores_vehicles_outside_the_window() {
+        let net = Arc::new(RoadNetwork::roundabout());
+        let w = ScenarioConfig::default()
+            .sample(&net, 8, None)
+            .unwrap()
+            .world;
+        assert!(w.vehicles.len() > 2);
+        let seen = visible_part(&w);
+        let ego = w.vehicles[0].position;
+        let far: Vec<bool> = w
+            .vehicles
+            .iter()
+            .map(|v| (v.position[0] - ego[0]).abs() > 50.0 || (v.position[1] - ego[1]).abs() > 41.0)
+            .collect();
+        assert_eq!(seen.vehicles.len(), far.iter().filter(|f| !**f).count());
+        assert!(!far[0], "the ego is always kept");
+        // a vehicle moved 500 m away: invisible, so the plan stays the same
+        let mut moved = w.clone();
+        let i = moved.vehicles.len() - 1;
+        moved.vehicles[i].position[0] += 500.0;
+        let cfg = MctsConfig {
+            budget: 20,
+            visibility: Visibility::Grid,
+            ..MctsConfig::default()
+        };
+        let plan = |world: &World| {
+            let mut p = MctsPolicy::new(cfg.clone()).unwrap();
+            p.begin_episode(5);
+            p.plan(world)
+        };
+        assert_eq!(plan(&visible_part(&moved)), plan(&moved));
+        let json = serde_json::to_string(&MctsConfig::default()).unwrap();
+        assert!(!json.contains("visibility"), "{json}");
+        assert!(serde_json::to_string(&cfg)
+            .unwrap()
+            .contains("\"visibility\":\"grid\""));
     }
 
     /// The observer planner plans, stays deterministic for a seed, and names a bad

@@ -580,7 +580,7 @@ mod tests {
 
     #[test]
     fn data_input_gets_no_gradient_and_the_50_by_41_grid_trains() {
-        // candle's own conv2d backward fails on this shape (dl-stack.md); ours must not
+        // candle's own conv2d backward fails on this shape (docs/performance.md); ours must not
         let x = random(&[2, 50, 41, 4], 3);
         let w = Var::from_tensor(&random(&[3, 3, 4, 32], 4)).unwrap();
         let y = conv2d(&x, w.as_tensor(), 2, 1).unwrap();

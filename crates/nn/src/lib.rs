@@ -2,7 +2,7 @@
 //!
 //! candle 0.11's CPU `conv2d` is the bottleneck of the paper's CNN encoder (forward and,
 //! above all, backward) and its backward fails for the paper's 50 × 41 grid
-//! (`shared/notes/dl-stack.md`). So the encoder runs channels-last with two custom ops of
+//! (`docs/performance.md`, "candle 0.11.1 as found"). So the encoder runs channels-last with two custom ops of
 //! our own: [`conv::conv2d`] (im2col + one large gemm per layer, and its backward) and
 //! [`norm::bn_relu_dropout`] (batch norm, ReLU and spatial dropout fused, and its
 //! backward), each checked against a direct implementation and finite differences.

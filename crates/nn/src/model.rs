@@ -30,6 +30,11 @@ pub enum ActionToken {
     /// (R_t, s_t, a_{t-1}), read literally; the first step's a_0 is a learned "no action"
     /// token. The state token then does not see a_{t-1} (it comes after it).
     Previous,
+    /// Every action slot holds the "no action" token: the model conditions on returns
+    /// and states only, never on its past actions (against the copycat failure of
+    /// imitation from histories, where a learner repeats its last action because the
+    /// expert's actions are persistent, and misses the moments they change).
+    Hidden,
 }
 
 /// Sizes of the network. Defaults are the paper's (Sec. IV, Table III).
@@ -621,12 +626,13 @@ pub(crate) fn save_tensors(
     path: &Path,
 ) -> std::result::Result<(), ModelError> {
     let map = tensor_map(params, buffers)?;
-    let tmp = path.with_extension("safetensors.tmp");
-    candle_core::safetensors::save(&map, &tmp)?;
-    std::fs::rename(&tmp, path).map_err(|e| ModelError::Checkpoint {
-        file: path.display().to_string(),
+    let store = |e: uwdt_store::StoreError| ModelError::Checkpoint {
+        file: e.path().display().to_string(),
         message: e.to_string(),
-    })
+    };
+    let out = uwdt_store::AtomicFile::create(path).map_err(store)?;
+    candle_core::safetensors::save(&map, out.temp_path())?;
+    out.commit().map_err(store)
 }
 
 /// Parameters and buffers as one map of tensors (what a safetensors file holds).
@@ -734,6 +740,43 @@ pub fn weighted_cross_entropy(
                 candle_core::bail!("cross-entropy: target action {t} with {a} logits");
             }
             w[i * a + t] = weights[i];
+        }
+    }
+    let w = Tensor::from_vec(w, (b, k, a), logits.device())?;
+    (log_softmax(logits)? * w)?
+        .sum_all()?
+        .affine(-1.0 / m as f64, 0.0)
+}
+
+/// Cross-entropy against target distributions `q` (`[slot][action]`, each row summing to 1
+/// at valid slots), weighted per slot and divided by the number of valid slots as eq. 7:
+/// −(1/M) Σ_t w_t Σ_a q_{t,a} log p_{t,a}. One-hot rows give [`weighted_cross_entropy`].
+pub fn soft_cross_entropy(
+    logits: &Tensor,
+    q: &[f32],
+    valid: &[bool],
+    weights: &[f32],
+) -> Result<Tensor> {
+    let (b, k, a) = logits.dims3()?;
+    let n = b * k;
+    if q.len() != n * a || valid.len() != n || weights.len() != n {
+        candle_core::bail!(
+            "soft cross-entropy: {n} slots of {a} but {} targets, {} flags, {} weights",
+            q.len(),
+            valid.len(),
+            weights.len()
+        );
+    }
+    let m = valid.iter().filter(|v| **v).count();
+    if m == 0 {
+        candle_core::bail!("cross-entropy: the batch has no valid step");
+    }
+    let mut w = vec![0f32; n * a];
+    for i in 0..n {
+        if valid[i] {
+            for j in 0..a {
+                w[i * a + j] = weights[i] * q[i * a + j];
+            }
         }
     }
     let w = Tensor::from_vec(w, (b, k, a), logits.device())?;

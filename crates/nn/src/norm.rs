@@ -7,7 +7,7 @@
 //!   activations of the model per training step.
 //! - [`layer_norm`], [`softmax`], [`log_softmax`]: from candle's basic ops, which all have
 //!   a backward pass (`candle_nn`'s fused LayerNorm and `softmax_last_dim` cut the graph
-//!   silently; `shared/notes/dl-stack.md`).
+//!   silently; `docs/performance.md`, "candle 0.11.1 as found").
 
 use crate::conv::{contiguous, with_slice};
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, D};

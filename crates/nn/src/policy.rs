@@ -162,6 +162,7 @@ impl DtPolicy {
                     // (causally invisible to the state token that predicts it)
                     ActionToken::Current => s.action.unwrap_or(none),
                     ActionToken::Previous => s.previous.unwrap_or(none),
+                    ActionToken::Hidden => none,
                 })
                 .collect(),
             timestep: self.context.iter().map(|s| s.timestep).collect(),

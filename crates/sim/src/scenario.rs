@@ -74,6 +74,12 @@ impl std::str::FromStr for Density {
 /// `[from, to, id]` lane as configured.
 pub type LaneSpec = (String, String, usize);
 
+/// Most interacting vehicles a scenario may ask for (each is placed by up to
+/// `spawn_max_tries` draws, so the bound keeps a reset from taking unbounded time).
+pub const MAX_INTERACT: usize = 64;
+/// Most placement draws per vehicle.
+pub const MAX_SPAWN_TRIES: usize = 10_000;
+
 /// Every parameter of the scenario. Defaults reproduce the paper (and
 /// `tools/reference/scenario.py`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -269,8 +275,38 @@ impl ScenarioConfig {
                 "needs at least two increasing speeds",
             ));
         }
-        if self.spawn_max_tries == 0 {
-            return Err(bad("spawn_max_tries", "must be at least 1"));
+        if !(1..=MAX_SPAWN_TRIES).contains(&self.spawn_max_tries) {
+            return Err(bad(
+                "spawn_max_tries",
+                format!("must be in [1, {MAX_SPAWN_TRIES}]"),
+            ));
+        }
+        // one circulating vehicle per slot of circ_longitudinals: more would stack vehicles
+        // on the same spawn points
+        let slots = self.circ_longitudinals.len();
+        let top_circ = self.force_n_circ.unwrap_or(self.n_circ_range[1]);
+        if top_circ > slots {
+            let field = if self.force_n_circ.is_some() {
+                "force_n_circ"
+            } else {
+                "n_circ_range"
+            };
+            return Err(bad(
+                field,
+                format!("at most {slots} circulating vehicles (one per entry of circ_longitudinals), got {top_circ}"),
+            ));
+        }
+        let top_interact = self.force_n_interact.unwrap_or(self.n_interact_range[1]);
+        if top_interact > MAX_INTERACT {
+            let field = if self.force_n_interact.is_some() {
+                "force_n_interact"
+            } else {
+                "n_interact_range"
+            };
+            return Err(bad(
+                field,
+                format!("at most {MAX_INTERACT} interacting vehicles, got {top_interact}"),
+            ));
         }
         Ok(())
     }
@@ -511,4 +547,49 @@ fn idm_on_lane(
             enable_lane_change: true,
         },
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn field_of(cfg: &ScenarioConfig) -> String {
+        let net = RoadNetwork::roundabout();
+        cfg.validate(&net).unwrap_err().to_string()
+    }
+
+    /// Counts that would stack vehicles or make a reset take unbounded time are refused,
+    /// naming the field.
+    #[test]
+    fn vehicle_counts_are_bounded() {
+        let net = RoadNetwork::roundabout();
+        assert!(ScenarioConfig::default().validate(&net).is_ok());
+        let e = field_of(&ScenarioConfig {
+            force_n_circ: Some(100_000),
+            ..ScenarioConfig::default()
+        });
+        assert!(e.contains("force_n_circ") && e.contains("at most 2"), "{e}");
+        let e = field_of(&ScenarioConfig {
+            n_circ_range: [0, 3],
+            ..ScenarioConfig::default()
+        });
+        assert!(e.contains("n_circ_range"), "{e}");
+        let e = field_of(&ScenarioConfig {
+            force_n_interact: Some(MAX_INTERACT + 1),
+            ..ScenarioConfig::default()
+        });
+        assert!(e.contains("force_n_interact"), "{e}");
+        let e = field_of(&ScenarioConfig {
+            spawn_max_tries: usize::MAX,
+            ..ScenarioConfig::default()
+        });
+        assert!(e.contains("spawn_max_tries"), "{e}");
+        // more slots, more circulating vehicles
+        let ok = ScenarioConfig {
+            circ_longitudinals: vec![115.0, 90.0, 65.0],
+            n_circ_range: [0, 3],
+            ..ScenarioConfig::default()
+        };
+        assert!(ok.validate(&net).is_ok());
+    }
 }

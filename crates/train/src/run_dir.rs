@@ -17,11 +17,15 @@ pub(crate) fn io(file: &Path) -> impl Fn(std::io::Error) -> TrainError + '_ {
     }
 }
 
-/// Writes `bytes` to `path` through a temporary file and a rename.
+/// Writes `bytes` to `path` atomically (`uwdt_store::write_atomic`).
 pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TrainError> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes).map_err(io(&tmp))?;
-    std::fs::rename(&tmp, path).map_err(io(path))
+    uwdt_store::write_atomic(path, bytes).map_err(|e| TrainError::Io {
+        file: e.path().to_path_buf(),
+        message: match e {
+            uwdt_store::StoreError::Io { source, .. } => source.to_string(),
+            e => e.to_string(),
+        },
+    })
 }
 
 /// An open run folder.

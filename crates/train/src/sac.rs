@@ -323,12 +323,8 @@ impl<'a> Collector<'a> {
     /// A fingerprint of every environment's state and the counts, to check that a
     /// checkpoint's actions replay to the state it was written in.
     fn fingerprint(&self) -> u64 {
-        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-        let mut eat = |x: u64| {
-            for b in x.to_le_bytes() {
-                h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
-            }
-        };
+        let mut h = uwdt_store::Fnv1a::default();
+        let mut eat = |x: u64| h.write_u64(x);
         eat(self.transitions as u64);
         eat(self.episodes as u64);
         eat(self.episodes_started as u64);
@@ -343,7 +339,7 @@ impl<'a> Collector<'a> {
                 }
             }
         }
-        h
+        h.finish()
     }
 
     fn recent_stats(&self) -> (f64, f64) {

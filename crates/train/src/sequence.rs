@@ -191,6 +191,58 @@ impl Sequences {
 
     /// Builds the batch of `windows` (each left-padded to `k` slots), computing the
     /// occupancy grid of every valid step in parallel.
+    /// Per-action loss weights ∝ (label frequency among the training episodes)^−`power`,
+    /// scaled so the mean weight over the training labels is 1; an action never seen
+    /// gets weight 0 (it has no token to weigh). `power` = 0 gives all ones.
+    pub fn class_weights(&self, actions: usize, power: f64) -> Vec<f32> {
+        if power == 0.0 {
+            return vec![1.0; actions];
+        }
+        let mut count = vec![0usize; actions];
+        for &i in &self.train {
+            for &a in &self.all[i].actions {
+                if let Some(c) = count.get_mut(a as usize) {
+                    *c += 1;
+                }
+            }
+        }
+        class_weights_of(&count, power)
+    }
+
+    /// Soft targets of a batch's slots (row-major `[slot][action]`, zeros at padding): the
+    /// expert's label mixed with its root values at each step turned into a distribution,
+    /// (1 − mix)·onehot(label) + mix·softmax(values / τ).
+    /// The values are the planner's mean discounted returns per action (`StepData::values`),
+    /// so τ is in those units: near-equal actions share the mass, an action that crashes gets
+    /// none. Uses the same slot layout as [`Sequences::batch`].
+    pub fn soft_targets(
+        &self,
+        windows: &[Window],
+        k: usize,
+        actions: usize,
+        tau: f64,
+        mix: f64,
+    ) -> Vec<f32> {
+        let mut q = vec![0f32; windows.len() * k * actions];
+        for (bi, w) in windows.iter().enumerate() {
+            let e = self.episode(w.seq);
+            let pad = k - w.len;
+            for j in 0..w.len {
+                let (t, i) = (w.start + j, bi * k + pad + j);
+                let v = &e.steps[t].values;
+                let top = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                let ex: Vec<f64> = v.iter().map(|x| ((x - top) / tau).exp()).collect();
+                let z: f64 = ex.iter().sum();
+                let label = e.steps[t].action as usize;
+                for (a, x) in ex.iter().enumerate().take(actions) {
+                    let hard = if a == label { 1.0 - mix } else { 0.0 };
+                    q[i * actions + a] = (hard + mix * x / z) as f32;
+                }
+            }
+        }
+        q
+    }
+
     pub fn batch(
         &self,
         windows: &[Window],
@@ -226,7 +278,7 @@ impl Sequences {
                 steps.action_in[i] = match token {
                     ActionToken::Current => s.executed[t] as u32,
                     ActionToken::Previous if t > 0 => s.executed[t - 1] as u32,
-                    ActionToken::Previous => actions as u32,
+                    ActionToken::Previous | ActionToken::Hidden => actions as u32,
                 };
                 refs.push((w.seq, t));
                 slots[i] = refs.len() as u32;
@@ -266,9 +318,55 @@ pub struct Batch {
     pub targets: Vec<u32>,
 }
 
+/// Class weights from label counts: count^−`power` (as a frequency), normalised to mean 1
+/// over the labels; 0 for an action never seen.
+fn class_weights_of(count: &[usize], power: f64) -> Vec<f32> {
+    if power == 0.0 {
+        return vec![1.0; count.len()];
+    }
+    let n: usize = count.iter().sum();
+    if n == 0 {
+        return vec![1.0; count.len()];
+    }
+    let raw: Vec<f64> = count
+        .iter()
+        .map(|&c| {
+            if c == 0 {
+                0.0
+            } else {
+                (c as f64 / n as f64).powf(-power)
+            }
+        })
+        .collect();
+    let mean: f64 = raw
+        .iter()
+        .zip(count)
+        .map(|(w, &c)| w * c as f64)
+        .sum::<f64>()
+        / n as f64;
+    raw.iter().map(|w| (w / mean) as f32).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Class weights: frequency^−p normalised to mean 1 over the training labels.
+    #[test]
+    fn class_weights_balance_the_labels() {
+        // the formula on counts 3:1 of actions 0 and 1, action 2 unseen
+        let w = class_weights_of(&[3, 1, 0], 1.0);
+        assert!(
+            (w[0] - 2.0 / 3.0).abs() < 1e-6 && (w[1] - 2.0).abs() < 1e-6,
+            "{w:?}"
+        );
+        assert_eq!(w[2], 0.0);
+        let mean = (3.0 * w[0] + w[1]) / 4.0;
+        assert!((mean - 1.0).abs() < 1e-6);
+        assert_eq!(class_weights_of(&[3, 1, 0], 0.0), vec![1.0; 3]);
+        let half = class_weights_of(&[3, 1, 0], 0.5);
+        assert!(half[1] > 1.0 && half[1] < w[1]);
+    }
 
     #[test]
     fn returns_to_go_follow_the_recursion() {

@@ -19,7 +19,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha20Rng;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-use uwdt_nn::model::{distributions, weighted_cross_entropy};
+use uwdt_nn::model::{distributions, soft_cross_entropy, weighted_cross_entropy};
 use uwdt_nn::{Mode, Model, ModelConfig};
 
 /// Optimisation settings. Defaults are Table III's.
@@ -45,6 +45,30 @@ pub struct TrainConfig {
     pub rtg_scale: f64,
     /// Fraction of episodes held out for the validation loss.
     pub validation_fraction: f64,
+    /// Class balancing of the loss: each label's tokens are weighted by (its frequency
+    /// among the training labels)^−p, normalised so the mean weight over the training
+    /// tokens is 1. 0 (the paper) weighs every token alike; 1 is inverse-frequency.
+    /// Multiplies the student's entropy weights. Written only when not 0, so earlier runs'
+    /// settings keep their hash.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub class_balance: f64,
+    /// Distillation of the expert's values: with τ > 0 the target of each step is
+    /// (1 − `soft_mix`)·onehot(label) + `soft_mix`·softmax(root values / τ)
+    /// (`Sequences::soft_targets`); 0 (the paper) trains on the labels alone. The label's
+    /// share keeps the expert's tie-break (FASTER over an equal IDLE). Written only when
+    /// not 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub soft_labels: f64,
+    #[serde(skip_serializing_if = "is_half")]
+    pub soft_mix: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
+}
+
+fn is_half(x: &f64) -> bool {
+    *x == 0.5
 }
 
 impl Default for TrainConfig {
@@ -62,6 +86,9 @@ impl Default for TrainConfig {
             gamma: 0.99,
             rtg_scale: 20.0,
             validation_fraction: 0.05,
+            class_balance: 0.0,
+            soft_labels: 0.0,
+            soft_mix: 0.5,
         }
     }
 }
@@ -104,6 +131,18 @@ impl TrainConfig {
         }
         if !(0.0..1.0).contains(&self.validation_fraction) {
             return bad("validation_fraction", "must be in [0, 1)");
+        }
+        if !(0.0..=2.0).contains(&self.class_balance) {
+            return bad("class_balance", "must be in [0, 2]");
+        }
+        if !(0.0..=1.0).contains(&self.soft_mix) {
+            return bad("soft_mix", "must be in [0, 1]");
+        }
+        if !(self.soft_labels.is_finite() && self.soft_labels >= 0.0) {
+            return bad(
+                "soft_labels",
+                "must be a temperature >= 0 (0 = the expert's labels)",
+            );
         }
         Ok(())
     }
@@ -351,6 +390,14 @@ pub fn evaluate_loss(
     })
 }
 
+/// What one update fits: the expert's labels, or (value distillation) a distribution per
+/// slot, row-major `[slot][action]`.
+#[derive(Clone, Copy, Debug)]
+pub enum Targets<'a> {
+    Labels,
+    Soft(&'a [f32]),
+}
+
 /// One update: forward in training mode, weighted cross-entropy, backward, global-norm
 /// clip, AdamW at `lr`, running batch-norm statistics. Returns (loss, gradient norm).
 #[allow(clippy::too_many_arguments)]
@@ -358,6 +405,7 @@ pub fn train_step(
     model: &mut Model,
     opt: &mut AdamW,
     batch: &Batch,
+    targets: Targets,
     weights: &[f32],
     lr: f64,
     grad_clip: f64,
@@ -366,7 +414,12 @@ pub fn train_step(
     let mut mode = Mode::Train(rng);
     let (emb, stats) = model.embed_slots(&batch.states, &batch.slots, &mut mode)?;
     let logits = model.logits(&emb, &batch.steps, &mut mode)?;
-    let loss = weighted_cross_entropy(&logits, &batch.targets, &batch.steps.valid, weights)?;
+    let loss = match targets {
+        Targets::Labels => {
+            weighted_cross_entropy(&logits, &batch.targets, &batch.steps.valid, weights)?
+        }
+        Targets::Soft(q) => soft_cross_entropy(&logits, q, &batch.steps.valid, weights)?,
+    };
     let lv = loss.to_scalar::<f32>()? as f64;
     if !lv.is_finite() {
         return Ok((lv, f64::NAN));
@@ -416,6 +469,7 @@ pub fn train(
     }
     observer.start(progress.steps_done, total);
     let val_windows = seqs.validation_windows(k);
+    let class_weights = seqs.class_weights(config.model.actions, tc.class_balance);
     let mut step = progress.steps_done;
     let mut last_epoch: Option<EpochLog> = None;
     for epoch in progress.epochs_done..tc.epochs {
@@ -441,11 +495,20 @@ pub fn train(
                 }
                 None => (vec![1.0; batch.targets.len()], None, None),
             };
+            let weights: Vec<f32> = weights
+                .iter()
+                .zip(&batch.targets)
+                .map(|(w, &t)| w * class_weights.get(t as usize).copied().unwrap_or(1.0))
+                .collect();
             let lr = learning_rate(tc.learning_rate, warmup, step);
+            let soft = (tc.soft_labels > 0.0).then(|| {
+                seqs.soft_targets(chunk, k, config.model.actions, tc.soft_labels, tc.soft_mix)
+            });
             let (lv, norm) = train_step(
                 &mut model,
                 &mut opt,
                 &batch,
+                soft.as_deref().map_or(Targets::Labels, Targets::Soft),
                 &weights,
                 lr,
                 tc.grad_clip,
@@ -552,8 +615,7 @@ fn save_checkpoint(
     run.checkpoint(progress, &tensors)?;
     // the run's policy: the last finished epoch's weights
     let cur = run.out.join("checkpoint");
-    let top = run.out.join("model.safetensors");
-    let t2 = run.out.join("model.safetensors.tmp");
-    std::fs::copy(cur.join("model.safetensors"), &t2).map_err(io(&t2))?;
-    std::fs::rename(&t2, &top).map_err(io(&top))
+    let from = cur.join("model.safetensors");
+    let bytes = std::fs::read(&from).map_err(io(&from))?;
+    write_atomic(&run.out.join("model.safetensors"), &bytes)
 }

@@ -79,9 +79,11 @@ fn pool(a: &Value, b: &Value) -> Value {
 #[test]
 fn scripted_outcome_rates_match_highway_env() {
     let mut reference: Value =
-        serde_json::from_str(include_str!("fixtures/reference_rates.json")).unwrap();
-    let extra: Value =
-        serde_json::from_str(include_str!("fixtures/reference_rates_random_extra.json")).unwrap();
+        serde_json::from_str(include_str!("../../../tests/fixtures/reference_rates.json")).unwrap();
+    let extra: Value = serde_json::from_str(include_str!(
+        "../../../tests/fixtures/reference_rates_random_extra.json"
+    ))
+    .unwrap();
     reference["random"] = pool(&reference["random"], &extra["random"]);
     let net = Arc::new(RoadNetwork::roundabout());
     let mut failures = Vec::new();

@@ -12,7 +12,7 @@ use uwdt_sim::RoadNetwork;
 
 fn golden(name: &str) -> Value {
     let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures/golden")
+        .join("../../tests/fixtures/golden")
         .join(name);
     serde_json::from_str(
         &std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display())),

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 fn fixtures(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures")
+        .join("../../tests/fixtures")
         .join(name)
 }
 use std::sync::Arc;

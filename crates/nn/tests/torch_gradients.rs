@@ -74,7 +74,7 @@ fn the_encoder_matches_pytorch_forward_and_gradients() {
     let st = std::process::Command::new(&python)
         .arg(concat!(
             env!("CARGO_MANIFEST_DIR"),
-            "/tools/reference/torch_encoder_grads.py"
+            "/../../tools/reference/torch_encoder_grads.py"
         ))
         .args(["--dir", dir.to_str().unwrap()])
         .status()

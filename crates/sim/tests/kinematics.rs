@@ -10,7 +10,7 @@ use uwdt_sim::{npy, MetaAction, RoadNetwork};
 
 #[test]
 fn kinematics_observation_matches_highway_env() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures");
     let net = Arc::new(RoadNetwork::roundabout());
     let kin = KinematicsConfig::default();
     let mut n_obs = 0;

@@ -1,0 +1,352 @@
+//! Durable files, for every crate that writes one: the atomic write and the content hash.
+//!
+//! - [`write_atomic`] / [`AtomicFile`]: a temporary file in the destination's folder,
+//!   flushed to disk, then renamed over the destination. A reader sees the old file or the
+//!   new one, never half of one. A destination that exists and is not a regular file (a
+//!   FIFO, a device, a folder) is refused, never replaced; a symbolic link is written
+//!   through: its final target is what gets replaced.
+//! - [`fnv1a64`] / [`Fnv1a`]: 64-bit FNV-1a, the checksum of dataset shards, of stage
+//!   settings and of replay fingerprints.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// A failed write, naming the file.
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{} is a {kind}, not a regular file: refusing to replace it", path.display())]
+    NotRegular { path: PathBuf, kind: &'static str },
+}
+
+impl StoreError {
+    /// The file the error is about.
+    pub fn path(&self) -> &Path {
+        match self {
+            StoreError::Io { path, .. } | StoreError::NotRegular { path, .. } => path,
+        }
+    }
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> StoreError + '_ {
+    move |source| StoreError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// What `path` names, for the refusal message; `None` for a regular file or nothing.
+fn non_regular_kind(meta: &std::fs::Metadata) -> Option<&'static str> {
+    let t = meta.file_type();
+    if t.is_file() {
+        return None;
+    }
+    if t.is_dir() {
+        return Some("folder");
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        if t.is_fifo() {
+            return Some("FIFO");
+        }
+        if t.is_socket() {
+            return Some("socket");
+        }
+        if t.is_block_device() || t.is_char_device() {
+            return Some("device");
+        }
+    }
+    Some("special file")
+}
+
+/// The file a write to `path` replaces: `path` itself, or the final target of a symbolic
+/// link. Errors if that exists and is not a regular file.
+pub fn destination(path: &Path) -> Result<PathBuf, StoreError> {
+    let mut dest = path.to_path_buf();
+    // a chain of links, resolved one by one so a dangling link's target can be created
+    for _ in 0..40 {
+        match std::fs::symlink_metadata(&dest) {
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(dest),
+            Err(e) => return Err(io(&dest)(e)),
+            Ok(m) if m.file_type().is_symlink() => {
+                let target = std::fs::read_link(&dest).map_err(io(&dest))?;
+                dest = match dest.parent() {
+                    Some(dir) if target.is_relative() => dir.join(target),
+                    _ => target,
+                };
+            }
+            Ok(m) => {
+                return match non_regular_kind(&m) {
+                    None => Ok(dest),
+                    Some(kind) => Err(StoreError::NotRegular { path: dest, kind }),
+                }
+            }
+        }
+    }
+    Err(io(path)(std::io::Error::other(
+        "too many levels of symbolic links",
+    )))
+}
+
+static COUNTER: AtomicU64 = AtomicU64::new(0);
+
+/// Whether `path` is one of [`AtomicFile`]'s temporaries (`.uwdt-PID-N.tmp`), which an
+/// interrupted writer may leave behind and only those may be cleaned up.
+pub fn is_temporary(path: &Path) -> bool {
+    let Some(name) = path.file_name().and_then(|n| n.to_str()) else {
+        return false;
+    };
+    let Some(mid) = name
+        .strip_prefix(".uwdt-")
+        .and_then(|n| n.strip_suffix(".tmp"))
+    else {
+        return false;
+    };
+    let mut parts = mid.split('-');
+    let digits =
+        |p: Option<&str>| p.is_some_and(|p| !p.is_empty() && p.bytes().all(|b| b.is_ascii_digit()));
+    digits(parts.next()) && digits(parts.next()) && parts.next().is_none()
+}
+
+/// A file being written, that replaces its destination only on [`AtomicFile::commit`];
+/// dropped uncommitted, it leaves the destination untouched and removes its temporary.
+pub struct AtomicFile {
+    dest: PathBuf,
+    tmp: PathBuf,
+    file: Option<std::fs::File>,
+}
+
+impl AtomicFile {
+    /// Starts writing `path` (checked as [`destination`] says). The temporary file is
+    /// hidden, short-named (so any legal destination name works) and unique per process
+    /// and call: `.uwdt-PID-N.tmp` in the destination's folder.
+    pub fn create(path: &Path) -> Result<Self, StoreError> {
+        let dest = destination(path)?;
+        let dir = match dest.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+            _ => PathBuf::from("."),
+        };
+        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+        let tmp = dir.join(format!(".uwdt-{}-{n}.tmp", std::process::id()));
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&tmp)
+            .map_err(io(&tmp))?;
+        Ok(Self {
+            dest,
+            tmp,
+            file: Some(file),
+        })
+    }
+
+    /// The temporary file's path (for writers that want a path, not a handle).
+    pub fn temp_path(&self) -> &Path {
+        &self.tmp
+    }
+
+    /// The open temporary file.
+    pub fn file(&mut self) -> &mut std::fs::File {
+        self.file.as_mut().expect("open until commit")
+    }
+
+    /// Flushes the temporary file to disk and renames it over the destination (re-checked:
+    /// it must still not be a non-regular file).
+    pub fn commit(mut self) -> Result<(), StoreError> {
+        let f = self.file.take().expect("open until commit");
+        // the file may have been written through `temp_path`: sync what is on disk
+        drop(f);
+        let f = std::fs::OpenOptions::new()
+            .write(true)
+            .open(&self.tmp)
+            .map_err(io(&self.tmp))?;
+        f.sync_all().map_err(io(&self.tmp))?;
+        drop(f);
+        let dest = destination(&self.dest)?;
+        std::fs::rename(&self.tmp, &dest).map_err(io(&dest))?;
+        // the rename itself is durable once the folder is synced (best effort: not every
+        // file system lets a folder be opened for syncing)
+        if let Some(dir) = dest.parent().filter(|d| !d.as_os_str().is_empty()) {
+            if let Ok(d) = std::fs::File::open(dir) {
+                let _ = d.sync_all();
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Drop for AtomicFile {
+    fn drop(&mut self) {
+        if self.file.is_some() || self.tmp.exists() {
+            self.file = None;
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
+}
+
+/// Writes `bytes` to `path` atomically (see [`AtomicFile`]).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), StoreError> {
+    let mut f = AtomicFile::create(path)?;
+    let tmp = f.temp_path().to_path_buf();
+    f.file().write_all(bytes).map_err(io(&tmp))?;
+    f.commit()
+}
+
+/// Streaming 64-bit FNV-1a.
+#[derive(Clone, Copy, Debug)]
+pub struct Fnv1a(u64);
+
+impl Default for Fnv1a {
+    fn default() -> Self {
+        Self(0xcbf2_9ce4_8422_2325)
+    }
+}
+
+impl Fnv1a {
+    pub fn write(&mut self, bytes: &[u8]) {
+        for b in bytes {
+            self.0 = (self.0 ^ *b as u64).wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+
+    pub fn write_u64(&mut self, x: u64) {
+        self.write(&x.to_le_bytes());
+    }
+
+    pub fn finish(&self) -> u64 {
+        self.0
+    }
+}
+
+/// 64-bit FNV-1a of `bytes`.
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
+    let mut h = Fnv1a::default();
+    h.write(bytes);
+    h.finish()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scratch(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("uwdt-store-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    #[test]
+    fn fnv1a_matches_the_published_vectors() {
+        // the FNV reference test vectors for 64-bit FNV-1a
+        assert_eq!(fnv1a64(b""), 0xcbf29ce484222325);
+        assert_eq!(fnv1a64(b"a"), 0xaf63dc4c8601ec8c);
+        assert_eq!(fnv1a64(b"foobar"), 0x85944171f73967e8);
+        let mut h = Fnv1a::default();
+        h.write(b"foo");
+        h.write(b"bar");
+        assert_eq!(h.finish(), fnv1a64(b"foobar"));
+    }
+
+    #[test]
+    fn a_write_replaces_a_regular_file_and_leaves_no_temporary() {
+        let d = scratch("regular");
+        let p = d.join("out.json");
+        std::fs::write(&p, "old").unwrap();
+        write_atomic(&p, b"new").unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"new");
+        let names: Vec<_> = std::fs::read_dir(&d).unwrap().collect();
+        assert_eq!(names.len(), 1, "only the destination remains");
+    }
+
+    #[test]
+    fn only_our_temporaries_count_as_temporary() {
+        assert!(is_temporary(Path::new("d/.uwdt-12-0.tmp")));
+        assert!(!is_temporary(Path::new("d/notes.tmp")));
+        assert!(!is_temporary(Path::new("d/.uwdt-12.tmp")));
+        assert!(!is_temporary(Path::new("d/.uwdt-x-1.tmp")));
+    }
+
+    #[test]
+    fn a_long_legal_name_is_written() {
+        let d = scratch("long");
+        let p = d.join("x".repeat(250));
+        write_atomic(&p, b"ok").unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"ok");
+    }
+
+    #[test]
+    fn an_uncommitted_file_changes_nothing() {
+        let d = scratch("drop");
+        let p = d.join("out");
+        std::fs::write(&p, "old").unwrap();
+        {
+            let mut f = AtomicFile::create(&p).unwrap();
+            f.file().write_all(b"half").unwrap();
+        }
+        assert_eq!(std::fs::read(&p).unwrap(), b"old");
+        assert_eq!(std::fs::read_dir(&d).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn a_folder_is_refused() {
+        let d = scratch("folder");
+        let p = d.join("sub");
+        std::fs::create_dir(&p).unwrap();
+        let e = write_atomic(&p, b"x").unwrap_err();
+        assert!(
+            matches!(e, StoreError::NotRegular { kind: "folder", .. }),
+            "{e}"
+        );
+        assert!(p.is_dir());
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn a_symlink_is_written_through_and_a_device_refused() {
+        let d = scratch("link");
+        let target = d.join("target.txt");
+        std::fs::write(&target, "old").unwrap();
+        let link = d.join("link.txt");
+        std::os::unix::fs::symlink("target.txt", &link).unwrap();
+        write_atomic(&link, b"new").unwrap();
+        assert!(std::fs::symlink_metadata(&link)
+            .unwrap()
+            .file_type()
+            .is_symlink());
+        assert_eq!(std::fs::read(&target).unwrap(), b"new");
+        // a dangling link: its target is created
+        let dangling = d.join("dangling");
+        std::os::unix::fs::symlink("made.txt", &dangling).unwrap();
+        write_atomic(&dangling, b"made").unwrap();
+        assert_eq!(std::fs::read(d.join("made.txt")).unwrap(), b"made");
+        // /dev/null is a character device: refused, untouched
+        let e = write_atomic(Path::new("/dev/null"), b"x").unwrap_err();
+        assert!(
+            matches!(e, StoreError::NotRegular { kind: "device", .. }),
+            "{e}"
+        );
+        // a FIFO (made by the system's mkfifo, where there is one): refused, no hang
+        let fifo = d.join("fifo");
+        if std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .is_ok_and(|s| s.success())
+        {
+            let e = write_atomic(&fifo, b"x").unwrap_err();
+            assert!(
+                matches!(e, StoreError::NotRegular { kind: "FIFO", .. }),
+                "{e}"
+            );
+        }
+        let link_to_dev = d.join("null");
+        std::os::unix::fs::symlink("/dev/null", &link_to_dev).unwrap();
+        assert!(write_atomic(&link_to_dev, b"x").is_err());
+    }
+}
