@@ -247,6 +247,7 @@ pub fn run(cmd: DatasetCommand) -> Result<()> {
                 o => bail!("unknown --observations {o:?}: expected grid or poses"),
             };
             crate::files::check_writable(&out)?;
+            crate::files::check_outputs_apart(&[("--out", &out)], &[("the dataset", &dir)])?;
             let net = RoadNetwork::roundabout();
             let d = Dataset::open(&dir)?;
             let range = match &episodes {

@@ -41,6 +41,48 @@ pub fn write_atomic(p: &Path, bytes: &[u8]) -> Result<()> {
     uwdt_store::write_atomic(p, bytes).map_err(|e| anyhow::anyhow!("cannot write {e}"))
 }
 
+/// `p` made absolute with its folder resolved (the file itself need not exist), so that
+/// two spellings of one path compare equal.
+fn resolved(p: &Path) -> PathBuf {
+    let dir = parent_of(p);
+    let dir = dir.canonicalize().unwrap_or(dir);
+    match p.file_name() {
+        Some(n) => {
+            let whole = dir.join(n);
+            // an existing file (or link) resolves fully
+            whole.canonicalize().unwrap_or(whole)
+        }
+        None => dir,
+    }
+}
+
+/// Fails if two of `outputs` name the same file, or an output is one of `inputs` or lies
+/// inside an input folder: an output must never overwrite what the command reads.
+pub fn check_outputs_apart(outputs: &[(&str, &Path)], inputs: &[(&str, &Path)]) -> Result<()> {
+    let outs: Vec<(&str, PathBuf)> = outputs.iter().map(|(f, p)| (*f, resolved(p))).collect();
+    for (i, (fa, a)) in outs.iter().enumerate() {
+        for (fb, b) in &outs[i + 1..] {
+            if a == b {
+                anyhow::bail!(
+                    "{fa} and {fb} name the same file {}: give each its own",
+                    a.display()
+                );
+            }
+        }
+        for (fi, input) in inputs {
+            let input = resolved(input);
+            if *a == input || a.starts_with(&input) {
+                anyhow::bail!(
+                    "{fa} {} would overwrite {fi} {}: write the output elsewhere",
+                    a.display(),
+                    input.display()
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Reads a TOML configuration file; errors name the file and what it should have been.
 pub fn read_toml<T: serde::de::DeserializeOwned>(p: &Path, what: &str) -> Result<T> {
     let text = std::fs::read_to_string(p)

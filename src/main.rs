@@ -309,6 +309,32 @@ fn cmd_eval(a: EvalArgs) -> Result<()> {
     for p in [&a.json, &a.episodes_out].into_iter().flatten() {
         files::check_writable(p)?;
     }
+    let outputs: Vec<(&str, &std::path::Path)> =
+        [("--json", &a.json), ("--episodes-out", &a.episodes_out)]
+            .into_iter()
+            .filter_map(|(f, p)| p.as_deref().map(|p| (f, p)))
+            .collect();
+    // a run folder's own files (outputs beside them, e.g. RUN/eval.json, are fine)
+    let run = std::path::Path::new(&a.policy);
+    let run_files: Vec<PathBuf> = if run.is_dir() {
+        [
+            "config.json",
+            "model.safetensors",
+            "checkpoint",
+            "log.jsonl",
+        ]
+        .iter()
+        .map(|f| run.join(f))
+        .collect()
+    } else {
+        Vec::new()
+    };
+    let inputs: Vec<(&str, &std::path::Path)> = run_files
+        .iter()
+        .map(|p| ("--policy", p.as_path()))
+        .chain(a.scenario.config.as_deref().map(|p| ("--config", p)))
+        .collect();
+    files::check_outputs_apart(&outputs, &inputs)?;
     eprintln!(
         "uwdt eval: policy {} | {} episodes | seed {} | density {}",
         factory.name(),

@@ -138,14 +138,16 @@ struct Stages {
 }
 
 impl Stages {
-    /// Runs `stage` into `root/name` unless it is already done with the same `hash`.
-    /// `work(dir, resume)` gets `resume = true` when an unfinished attempt is there.
+    /// Runs `stage` into `root/name` unless it is already done with the same `hash` and
+    /// its outputs pass `verify`. `work(dir, resume)` gets `resume = true` when an
+    /// unfinished attempt is there.
     fn run(
         &mut self,
         name: &str,
         hash: &str,
         resumable: bool,
         work: impl FnOnce(&Path, bool) -> Result<()>,
+        verify: impl Fn(&Path) -> Result<()>,
     ) -> Result<PathBuf> {
         let dir = self.root.join(name);
         let mark = dir.join("stage.json");
@@ -153,6 +155,13 @@ impl Stages {
             let m: StageMark = serde_json::from_str(&std::fs::read_to_string(&mark)?)
                 .with_context(|| format!("{} is not a stage record", mark.display()))?;
             if m.hash == hash {
+                // a finished stage is trusted only if what it made still checks out
+                verify(&dir).with_context(|| {
+                    format!(
+                        "stage {name} in {} is marked done but its outputs do not verify; delete that folder to make it again",
+                        dir.display()
+                    )
+                })?;
                 eprintln!("[{name}] up to date ({}), skipped", dir.display());
                 self.done.push((name.into(), m.seconds, true));
                 return Ok(dir);
@@ -177,6 +186,7 @@ impl Stages {
         eprintln!("[{name}] {}", if resume { "resuming" } else { "running" });
         let t0 = std::time::Instant::now();
         work(&dir, resume).with_context(|| format!("stage {name}"))?;
+        verify(&dir).with_context(|| format!("stage {name}: its outputs do not verify"))?;
         let seconds = t0.elapsed().as_secs_f64();
         std::fs::create_dir_all(&dir)?;
         files::write_atomic(
@@ -273,66 +283,118 @@ pub fn run(a: PipelineArgs) -> Result<()> {
         };
         spec.validate()?;
         let h_data = hash_of(&spec);
-        let data = st.run("data", &h_data, true, |dir, _| {
-            let bar = bar(spec.n_shards(), "shards");
-            uwdt_dataset::generate(dir, &spec, None, &net, &|| bar.inc(1))?;
-            bar.finish_and_clear();
-            Ok(())
-        })?;
+        let data = st.run(
+            "data",
+            &h_data,
+            true,
+            |dir, _| {
+                let bar = bar(spec.n_shards(), "shards");
+                uwdt_dataset::generate(dir, &spec, None, &net, &|| bar.inc(1))?;
+                bar.finish_and_clear();
+                Ok(())
+            },
+            |dir| {
+                uwdt_dataset::Dataset::open(dir)?;
+                Ok(())
+            },
+        )?;
         // the teacher = the DT baseline
         let h_teacher = hash_of(&("dt", &h_data, &cfg.sequence));
-        let teacher = st.run("teacher", &h_teacher, true, |dir, resume| {
-            train_cmd::train_run(&Learner::Dt, cfg.sequence.clone(), &data, dir, resume)?;
-            Ok(())
-        })?;
+        let teacher = st.run(
+            "teacher",
+            &h_teacher,
+            true,
+            |dir, resume| {
+                train_cmd::train_run(&Learner::Dt, cfg.sequence.clone(), &data, dir, resume)?;
+                Ok(())
+            },
+            verify_run,
+        )?;
         let h_entropy = hash_of(&(
             "entropy",
             &h_teacher,
             cfg.entropy_episodes,
             cfg.entropy_seed,
         ));
-        st.run("entropy", &h_entropy, false, |dir, _| {
-            std::fs::create_dir_all(dir)?;
-            train_cmd::entropy_in(
-                train_cmd::EntropyArgs {
-                    teacher: teacher.clone(),
-                    episodes: cfg.entropy_episodes,
-                    seed: cfg.entropy_seed,
-                    scenario: ScenarioOpts {
-                        config: None,
-                        density: None,
+        st.run(
+            "entropy",
+            &h_entropy,
+            false,
+            |dir, _| {
+                std::fs::create_dir_all(dir)?;
+                train_cmd::entropy_in(
+                    train_cmd::EntropyArgs {
+                        teacher: teacher.clone(),
+                        episodes: cfg.entropy_episodes,
+                        seed: cfg.entropy_seed,
+                        scenario: ScenarioOpts {
+                            config: None,
+                            density: None,
+                        },
+                        out: None,
+                        threads: None,
                     },
-                    out: None,
-                    threads: None,
-                },
-                cfg.scenario.clone(),
-            )
-        })?;
+                    cfg.scenario.clone(),
+                )
+            },
+            |_| {
+                let f = teacher.join("entropy.json");
+                let text = std::fs::read_to_string(&f)
+                    .with_context(|| format!("cannot read {}", f.display()))?;
+                serde_json::from_str::<train_cmd::EntropyReport>(&text)
+                    .with_context(|| format!("{} is not an entropy report", f.display()))?;
+                Ok(())
+            },
+        )?;
         let h_uwdt = hash_of(&("uwdt", &h_entropy, &cfg.sequence));
-        st.run("uwdt", &h_uwdt, true, |dir, resume| {
-            let l = Learner::Uwdt {
-                teacher: teacher.clone(),
-                r: None,
-                w_max: None,
-            };
-            train_cmd::train_run(&l, cfg.sequence.clone(), &data, dir, resume)?;
-            Ok(())
-        })?;
+        st.run(
+            "uwdt",
+            &h_uwdt,
+            true,
+            |dir, resume| {
+                let l = Learner::Uwdt {
+                    teacher: teacher.clone(),
+                    r: None,
+                    w_max: None,
+                };
+                train_cmd::train_run(&l, cfg.sequence.clone(), &data, dir, resume)?;
+                Ok(())
+            },
+            verify_run,
+        )?;
         let h_bc = hash_of(&("bc", &h_data, &cfg.sequence));
-        st.run("bc", &h_bc, true, |dir, resume| {
-            train_cmd::train_run(&Learner::Bc, cfg.sequence.clone(), &data, dir, resume)?;
-            Ok(())
-        })?;
+        st.run(
+            "bc",
+            &h_bc,
+            true,
+            |dir, resume| {
+                train_cmd::train_run(&Learner::Bc, cfg.sequence.clone(), &data, dir, resume)?;
+                Ok(())
+            },
+            verify_run,
+        )?;
         let h_cql = hash_of(&("cql", &h_data, &cfg.baselines.net, &cfg.baselines.cql));
-        st.run("cql", &h_cql, true, |dir, resume| {
-            train_cmd::train_cql(&cfg.baselines, &data, dir, resume)?;
-            Ok(())
-        })?;
+        st.run(
+            "cql",
+            &h_cql,
+            true,
+            |dir, resume| {
+                train_cmd::train_cql(&cfg.baselines, &data, dir, resume)?;
+                Ok(())
+            },
+            verify_run,
+        )?;
         let h_sac = hash_of(&("sac", &cfg.scenario, &cfg.baselines.net, &cfg.baselines.sac));
-        st.run("sac", &h_sac, true, |dir, resume| {
-            train_cmd::train_sac(&cfg.baselines, cfg.scenario.clone(), dir, resume)?;
-            Ok(())
-        })?;
+        st.run(
+            "sac",
+            &h_sac,
+            true,
+            |dir, resume| {
+                train_cmd::train_sac(&cfg.baselines, cfg.scenario.clone(), dir, resume)?;
+                Ok(())
+            },
+            verify_run,
+        )?;
         // evaluation: every method on the same seeds
         let upstream = [
             ("mcts", hash_of(&spec.expert)),
@@ -356,32 +418,48 @@ pub fn run(a: PipelineArgs) -> Result<()> {
                 &cfg.scenario,
             ));
             let stage = format!("eval/{src}");
-            st.run(&stage, &h_eval, false, |dir, _| {
-                std::fs::create_dir_all(dir)?;
-                let factory = method_policy(&root, src, &cfg.expert)?;
-                for (gi, (group, density)) in GROUPS.iter().enumerate() {
-                    let opts = EvalOptions {
-                        episodes: cfg.eval_episodes_per_density,
-                        seed: cfg.eval_seed + gi as u64,
-                        density: *density,
-                        scenario: cfg.scenario.clone(),
-                    };
-                    let bar = bar(opts.episodes, &format!("episodes {label} {group}"));
-                    let eps = evaluate(&opts, &net, factory.as_ref(), &|_| bar.inc(1))?;
-                    bar.finish_and_clear();
-                    let f = EvalFile {
-                        method: label.to_string(),
-                        group: group.to_string(),
-                        seed: opts.seed,
-                        episodes: eps,
-                    };
-                    files::write_atomic(
-                        &dir.join(format!("{group}.json")),
-                        serde_json::to_string(&f)?.as_bytes(),
-                    )?;
-                }
-                Ok(())
-            })?;
+            st.run(
+                &stage,
+                &h_eval,
+                false,
+                |dir, _| {
+                    std::fs::create_dir_all(dir)?;
+                    let factory = method_policy(&root, src, &cfg.expert)?;
+                    for (gi, (group, density)) in GROUPS.iter().enumerate() {
+                        let opts = EvalOptions {
+                            episodes: cfg.eval_episodes_per_density,
+                            seed: cfg.eval_seed + gi as u64,
+                            density: *density,
+                            scenario: cfg.scenario.clone(),
+                        };
+                        let bar = bar(opts.episodes, &format!("episodes {label} {group}"));
+                        let eps = evaluate(&opts, &net, factory.as_ref(), &|_| bar.inc(1))?;
+                        bar.finish_and_clear();
+                        let f = EvalFile {
+                            method: label.to_string(),
+                            group: group.to_string(),
+                            seed: opts.seed,
+                            episodes: eps,
+                        };
+                        files::write_atomic(
+                            &dir.join(format!("{group}.json")),
+                            serde_json::to_string(&f)?.as_bytes(),
+                        )?;
+                    }
+                    Ok(())
+                },
+                |dir| {
+                    for (group, _) in GROUPS {
+                        let f = dir.join(format!("{group}.json"));
+                        let text = std::fs::read_to_string(&f)
+                            .with_context(|| format!("cannot read {}", f.display()))?;
+                        serde_json::from_str::<EvalFile>(&text).with_context(|| {
+                            format!("{} is not an evaluation file", f.display())
+                        })?;
+                    }
+                    Ok(())
+                },
+            )?;
         }
         Ok(())
     })?;
@@ -391,6 +469,13 @@ pub fn run(a: PipelineArgs) -> Result<()> {
         t_all.elapsed().as_secs_f64(),
         root.join("report.md").display()
     );
+    Ok(())
+}
+
+/// A training stage's run folder verifies when its policy loads (configuration, and the
+/// model with its checksum).
+fn verify_run(dir: &Path) -> Result<()> {
+    uwdt_train::open_run(dir)?.policy(&uwdt_train::PlayOptions::default())?;
     Ok(())
 }
 

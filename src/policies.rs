@@ -1,12 +1,11 @@
 //! Policy names accepted on the command line, and the expert's options.
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use clap::Args;
 use std::path::Path;
 use uwdt_expert::{
     Belief, DecisionRule, Expansion, MctsConfig, MctsPolicy, RolloutPolicy, Visibility,
 };
-use uwdt_nn::{ActionNet, ActionNetPolicyFactory, DtPolicyFactory, Outputs, PlaySettings};
 use uwdt_policy::{PolicyFactory, ScriptedKind, ScriptedPolicy};
 
 /// Options of `--policy mcts` (defaults: the expert's; see docs/expert.md).
@@ -136,65 +135,13 @@ pub struct DtOpts {
     pub target_return: Option<f64>,
 }
 
-/// The policy of a training run folder (its `config.json` and `model.safetensors`): a
-/// DT / UWDT / BC run, or a CQL (greedy in Q) or SAC (the actor) run.
+/// The policy of a training run folder (`uwdt_train::run`).
 pub fn run_policy(run: &Path, opts: &DtOpts) -> Result<Box<dyn PolicyFactory>> {
-    let name = run
-        .file_name()
-        .map_or("run".into(), |n| n.to_string_lossy().into_owned());
-    let cfg_file = run.join("config.json");
-    let text = std::fs::read_to_string(&cfg_file)
-        .with_context(|| format!("cannot read {}", cfg_file.display()))?;
-    let raw: serde_json::Value = serde_json::from_str(&text)
-        .with_context(|| format!("{} is not JSON", cfg_file.display()))?;
-    if let Some(alg) = raw.get("algorithm").and_then(|a| a.as_str()) {
-        let (net_cfg, outputs) = match alg {
-            "cql" => {
-                if opts.sample || opts.target_return.is_some() {
-                    bail!("--sample and --target-return do not apply to a CQL run (it plays the best Q-value)");
-                }
-                (uwdt_train::cql::read_cql_config(run)?.net, Outputs::Values)
-            }
-            "sac" => {
-                if opts.target_return.is_some() {
-                    bail!("--target-return does not apply to a SAC run");
-                }
-                (
-                    uwdt_train::sac::read_sac_config(run)?.net,
-                    Outputs::Logits {
-                        sample: opts.sample,
-                    },
-                )
-            }
-            other => bail!(
-                "{}: unknown algorithm {other:?} (expected cql or sac)",
-                cfg_file.display()
-            ),
-        };
-        let f = run.join("model.safetensors");
-        if !f.exists() {
-            bail!(
-                "{} has no model.safetensors yet: the run has not saved a policy",
-                run.display()
-            );
-        }
-        let net = ActionNet::load(net_cfg, &f)?;
-        return Ok(Box::new(
-            ActionNetPolicyFactory::new(name, &net, outputs)
-                .with_context(|| format!("cannot play {}", run.display()))?,
-        ));
-    }
-    let (cfg, model) = crate::train_cmd::load_run(run)?;
-    let settings = PlaySettings {
-        target_return: opts.target_return.unwrap_or(cfg.target_return),
-        rtg_scale: cfg.train.rtg_scale,
-        gamma: cfg.train.gamma,
+    let play = uwdt_train::PlayOptions {
         sample: opts.sample,
+        target_return: opts.target_return,
     };
-    Ok(Box::new(
-        DtPolicyFactory::new(name, model, settings)
-            .with_context(|| format!("cannot play {}", run.display()))?,
-    ))
+    Ok(uwdt_train::open_run(run)?.policy(&play)?)
 }
 
 /// The policy a `--policy` argument names: a scripted policy, `mcts`, or a run folder.

@@ -9,11 +9,11 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use uwdt_dataset::Dataset;
 use uwdt_eval::{evaluate, EvalOptions, EvalSummary};
-use uwdt_nn::{ActionNetConfig, Model, ModelConfig};
+use uwdt_nn::{ActionNetConfig, ModelConfig};
 use uwdt_sim::RoadNetwork;
 use uwdt_train::cql::CqlConfig;
 use uwdt_train::sac::SacConfig;
-use uwdt_train::trainer::{read_run_config, DataInfo, EpochLog, StepLog, TeacherInfo};
+use uwdt_train::trainer::{DataInfo, EpochLog, StepLog, TeacherInfo};
 use uwdt_train::{
     EntropyRange, EntropyWeights, Objective, RunConfig, Sequences, StudentConfig, Teacher,
     TrainConfig, TrainObserver,
@@ -526,23 +526,10 @@ pub fn train_run(
     Ok(summary)
 }
 
-/// A run's model and configuration.
-pub fn load_run(run: &Path) -> Result<(RunConfig, Model)> {
-    let cfg = read_run_config(run)?;
-    let f = run.join("model.safetensors");
-    if !f.exists() {
-        bail!(
-            "{} has no model.safetensors yet: no epoch of that run has finished",
-            run.display()
-        );
-    }
-    let model = Model::load(cfg.model.clone(), &f)?;
-    Ok((cfg, model))
-}
-
 fn load_teacher(run: &Path, student: &StudentConfig) -> Result<(Teacher, TeacherInfo)> {
-    let (_, model) =
-        load_run(run).with_context(|| format!("cannot load the teacher {}", run.display()))?;
+    let model = uwdt_train::open_run(run)
+        .and_then(|r| r.sequence_model().map(|(_, m)| m))
+        .with_context(|| format!("cannot load the teacher {}", run.display()))?;
     let ef = run.join("entropy.json");
     let text = std::fs::read_to_string(&ef).with_context(|| {
         format!(
@@ -627,7 +614,7 @@ pub fn entropy(a: EntropyArgs) -> Result<()> {
 /// is not read.
 pub fn entropy_in(a: EntropyArgs, scenario: uwdt_sim::scenario::ScenarioConfig) -> Result<()> {
     let net = Arc::new(RoadNetwork::roundabout());
-    let factory = crate::policies::run_policy(&a.teacher, &crate::policies::DtOpts::default())?;
+    let factory = uwdt_train::open_run(&a.teacher)?.policy(&uwdt_train::PlayOptions::default())?;
     crate::check_episodes(a.episodes)?;
     let out = a
         .out

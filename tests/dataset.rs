@@ -44,6 +44,8 @@ fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
     let mut v: Vec<_> = std::fs::read_dir(dir)
         .unwrap()
         .map(|e| e.unwrap().path())
+        // the folder's lock file names the process that held it: not part of the data
+        .filter(|p| p.file_name().is_some_and(|n| n != ".uwdt.lock"))
         .map(|p| {
             (
                 p.file_name().unwrap().to_string_lossy().into_owned(),

@@ -111,6 +111,13 @@ struct R<'a> {
 }
 
 impl R<'_> {
+    /// A capacity for `n` items of at least `each` bytes: never more than the bytes left
+    /// can hold, so a count read from a damaged (or forged) file cannot make a huge
+    /// allocation before the reads run out and fail.
+    fn cap(&self, n: usize, each: usize) -> usize {
+        n.min((self.b.len() - self.at) / each.max(1))
+    }
+
     fn take(&mut self, n: usize) -> Result<&[u8], String> {
         if self.at + n > self.b.len() {
             return Err(format!(
@@ -197,7 +204,7 @@ pub fn decode(
         let config_hash = r.u64()?;
         let shard_index = r.u32()?;
         let n = r.u32()?;
-        let mut eps = Vec::with_capacity(n as usize);
+        let mut eps = Vec::with_capacity(r.cap(n as usize, 19));
         for _ in 0..n {
             let index = r.u32()?;
             let seed = r.u64()?;
@@ -206,7 +213,7 @@ pub fn decode(
             let flags = r.u8()?;
             let n_steps = r.u16()? as usize;
             let n_veh = r.u16()? as usize;
-            let mut roles = Vec::with_capacity(n_veh);
+            let mut roles = Vec::with_capacity(r.cap(n_veh, 1));
             for _ in 0..n_veh {
                 roles.push(match r.u8()? {
                     0 => Role::Ego,
@@ -216,7 +223,7 @@ pub fn decode(
                     c => return Err(format!("episode {index}: unknown role code {c}")),
                 });
             }
-            let mut poses = Vec::with_capacity((n_steps + 1) * n_veh);
+            let mut poses = Vec::with_capacity(r.cap((n_steps + 1) * n_veh, 32));
             for _ in 0..(n_steps + 1) * n_veh {
                 poses.push(Pose {
                     position: [r.f64()?, r.f64()?],
@@ -224,7 +231,7 @@ pub fn decode(
                     speed: r.f64()?,
                 });
             }
-            let mut steps = Vec::with_capacity(n_steps);
+            let mut steps = Vec::with_capacity(r.cap(n_steps, 12));
             for _ in 0..n_steps {
                 let action = r.u8()?;
                 if action > 4 {

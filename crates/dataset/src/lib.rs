@@ -108,6 +108,9 @@ pub enum DatasetError {
     Scenario(#[from] ScenarioError),
     #[error(transparent)]
     Expert(#[from] uwdt_expert::MctsConfigError),
+    /// Another process holds the folder's lock.
+    #[error("{0}")]
+    Busy(String),
     #[error("dataset setting `{field}`: {message}")]
     Setting {
         field: &'static str,
@@ -302,6 +305,13 @@ impl Meta {
                 ),
             });
         }
+        // every count is bounded before anything is allocated for it
+        if let Err(e) = m.spec.validate() {
+            return Err(DatasetError::Corrupt {
+                file,
+                message: e.to_string(),
+            });
+        }
         Ok(m)
     }
 
@@ -324,6 +334,7 @@ impl From<uwdt_store::StoreError> for DatasetError {
                 file: e.path().to_path_buf(),
                 message: "not a regular file: refusing to replace it".into(),
             },
+            e @ uwdt_store::StoreError::Busy { .. } => DatasetError::Busy(e.to_string()),
         }
     }
 }
@@ -402,6 +413,15 @@ pub fn expert_episode(
 
 /// Reads and verifies one shard of a dataset folder.
 pub fn read_shard(dir: &Path, meta: &Meta, k: usize) -> Result<Vec<EpisodeData>, DatasetError> {
+    Ok(read_shard_summed(dir, meta, k)?.1)
+}
+
+/// [`read_shard`], with the shard's own checksum (what `meta.json`'s checksum sums).
+fn read_shard_summed(
+    dir: &Path,
+    meta: &Meta,
+    k: usize,
+) -> Result<(u64, Vec<EpisodeData>), DatasetError> {
     let file = dir.join(shard_name(k));
     let bytes = std::fs::read(&file).map_err(io(&file))?;
     let (h, eps) = format::decode(&bytes, &file)?;
@@ -428,7 +448,7 @@ pub fn read_shard(dir: &Path, meta: &Meta, k: usize) -> Result<Vec<EpisodeData>,
             message: format!("holds episodes other than {range:?} of shard {k}"),
         });
     }
-    Ok(eps)
+    Ok((h.checksum, eps))
 }
 
 /// Progress of [`generate`].
@@ -482,6 +502,8 @@ pub fn generate_with(
         });
     }
     std::fs::create_dir_all(dir).map_err(io(dir))?;
+    // one generator per folder: a second one fails at once, naming the first
+    let _lock = uwdt_store::lock_folder(dir, "generate")?;
     let meta = Meta::new(spec.clone(), part);
     let mfile = dir.join(META);
     if mfile.exists() {
@@ -584,14 +606,28 @@ impl Dataset {
         if !meta.complete {
             return Err(DatasetError::Mismatch { file: mfile, message: "the dataset is incomplete: re-run the same `uwdt generate` command to finish it".into() });
         }
+        // bounded by MAX_EPISODES (the spec was validated when read)
         let mut episodes = Vec::with_capacity(meta.spec.episodes);
+        let mut sums = Vec::new();
         for k in meta.shards() {
-            episodes.extend(read_shard(dir, &meta, k)?);
+            let (sum, eps) = read_shard_summed(dir, &meta, k)?;
+            sums.extend_from_slice(&sum.to_le_bytes());
+            episodes.extend(eps);
         }
         if let Err(message) = verify_counts(&meta, &episodes) {
             return Err(DatasetError::Mismatch {
                 file: mfile,
                 message,
+            });
+        }
+        let sum = format!("{:016x}", format::fnv1a64(&sums));
+        if meta.checksum.as_deref() != Some(sum.as_str()) {
+            return Err(DatasetError::Mismatch {
+                file: mfile,
+                message: format!(
+                    "field `checksum` is {}, but the shards sum to {sum}: the metadata was edited or belongs to other shards",
+                    meta.checksum.as_deref().unwrap_or("missing")
+                ),
             });
         }
         Ok(Self { meta, episodes })
@@ -600,14 +636,16 @@ impl Dataset {
 
 fn verify_counts(meta: &Meta, eps: &[EpisodeData]) -> Result<(), String> {
     let c = meta.counts.clone().unwrap_or_default();
-    let steps: usize = eps.iter().map(|e| e.steps.len()).sum();
-    if c.episodes != eps.len() || c.steps != steps {
+    let held = Counts {
+        episodes: eps.len(),
+        steps: eps.iter().map(|e| e.steps.len()).sum(),
+        crashed: eps.iter().filter(|e| e.crashed).count(),
+        arrived: eps.iter().filter(|e| e.arrived).count(),
+    };
+    if c != held {
         return Err(format!(
-            "metadata counts {} episodes / {} steps, the shards hold {} / {}",
-            c.episodes,
-            c.steps,
-            eps.len(),
-            steps
+            "field `counts` says {} episodes / {} steps / {} crashed / {} arrived, the shards hold {} / {} / {} / {}",
+            c.episodes, c.steps, c.crashed, c.arrived, held.episodes, held.steps, held.crashed, held.arrived
         ));
     }
     Ok(())

@@ -20,5 +20,6 @@ pub mod model;
 pub use model::{ActionToken, Mode, Model, ModelConfig, ModelError, Steps};
 pub mod policy;
 pub mod qnet;
+pub mod sealed;
 pub use policy::{DtPolicy, DtPolicyFactory, PlaySettings};
 pub use qnet::{ActionNet, ActionNetConfig, ActionNetPolicyFactory, FrozenActionNet, Outputs};

@@ -626,13 +626,10 @@ pub(crate) fn save_tensors(
     path: &Path,
 ) -> std::result::Result<(), ModelError> {
     let map = tensor_map(params, buffers)?;
-    let store = |e: uwdt_store::StoreError| ModelError::Checkpoint {
-        file: e.path().display().to_string(),
-        message: e.to_string(),
-    };
-    let out = uwdt_store::AtomicFile::create(path).map_err(store)?;
-    candle_core::safetensors::save(&map, out.temp_path())?;
-    out.commit().map_err(store)
+    crate::sealed::save(&map, path).map_err(|message| ModelError::Checkpoint {
+        file: path.display().to_string(),
+        message,
+    })
 }
 
 /// Parameters and buffers as one map of tensors (what a safetensors file holds).
@@ -661,11 +658,10 @@ pub(crate) fn load_tensors(
     path: &Path,
 ) -> std::result::Result<(), ModelError> {
     let file = path.display().to_string();
-    let map =
-        candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| ModelError::Checkpoint {
-            file: file.clone(),
-            message: e.to_string(),
-        })?;
+    let map = crate::sealed::load(path).map_err(|message| ModelError::Checkpoint {
+        file: file.clone(),
+        message,
+    })?;
     fill_tensors(params, buffers, map, &file)
 }
 

@@ -15,6 +15,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 /// A failed write, naming the file.
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
+    #[error("{} is in use by another uwdt ({holder}); wait for it to finish, or use another folder", path.display())]
+    Busy { path: PathBuf, holder: String },
     #[error("{}: {source}", path.display())]
     Io {
         path: PathBuf,
@@ -28,7 +30,9 @@ impl StoreError {
     /// The file the error is about.
     pub fn path(&self) -> &Path {
         match self {
-            StoreError::Io { path, .. } | StoreError::NotRegular { path, .. } => path,
+            StoreError::Io { path, .. }
+            | StoreError::NotRegular { path, .. }
+            | StoreError::Busy { path, .. } => path,
         }
     }
 }
@@ -198,6 +202,48 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), StoreError> {
     f.commit()
 }
 
+/// An advisory lock on a folder that one writer owns (a dataset, a run): held while the
+/// value lives, released when it is dropped or the process ends (also by a kill).
+#[derive(Debug)]
+pub struct FolderLock {
+    _file: std::fs::File,
+}
+
+/// The lock file inside a locked folder.
+pub const LOCK_FILE: &str = ".uwdt.lock";
+
+/// Takes `dir`'s lock (the folder must exist), naming this process as the holder; if
+/// another process holds it, fails at once with [`StoreError::Busy`] naming that holder.
+pub fn lock_folder(dir: &Path, what: &str) -> Result<FolderLock, StoreError> {
+    let path = dir.join(LOCK_FILE);
+    let mut file = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(&path)
+        .map_err(io(&path))?;
+    match file.try_lock() {
+        Ok(()) => {}
+        Err(std::fs::TryLockError::WouldBlock) => {
+            let holder = std::fs::read_to_string(&path).unwrap_or_default();
+            let holder = holder.trim();
+            return Err(StoreError::Busy {
+                path: dir.to_path_buf(),
+                holder: if holder.is_empty() {
+                    "a process that has not named itself yet".into()
+                } else {
+                    holder.into()
+                },
+            });
+        }
+        Err(std::fs::TryLockError::Error(e)) => return Err(io(&path)(e)),
+    }
+    file.set_len(0).map_err(io(&path))?;
+    writeln!(file, "process {} ({what})", std::process::id()).map_err(io(&path))?;
+    Ok(FolderLock { _file: file })
+}
+
 /// Streaming 64-bit FNV-1a.
 #[derive(Clone, Copy, Debug)]
 pub struct Fnv1a(u64);
@@ -263,6 +309,22 @@ mod tests {
         assert_eq!(std::fs::read(&p).unwrap(), b"new");
         let names: Vec<_> = std::fs::read_dir(&d).unwrap().collect();
         assert_eq!(names.len(), 1, "only the destination remains");
+    }
+
+    #[test]
+    fn a_locked_folder_names_its_holder_and_frees_on_drop() {
+        let d = scratch("lock");
+        let first = lock_folder(&d, "generate").unwrap();
+        // a second open file description conflicts even within one process
+        let e = lock_folder(&d, "train").unwrap_err();
+        assert!(matches!(&e, StoreError::Busy { .. }), "{e}");
+        let msg = e.to_string();
+        assert!(
+            msg.contains("generate") && msg.contains(&std::process::id().to_string()),
+            "{msg}"
+        );
+        drop(first);
+        let _again = lock_folder(&d, "train").unwrap();
     }
 
     #[test]

@@ -104,16 +104,6 @@ pub struct CqlRunConfig {
     pub transitions: usize,
 }
 
-/// Reads a CQL run's `config.json`.
-pub fn read_cql_config(run: &Path) -> Result<CqlRunConfig, TrainError> {
-    let f = run.join("config.json");
-    let text = std::fs::read_to_string(&f).map_err(crate::run_dir::io(&f))?;
-    serde_json::from_str(&text).map_err(|e| TrainError::Io {
-        file: f,
-        message: format!("not a CQL run config: {e}"),
-    })
-}
-
 #[derive(Serialize, Deserialize)]
 struct Progress {
     updates_done: usize,

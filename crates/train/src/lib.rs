@@ -6,10 +6,12 @@
 //! directory — JSONL log, validation loss, per-epoch checkpoints, resumption
 //! ([`trainer`]). The value-based baselines learn from one-step [`transitions`]: discrete
 //! CQL offline on the dataset ([`cql`]) and discrete SAC online in the simulator
-//! ([`sac`]). The networks themselves are `uwdt-nn`'s.
+//! ([`sac`]). A finished run folder is opened, typed, and turned into a policy by
+//! [`run`]. The networks themselves are `uwdt-nn`'s.
 
 pub mod cql;
 pub mod optim;
+pub mod run;
 mod run_dir;
 pub mod sac;
 pub mod sequence;
@@ -17,6 +19,7 @@ pub mod trainer;
 pub mod transitions;
 pub mod weights;
 
+pub use run::{open_run, PlayOptions, Run, RunKind};
 pub use sequence::{returns_to_go, Sequences};
 pub use trainer::{
     train, Objective, RunConfig, StudentConfig, Summary, Teacher, TrainConfig, TrainObserver,
@@ -36,6 +39,9 @@ pub enum TrainError {
     Resume(String),
     #[error("training diverged: {0}")]
     Diverged(String),
+    /// Another process holds the run folder's lock.
+    #[error("{0}")]
+    Busy(String),
     #[error(transparent)]
     Weights(#[from] WeightError),
     #[error(transparent)]

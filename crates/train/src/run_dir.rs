@@ -4,7 +4,7 @@
 //! replaced as a whole.
 
 use crate::TrainError;
-use candle_core::{Device, Tensor};
+use candle_core::Tensor;
 use serde::{de::DeserializeOwned, Serialize};
 use std::collections::HashMap;
 use std::io::Write;
@@ -17,20 +17,28 @@ pub(crate) fn io(file: &Path) -> impl Fn(std::io::Error) -> TrainError + '_ {
     }
 }
 
+/// A file-store error as a training error, the path named once.
+pub(crate) fn store_error(e: uwdt_store::StoreError) -> TrainError {
+    match e {
+        uwdt_store::StoreError::Io { path, source } => TrainError::Io {
+            file: path,
+            message: source.to_string(),
+        },
+        e @ uwdt_store::StoreError::Busy { .. } => TrainError::Busy(e.to_string()),
+        e => TrainError::Config(e.to_string()),
+    }
+}
+
 /// Writes `bytes` to `path` atomically (`uwdt_store::write_atomic`).
 pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TrainError> {
-    uwdt_store::write_atomic(path, bytes).map_err(|e| TrainError::Io {
-        file: e.path().to_path_buf(),
-        message: match e {
-            uwdt_store::StoreError::Io { source, .. } => source.to_string(),
-            e => e.to_string(),
-        },
-    })
+    uwdt_store::write_atomic(path, bytes).map_err(store_error)
 }
 
 /// An open run folder.
 pub(crate) struct RunDir {
     pub out: PathBuf,
+    /// Held while the run is open: a second trainer in the folder fails at once.
+    _lock: uwdt_store::FolderLock,
     log: std::fs::File,
     log_bytes: u64,
 }
@@ -105,13 +113,19 @@ impl RunDir {
                 )));
             }
         } else {
-            if out.exists() && std::fs::read_dir(out).map_err(io(out))?.next().is_some() {
+            std::fs::create_dir_all(out).map_err(io(out))?;
+        }
+        // the lock first, so that of two trainers started on one folder the second is told
+        // who holds it
+        let lock = uwdt_store::lock_folder(out, "training").map_err(store_error)?;
+        if !resume {
+            let mut entries = std::fs::read_dir(out).map_err(io(out))?;
+            if entries.any(|e| e.map_or(true, |e| e.file_name() != uwdt_store::LOCK_FILE)) {
                 return Err(TrainError::Resume(format!(
                     "{} exists and is not empty: pass --resume to continue it, or choose another --out",
                     out.display()
                 )));
             }
-            std::fs::create_dir_all(out).map_err(io(out))?;
             write_atomic(
                 &cfg_file,
                 serde_json::to_string_pretty(config)
@@ -136,11 +150,9 @@ impl RunDir {
                     let p = entry.map_err(io(&dir))?.path();
                     if p.extension().is_some_and(|e| e == "safetensors") {
                         let stem = p.file_stem().expect("file").to_string_lossy().into_owned();
-                        let t = candle_core::safetensors::load(&p, &Device::Cpu).map_err(|e| {
-                            TrainError::Io {
-                                file: p.clone(),
-                                message: e.to_string(),
-                            }
+                        let t = uwdt_nn::sealed::load(&p).map_err(|message| TrainError::Io {
+                            file: p.clone(),
+                            message,
                         })?;
                         tensors.insert(stem, t);
                     }
@@ -159,11 +171,20 @@ impl RunDir {
             .append(true)
             .open(&log_file)
             .map_err(io(&log_file))?;
-        // the log keeps exactly what the checkpoint covers
+        // the log keeps exactly what the checkpoint covers; a log shorter than that lost
+        // lines the checkpoint counts, which no resume can give back
+        let have = log.metadata().map_err(io(&log_file))?.len();
+        if have < log_bytes {
+            return Err(TrainError::Resume(format!(
+                "{} has {have} bytes but the checkpoint covers {log_bytes}: the log was cut or replaced after the checkpoint; start the run again in a new folder",
+                log_file.display()
+            )));
+        }
         log.set_len(log_bytes).map_err(io(&log_file))?;
         Ok((
             Self {
                 out: out.to_path_buf(),
+                _lock: lock,
                 log,
                 log_bytes,
             },
@@ -230,9 +251,9 @@ pub(crate) fn write_checkpoint<P: Serialize>(
     std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
     for (stem, map) in tensors {
         let f = tmp.join(format!("{stem}.safetensors"));
-        candle_core::safetensors::save(map, &f).map_err(|e| TrainError::Io {
+        uwdt_nn::sealed::save(map, &f).map_err(|message| TrainError::Io {
             file: f.clone(),
-            message: e.to_string(),
+            message,
         })?;
     }
     let pf = tmp.join("progress.json");

@@ -59,6 +59,30 @@ pub struct SacConfig {
     pub grad_clip: f64,
     /// Updates between log lines, policy snapshots and checkpoints.
     pub log_every: usize,
+    /// How the critic treats the end of an episode by the time limit (`docs/baselines.md`).
+    /// Written only when not the default, so earlier runs keep their settings' hash.
+    #[serde(skip_serializing_if = "TimeLimit::is_bootstrap")]
+    pub time_limit: TimeLimit,
+}
+
+/// The critic's target at a time-out.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TimeLimit {
+    /// Bootstrap from the next state, as if the episode went on (CleanRL, and the
+    /// textbook treatment of a time limit that is not part of the task): the critic values
+    /// an unbounded future.
+    #[default]
+    Bootstrap,
+    /// A time-out ends the return like a crash does (no bootstrap): the critic values the
+    /// 11-second task the reward is defined on.
+    Terminal,
+}
+
+impl TimeLimit {
+    fn is_bootstrap(&self) -> bool {
+        *self == TimeLimit::Bootstrap
+    }
 }
 
 impl Default for SacConfig {
@@ -77,6 +101,7 @@ impl Default for SacConfig {
             target_entropy_scale: 0.5,
             grad_clip: 10.0,
             log_every: 100,
+            time_limit: TimeLimit::Bootstrap,
         }
     }
 }
@@ -150,16 +175,6 @@ pub struct SacRunConfig {
     pub net: ActionNetConfig,
     pub sac: SacConfig,
     pub scenario: ScenarioConfig,
-}
-
-/// Reads a SAC run's `config.json`.
-pub fn read_sac_config(run: &Path) -> Result<SacRunConfig, TrainError> {
-    let f = run.join("config.json");
-    let text = std::fs::read_to_string(&f).map_err(crate::run_dir::io(&f))?;
-    serde_json::from_str(&text).map_err(|e| TrainError::Io {
-        file: f,
-        message: format!("not a SAC run config: {e}"),
-    })
 }
 
 /// One stored transition.
@@ -304,7 +319,7 @@ impl<'a> Collector<'a> {
             s: before.clone(),
             a: action as u8,
             r: r.reward as f32,
-            done: r.terminated,
+            done: r.terminated || (self.config.sac.time_limit == TimeLimit::Terminal && r.done()),
             s2: poses(&self.envs[i].world),
         });
         self.transitions += 1;

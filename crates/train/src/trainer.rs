@@ -217,19 +217,6 @@ pub struct RunConfig {
     pub target_return: f64,
 }
 
-/// Reads a run's `config.json`.
-pub fn read_run_config(run: &Path) -> Result<RunConfig, TrainError> {
-    let f = run.join("config.json");
-    let text = std::fs::read_to_string(&f).map_err(|e| TrainError::Io {
-        file: f.clone(),
-        message: e.to_string(),
-    })?;
-    serde_json::from_str(&text).map_err(|e| TrainError::Io {
-        file: f,
-        message: format!("not a uwdt run config: {e}"),
-    })
-}
-
 /// One update, as logged.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct StepLog {
