@@ -4,7 +4,6 @@ use crate::policies::MctsOpts;
 use crate::ScenarioOpts;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
-use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use std::sync::Arc;
 use uwdt_dataset::export::{write_npz, ExportObservations};
@@ -163,13 +162,7 @@ pub fn generate(a: GenerateArgs) -> Result<()> {
         .iter()
         .map(|&k| spec.shard_episodes(k).len())
         .sum();
-    let bar = ProgressBar::new(todo as u64);
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{bar:40} {pos}/{len} episodes  {per_sec}  elapsed {elapsed}  eta {eta}",
-        )
-        .expect("template"),
-    );
+    let bar = crate::progress::bar(todo as u64, "episodes");
     let t0 = std::time::Instant::now();
     let behaviour = match &a.behaviour {
         None => None,

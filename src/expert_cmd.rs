@@ -4,7 +4,6 @@ use crate::policies::MctsOpts;
 use crate::{files, ScenarioOpts};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
-use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use std::sync::Arc;
 use uwdt_expert::consistency::{consistency, Agreement, ConsistencySpec};
@@ -110,11 +109,7 @@ fn cmd_relabel(a: RelabelArgs) -> Result<()> {
     }
     let expert = a.mcts.config();
     let pool = crate::thread_pool(a.threads)?;
-    let bar = ProgressBar::new(episodes.len() as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} episodes  {per_sec}  eta {eta}")
-            .expect("template"),
-    );
+    let bar = crate::progress::bar(episodes.len() as u64, "episodes");
     let labels = pool
         .install(|| relabel(&expert, &scenario, &net, &episodes, &|| bar.inc(1)))
         .with_context(|| format!("replaying {}", a.episodes.display()))?;
@@ -180,11 +175,7 @@ fn cmd_consistency(a: ConsistencyArgs) -> Result<()> {
         jitter: a.jitter,
     };
     let pool = crate::thread_pool(a.threads)?;
-    let bar = ProgressBar::new(a.episodes as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} episodes  {per_sec}  eta {eta}")
-            .expect("template"),
-    );
+    let bar = crate::progress::bar(a.episodes as u64, "episodes");
     let report = pool.install(|| consistency(&expert, &scenario, &net, &spec, &|| bar.inc(1)))?;
     bar.finish_and_clear();
     let row = |name: &str, g: &Agreement| {

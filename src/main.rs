@@ -29,11 +29,11 @@ mod expert_cmd;
 mod files;
 mod pipeline;
 mod policies;
+mod progress;
 mod train_cmd;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
-use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -352,11 +352,7 @@ fn cmd_eval(a: EvalArgs) -> Result<()> {
         density: a.scenario.density,
         scenario: scenario.clone(),
     };
-    let bar = ProgressBar::new(a.episodes as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} episodes  {per_sec}  eta {eta}")
-            .expect("template"),
-    );
+    let bar = crate::progress::bar(a.episodes as u64, "episodes");
     let pool = thread_pool(a.threads)?;
     let t0 = std::time::Instant::now();
     let records = pool.install(|| evaluate(&opts, &net, factory.as_ref(), &|_| bar.inc(1)))?;

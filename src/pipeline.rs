@@ -14,7 +14,7 @@ use crate::train_cmd::{self, BaselineFile, Learner, TrainFile};
 use crate::{files, thread_pool, ScenarioOpts};
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -115,6 +115,22 @@ impl StudyConfig {
             eval_seed: 1000,
             scenario: ScenarioConfig::default(),
         }
+    }
+}
+
+impl StudyConfig {
+    /// Every stage's settings, checked before the first stage runs.
+    fn validate(&self) -> Result<()> {
+        self.expert.validate()?;
+        self.sequence.model.validate()?;
+        train_cmd::check_plays_simulator(self.sequence.model.grid, self.sequence.model.actions)?;
+        self.sequence.train.validate()?;
+        self.baselines.validate()?;
+        crate::check_episodes(self.dataset_episodes).context("field `dataset_episodes`")?;
+        crate::check_episodes(self.entropy_episodes).context("field `entropy_episodes`")?;
+        crate::check_episodes(self.eval_episodes_per_density)
+            .context("field `eval_episodes_per_density`")?;
+        Ok(())
     }
 }
 
@@ -246,6 +262,11 @@ pub fn run(a: PipelineArgs) -> Result<()> {
         out!("{}", toml::to_string(&cfg)?);
         return Ok(());
     }
+    // every stage's settings are checked now, not when the stage comes (hours later)
+    cfg.validate().with_context(|| match &a.config {
+        Some(p) => format!("in {}", p.display()),
+        None => "in the preset's configuration".into(),
+    })?;
     let root = a.out.clone().unwrap_or_else(|| {
         PathBuf::from("runs").join(match cfg.preset {
             Preset::Quick => "quick",
@@ -493,12 +514,7 @@ fn method_policy(
 }
 
 fn bar(n: usize, unit: &str) -> ProgressBar {
-    let b = ProgressBar::new(n as u64);
-    b.set_style(
-        ProgressStyle::with_template(&format!("{{bar:40}} {{pos}}/{{len}} {unit}  eta {{eta}}"))
-            .expect("template"),
-    );
-    b
+    crate::progress::bar(n as u64, unit)
 }
 
 fn read_eval(root: &Path, src: &str, group: &str) -> Result<EvalFile> {

@@ -137,6 +137,11 @@ pub struct DtOpts {
 
 /// The policy of a training run folder (`uwdt_train::run`).
 pub fn run_policy(run: &Path, opts: &DtOpts) -> Result<Box<dyn PolicyFactory>> {
+    if let Some(r) = opts.target_return {
+        if !r.is_finite() {
+            bail!("--target-return {r}: expected a finite number (a return-to-go, e.g. 20)");
+        }
+    }
     let play = uwdt_train::PlayOptions {
         sample: opts.sample,
         target_return: opts.target_return,

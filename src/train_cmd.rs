@@ -3,7 +3,7 @@
 use crate::{files, load_scenario, thread_pool, ScenarioOpts};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -40,8 +40,12 @@ pub enum TrainCommand {
     Cql(CqlArgs),
     /// Train discrete SAC online in the simulator, many environments in parallel.
     Sac(SacArgs),
-    /// Print the default model and training configuration (TOML), to edit and pass with --config.
-    Defaults,
+    /// Print the default configuration (TOML) of one kind of training, to edit and pass
+    /// with its --config: `sequence` (dt, uwdt, bc) or `baselines` (cql, sac).
+    Defaults {
+        #[arg(default_value = "sequence", value_parser = ["sequence", "dt", "uwdt", "bc", "baselines", "cql", "sac"])]
+        which: String,
+    },
 }
 
 #[derive(Args)]
@@ -93,17 +97,32 @@ pub struct UwdtArgs {
 fn read_train_file(p: &Option<PathBuf>) -> Result<TrainFile> {
     match p {
         None => Ok(TrainFile::default()),
-        Some(p) => files::read_toml(p, "training configuration"),
+        Some(p) => {
+            let f: TrainFile = files::read_toml(p, "training configuration")?;
+            // settings are checked against the file they came from, before any work
+            let check = || -> Result<()> {
+                f.model.validate()?;
+                check_plays_simulator(f.model.grid, f.model.actions)?;
+                f.train.validate()?;
+                Ok(())
+            };
+            check().with_context(|| format!("in {}", p.display()))?;
+            Ok(f)
+        }
     }
 }
 
 pub fn run(cmd: TrainCommand) -> Result<()> {
     match cmd {
-        TrainCommand::Defaults => {
-            outln!("# dt, uwdt, bc (--config of those):");
-            out!("{}", toml::to_string(&TrainFile::default())?);
-            outln!("\n# cql, sac (--config of those):");
-            out!("{}", toml::to_string(&BaselineFile::default())?);
+        TrainCommand::Defaults { which } => {
+            // each output is a whole file that the matching --config accepts
+            if matches!(which.as_str(), "baselines" | "cql" | "sac") {
+                outln!("# uwdt train cql|sac --config FILE");
+                out!("{}", toml::to_string(&BaselineFile::default())?);
+            } else {
+                outln!("# uwdt train dt|uwdt|bc --config FILE");
+                out!("{}", toml::to_string(&TrainFile::default())?);
+            }
             Ok(())
         }
         TrainCommand::Cql(a) => {
@@ -164,8 +183,38 @@ pub struct BaselineFile {
 fn read_baseline_file(p: &Option<PathBuf>) -> Result<BaselineFile> {
     match p {
         None => Ok(BaselineFile::default()),
-        Some(p) => files::read_toml(p, "baseline configuration"),
+        Some(p) => {
+            let f: BaselineFile = files::read_toml(p, "baseline configuration")?;
+            f.validate()
+                .with_context(|| format!("in {}", p.display()))?;
+            Ok(f)
+        }
     }
+}
+
+impl BaselineFile {
+    /// Every setting checked, the network against the simulator too.
+    pub fn validate(&self) -> Result<()> {
+        self.net.validate()?;
+        check_plays_simulator(self.net.grid, self.net.actions)?;
+        self.cql.validate()?;
+        self.sac.validate()?;
+        Ok(())
+    }
+}
+
+/// A network must take the simulator's grid and give one output per meta-action, checked
+/// before a run folder is made.
+pub fn check_plays_simulator(grid: [usize; 3], actions: usize) -> Result<()> {
+    let want = uwdt_sim::observation::OccupancyGrid::new(Default::default()).shape();
+    if grid != want {
+        bail!("model grid {grid:?}: the simulator's occupancy grid is {want:?}");
+    }
+    let n = uwdt_sim::MetaAction::ALL.len();
+    if actions != n {
+        bail!("model actions = {actions}: the simulator has {n} meta-actions (expected {n})");
+    }
+    Ok(())
 }
 
 #[derive(Args)]
@@ -220,13 +269,7 @@ pub struct SacArgs {
 }
 
 fn progress_bar(unit: &str) -> Bar {
-    let bar = ProgressBar::new(0);
-    bar.set_style(
-        ProgressStyle::with_template(&format!(
-            "{{bar:40}} {{pos}}/{{len}} {unit}  {{msg}}  eta {{eta}}"
-        ))
-        .expect("template"),
-    );
+    let bar = crate::progress::bar(0, unit);
     Bar {
         bar,
         t0: std::time::Instant::now(),
@@ -450,6 +493,7 @@ pub fn train_run(
     }
     file.model.validate()?;
     file.train.validate()?;
+    check_plays_simulator(file.model.grid, file.model.actions)?;
     let dataset = Arc::new(
         Dataset::open(data).with_context(|| format!("cannot open dataset {}", data.display()))?,
     );
@@ -633,11 +677,7 @@ pub fn entropy_in(a: EntropyArgs, scenario: uwdt_sim::scenario::ScenarioConfig) 
         density: a.scenario.density,
         scenario,
     };
-    let bar = ProgressBar::new(a.episodes as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} episodes  {per_sec}  eta {eta}")
-            .expect("template"),
-    );
+    let bar = crate::progress::bar(a.episodes as u64, "episodes");
     let pool = thread_pool(a.threads)?;
     let records = pool.install(|| evaluate(&opts, &net, factory.as_ref(), &|_| bar.inc(1)))?;
     bar.finish_and_clear();

@@ -105,7 +105,7 @@ impl Inference {
             self.w(&format!("{name}.weight")),
             self.w(&format!("{name}.bias")),
             d,
-            1e-5,
+            crate::model::LAYER_NORM_EPS,
         )
         .0
     }
@@ -162,7 +162,14 @@ impl Inference {
             x.iter_mut().zip(&y).for_each(|(a, b)| *a += b);
         }
         let last = &x[(t - n + st) * d..(t - n + st + 1) * d];
-        let last = layer_norm_fwd(last, self.w("ln_f.weight"), self.w("ln_f.bias"), d, 1e-5).0;
+        let last = layer_norm_fwd(
+            last,
+            self.w("ln_f.weight"),
+            self.w("ln_f.bias"),
+            d,
+            crate::model::LAYER_NORM_EPS,
+        )
+        .0;
         Ok(self.linear(&last, "head", d))
     }
 }

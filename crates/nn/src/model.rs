@@ -19,6 +19,10 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
 
+/// Epsilon of every LayerNorm of the transformer (PyTorch's default, as the reference
+/// Decision Transformer uses).
+pub const LAYER_NORM_EPS: f32 = 1e-5;
+
 /// Which action fills the third token of step t.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -425,7 +429,12 @@ impl Model {
         tokens.extend([s, a]);
         let t = per_step * k;
         let x = Tensor::stack(&tokens, 1)?.reshape((b, t, d))?;
-        let x = layer_norm_rows(&x, self.p("embed.ln.weight"), self.p("embed.ln.bias"), 1e-5)?;
+        let x = layer_norm_rows(
+            &x,
+            self.p("embed.ln.weight"),
+            self.p("embed.ln.bias"),
+            LAYER_NORM_EPS,
+        )?;
         let mut x = self.dropout(&x, c.dropout, mode)?;
         // causal attention that also skips padding keys (left padding)
         let valid: Vec<bool> = (0..b * t)
@@ -434,7 +443,12 @@ impl Model {
         let h = c.heads;
         for l in 0..c.layers {
             let p = |s: &str| format!("block{l}.{s}");
-            let y = layer_norm_rows(&x, self.p(&p("ln1.weight")), self.p(&p("ln1.bias")), 1e-5)?;
+            let y = layer_norm_rows(
+                &x,
+                self.p(&p("ln1.weight")),
+                self.p(&p("ln1.bias")),
+                LAYER_NORM_EPS,
+            )?;
             let qkv = self.linear(&y, &p("attn.qkv"))?;
             let drop = match mode.rng() {
                 Some(rng) if c.dropout > 0.0 => Some(dropout_mask(rng, b * h * t * t, c.dropout)),
@@ -443,14 +457,24 @@ impl Model {
             let y = crate::dense::attention(&qkv, h, valid.clone(), drop)?;
             let y = self.dropout(&self.linear(&y, &p("attn.proj"))?, c.dropout, mode)?;
             x = (x + y)?;
-            let y = layer_norm_rows(&x, self.p(&p("ln2.weight")), self.p(&p("ln2.bias")), 1e-5)?;
+            let y = layer_norm_rows(
+                &x,
+                self.p(&p("ln2.weight")),
+                self.p(&p("ln2.bias")),
+                LAYER_NORM_EPS,
+            )?;
             let y = self.linear(
                 &crate::dense::gelu(&self.linear(&y, &p("mlp.fc"))?)?,
                 &p("mlp.proj"),
             )?;
             x = (x + self.dropout(&y, c.dropout, mode)?)?;
         }
-        let x = layer_norm_rows(&x, self.p("ln_f.weight"), self.p("ln_f.bias"), 1e-5)?;
+        let x = layer_norm_rows(
+            &x,
+            self.p("ln_f.weight"),
+            self.p("ln_f.bias"),
+            LAYER_NORM_EPS,
+        )?;
         let states = x
             .reshape((b, k, per_step, d))?
             .narrow(2, c.state_token(), 1)?
