@@ -349,3 +349,140 @@ fn consistency_and_relabel_run_end_to_end() {
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&r).unwrap()).unwrap();
     assert_eq!(v["report"]["episodes"], 6, "{v}");
 }
+
+/// A reader that goes away (`| head`) ends the program quietly; a full disk is an error
+/// naming standard output, exit 2, never a panic.
+#[test]
+fn a_closed_or_full_stdout_is_handled() {
+    use std::process::{Command, Stdio};
+    let mut child = Command::new(env!("CARGO_BIN_EXE_uwdt"))
+        .args(["train", "defaults"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take()); // the reader closes before the first line
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{:?}: {}", o.status, stderr(&o));
+    assert!(!stderr(&o).contains("panicked"), "{}", stderr(&o));
+    if std::path::Path::new("/dev/full").exists() {
+        let full = std::fs::OpenOptions::new()
+            .write(true)
+            .open("/dev/full")
+            .unwrap();
+        let o = Command::new(env!("CARGO_BIN_EXE_uwdt"))
+            .arg("config")
+            .stdout(full)
+            .output()
+            .unwrap();
+        assert_bad_input(&o, "cannot write to standard output");
+    }
+}
+
+/// What `train defaults` prints, `--config` takes back; a model the simulator cannot play
+/// is refused before any run folder is made, naming the file.
+#[test]
+fn train_defaults_round_trip_and_bad_models_leave_no_folder() {
+    for (which, cmd) in [("sequence", "dt"), ("baselines", "cql")] {
+        let o = uwdt(&["train", "defaults", which]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let f = tmp(&format!("defaults-{which}.toml"));
+        std::fs::write(&f, &o.stdout).unwrap();
+        // a missing dataset is the only complaint: the file itself is accepted
+        let out = tmp(&format!("never-{which}"));
+        let o = uwdt(&[
+            "train",
+            cmd,
+            "--data",
+            "/nonexistent-dataset",
+            "--out",
+            out.to_str().unwrap(),
+            "--config",
+            f.to_str().unwrap(),
+        ]);
+        assert_bad_input(&o, "nonexistent-dataset");
+    }
+    let f = tmp("three-actions.toml");
+    std::fs::write(&f, "[model]\nactions = 3\n").unwrap();
+    let out = tmp("three-actions-run");
+    let _ = std::fs::remove_dir_all(&out);
+    let o = uwdt(&[
+        "train",
+        "dt",
+        "--data",
+        "/nonexistent-dataset",
+        "--out",
+        out.to_str().unwrap(),
+        "--config",
+        f.to_str().unwrap(),
+    ]);
+    assert_bad_input(&o, "actions = 3");
+    assert!(stderr(&o).contains("three-actions.toml"), "{}", stderr(&o));
+    assert!(!out.exists(), "no half-made run folder");
+}
+
+/// An output never replaces a device, nor another output or an input of the same command.
+#[test]
+fn outputs_never_replace_devices_or_inputs() {
+    let o = uwdt(&[
+        "eval",
+        "--policy",
+        "idle",
+        "--episodes",
+        "2",
+        "--json",
+        "/dev/null",
+    ]);
+    assert_bad_input(&o, "not a regular file");
+    let a = tmp("same.json");
+    let o = uwdt(&[
+        "eval",
+        "--policy",
+        "idle",
+        "--episodes",
+        "2",
+        "--json",
+        a.to_str().unwrap(),
+        "--episodes-out",
+        a.to_str().unwrap(),
+    ]);
+    assert_bad_input(&o, "name the same file");
+    let o = uwdt(&[
+        "eval",
+        "--policy",
+        "idle",
+        "--episodes",
+        "2",
+        "--target-return",
+        "NaN",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let o = uwdt(&[
+        "eval",
+        "--policy",
+        "faster",
+        "--episodes",
+        "2",
+        "--threads",
+        "100000",
+    ]);
+    assert_bad_input(&o, "--threads 100000");
+    let o = uwdt(&[
+        "generate",
+        "--episodes",
+        "18446744073709551615",
+        "--out",
+        "/tmp/x",
+    ]);
+    assert_bad_input(&o, "--episodes 18446744073709551615");
+    let o = uwdt(&[
+        "generate",
+        "--episodes",
+        "2",
+        "--horizon",
+        "4294967295",
+        "--out",
+        "/tmp/x",
+    ]);
+    assert_bad_input(&o, "horizon");
+}

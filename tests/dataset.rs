@@ -441,3 +441,27 @@ fn a_behaviour_policy_drives_and_the_expert_labels() {
     let e = generate(&tmp("behaviour-missing"), &spec, None, &net, &|| {}).unwrap_err();
     assert!(e.to_string().contains("behaviour"), "{e}");
 }
+
+/// `meta.json`'s checksum and counts are checked against the shards: an edit is named.
+#[test]
+fn edited_metadata_is_named() {
+    let d = tmp("edited-meta");
+    generate(&d, &[]);
+    let meta = d.join("meta.json");
+    let text = std::fs::read_to_string(&meta).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let sum = v["checksum"].as_str().unwrap().to_string();
+    let forged = text.replacen(&sum, "0000000000000000", 1);
+    std::fs::write(&meta, forged).unwrap();
+    let o = uwdt(&["dataset", "stats", d.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("checksum") && e.contains("meta.json"), "{e}");
+    let crashed = format!("\"crashed\": {}", v["counts"]["crashed"]);
+    let forged = text.replacen(&crashed, "\"crashed\": 7", 1);
+    assert_ne!(forged, text);
+    std::fs::write(&meta, forged).unwrap();
+    let o = uwdt(&["dataset", "stats", d.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("counts"));
+}

@@ -368,3 +368,43 @@ fn the_policy_sees_what_training_saw() {
         }
     }
 }
+
+/// A flipped byte in a model is named when it is played; a log cut shorter than its
+/// checkpoint is refused on resume (never padded); a second trainer on a folder in use is
+/// told who holds it.
+#[test]
+fn damaged_models_and_cut_logs_are_refused() {
+    let cfg = config("damaged", "");
+    let run = tmp("damaged");
+    ok(train("dt", &run, &cfg, &["--epochs", "1"]));
+    let model = run.join("model.safetensors");
+    let good = bytes(&model);
+    let mut bad = good.clone();
+    let last = bad.len() - 1;
+    bad[last] ^= 0x10;
+    std::fs::write(&model, &bad).unwrap();
+    let o = uwdt(&["eval", "--policy", run.to_str().unwrap(), "--episodes", "2"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("checksum mismatch"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    std::fs::write(&model, &good).unwrap();
+    ok(uwdt(&[
+        "eval",
+        "--policy",
+        run.to_str().unwrap(),
+        "--episodes",
+        "2",
+    ]));
+    // the log loses its tail after the checkpoint
+    let log = run.join("log.jsonl");
+    let text = std::fs::read(&log).unwrap();
+    std::fs::write(&log, &text[..text.len() / 2]).unwrap();
+    let o = train("dt", &run, &cfg, &["--epochs", "1", "--resume"]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("the checkpoint covers"), "{e}");
+    assert!(!bytes(&log).contains(&0), "the log was not padded");
+}

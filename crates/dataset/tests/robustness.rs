@@ -1,0 +1,87 @@
+//! A dataset shard's decoder, given any bytes, returns an error or episodes — never a
+//! panic, never an allocation sized by a forged count. The inputs are mutations of a real
+//! shard with the checksum recomputed afterwards (a forged file that verifies), so the
+//! parser behind the checksum is what is exercised.
+
+use proptest::prelude::*;
+use std::path::Path;
+use std::sync::{Arc, OnceLock};
+use uwdt_dataset::{expert_episode, format, DatasetSpec};
+use uwdt_expert::{MctsConfig, MctsPolicy};
+use uwdt_sim::scenario::ScenarioConfig;
+use uwdt_sim::RoadNetwork;
+
+/// A real two-episode shard.
+fn shard() -> &'static [u8] {
+    static S: OnceLock<Vec<u8>> = OnceLock::new();
+    S.get_or_init(|| {
+        let net = Arc::new(RoadNetwork::roundabout());
+        let spec = DatasetSpec {
+            seed: 1,
+            episodes: 2,
+            shard_size: 2,
+            scenario: ScenarioConfig::default(),
+            expert: MctsConfig {
+                budget: 4,
+                horizon: 2,
+                ..MctsConfig::default()
+            },
+            dart_epsilon: 0.0,
+            dart_noise: Default::default(),
+            behaviour: None,
+        };
+        let mut policy = MctsPolicy::new(spec.expert.clone()).unwrap();
+        let eps: Vec<_> = (0..2)
+            .map(|i| expert_episode(&spec, &net, &mut policy, None, i).unwrap())
+            .collect();
+        format::encode(spec.config_hash(), 0, &eps)
+    })
+}
+
+/// Re-seals a mutated shard: the stored checksum is that of the (mutated) body.
+fn reseal(mut b: Vec<u8>) -> Vec<u8> {
+    if b.len() >= 12 {
+        let n = b.len();
+        let sum = format::fnv1a64(&b[..n - 12]);
+        b[n - 12..n - 4].copy_from_slice(&sum.to_le_bytes());
+    }
+    b
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 512, .. ProptestConfig::default() })]
+
+    #[test]
+    fn forged_shards_are_errors_not_panics(
+        at in 0usize..1_000_000,
+        value in any::<u32>(),
+        width in prop::sample::select(vec![1usize, 2, 4]),
+    ) {
+        let mut b = shard().to_vec();
+        // overwrite 1, 2 or 4 bytes anywhere before the checksum (counts are u8/u16/u32)
+        let body = b.len() - 12;
+        let i = at % (body - width);
+        b[i..i + width].copy_from_slice(&value.to_le_bytes()[..width]);
+        let _ = format::decode(&reseal(b), Path::new("fuzz.uwds"));
+    }
+
+    #[test]
+    fn cut_shards_are_errors(at in 0usize..1_000_000) {
+        let b = shard();
+        let cut = &b[..at % b.len()];
+        prop_assert!(format::decode(cut, Path::new("fuzz.uwds")).is_err());
+        let _ = format::decode(&reseal(cut.to_vec()), Path::new("fuzz.uwds"));
+    }
+}
+
+/// The class the hardening issue reported: a header that claims four billion episodes.
+#[test]
+fn a_huge_claimed_episode_count_fails_fast() {
+    let mut b = shard().to_vec();
+    // magic, version, then config hash (8), shard index (4), episode count (4)
+    let at = 8 + 8 + 4;
+    b[at..at + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+    let t0 = std::time::Instant::now();
+    assert!(format::decode(&reseal(b), Path::new("fuzz.uwds")).is_err());
+    assert!(t0.elapsed().as_secs() < 5);
+}
