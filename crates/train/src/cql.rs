@@ -14,7 +14,7 @@
 use crate::optim::{clip_scale, AdamW};
 use crate::run_dir::{HasLogBytes, RunDir, Tensors};
 use crate::trainer::TrainObserver;
-use crate::transitions::{DatasetTransitions, TransitionBatch};
+use crate::transitions::{pick, DatasetTransitions, TransitionBatch};
 use crate::TrainError;
 use candle_core::{Device, Tensor, D};
 use rand::SeedableRng;
@@ -125,16 +125,6 @@ pub struct CqlLosses {
     pub td: f64,
     pub conservative: f64,
     pub mean_q: f64,
-}
-
-/// Row-wise Q(s, a) of `[b, A]` values: a one-hot mask times the values.
-pub(crate) fn pick(q: &Tensor, actions: &[u32]) -> candle_core::Result<Tensor> {
-    let (b, a) = q.dims2()?;
-    let mut m = vec![0f32; b * a];
-    for (i, &x) in actions.iter().enumerate() {
-        m[i * a + x as usize] = 1.0;
-    }
-    (q * Tensor::from_vec(m, (b, a), q.device())?)?.sum(D::Minus1)
 }
 
 /// Huber loss with δ = 1, element-wise: ½m² + (|x| − m), m = min(|x|, 1).

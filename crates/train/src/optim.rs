@@ -154,6 +154,24 @@ pub fn learning_rate(base: f64, warmup: usize, step: usize) -> f64 {
     }
 }
 
+/// Adam on one scalar (the log-temperature).
+pub(crate) struct ScalarAdam {
+    pub(crate) m: f64,
+    pub(crate) v: f64,
+    pub(crate) t: i32,
+}
+
+impl ScalarAdam {
+    pub(crate) fn step(&mut self, x: &mut f64, g: f64, lr: f64) {
+        self.t += 1;
+        self.m = 0.9 * self.m + 0.1 * g;
+        self.v = 0.999 * self.v + 0.001 * g * g;
+        let mh = self.m / (1.0 - 0.9f64.powi(self.t));
+        let vh = self.v / (1.0 - 0.999f64.powi(self.t));
+        *x -= lr * mh / (vh.sqrt() + 1e-8);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -13,23 +13,24 @@
 //! [`SacConfig`] and in `docs/baselines.md`. All networks are `uwdt-nn`'s [`ActionNet`]
 //! (the paper's encoder + MLP); the actor's outputs are logits.
 
-use crate::cql::pick;
-use crate::optim::{clip_scale, AdamW};
+use crate::optim::{clip_scale, AdamW, ScalarAdam};
 use crate::run_dir::{HasLogBytes, Restored, RunDir, Tensors};
 use crate::trainer::TrainObserver;
-use crate::transitions::{grids, TransitionBatch};
+use crate::transitions::{grids, pick, TransitionBatch};
 use crate::TrainError;
 use candle_core::{Device, Tensor, D};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha20Rng;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::sync::Arc;
 use uwdt_nn::{log_softmax, ActionNet, ActionNetConfig, FrozenActionNet, Mode};
 use uwdt_sim::observation::{GridConfig, OccupancyGrid, Pose};
 use uwdt_sim::scenario::ScenarioConfig;
-use uwdt_sim::{MetaAction, RoadNetwork, World};
+use uwdt_sim::RoadNetwork;
+
+mod collect;
+use collect::Collector;
 
 /// SAC's hyper-parameters.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -175,216 +176,6 @@ pub struct SacRunConfig {
     pub net: ActionNetConfig,
     pub sac: SacConfig,
     pub scenario: ScenarioConfig,
-}
-
-/// One stored transition.
-struct Stored {
-    s: Arc<Vec<Pose>>,
-    a: u8,
-    r: f32,
-    done: bool,
-    s2: Arc<Vec<Pose>>,
-}
-
-/// A ring buffer of transitions.
-struct Replay {
-    items: Vec<Stored>,
-    next: usize,
-    capacity: usize,
-}
-
-impl Replay {
-    fn push(&mut self, t: Stored) {
-        if self.items.len() < self.capacity {
-            self.items.push(t);
-        } else {
-            self.items[self.next] = t;
-        }
-        self.next = (self.next + 1) % self.capacity;
-    }
-
-    fn sample(
-        &self,
-        b: usize,
-        rng: &mut ChaCha20Rng,
-        net: &RoadNetwork,
-        grid: &OccupancyGrid,
-    ) -> TransitionBatch {
-        let picks: Vec<&Stored> = (0..b)
-            .map(|_| &self.items[rng.gen_range(0..self.items.len())])
-            .collect();
-        let now: Vec<&[Pose]> = picks.iter().map(|t| t.s.as_slice()).collect();
-        let next: Vec<&[Pose]> = picks.iter().map(|t| t.s2.as_slice()).collect();
-        TransitionBatch {
-            b,
-            states: grids(net, grid, &now),
-            next_states: grids(net, grid, &next),
-            actions: picks.iter().map(|t| t.a as u32).collect(),
-            rewards: picks.iter().map(|t| t.r).collect(),
-            done: picks.iter().map(|t| f32::from(u8::from(t.done))).collect(),
-        }
-    }
-}
-
-/// One environment and its running episode.
-struct Env {
-    world: World,
-    episode_return: f64,
-}
-
-fn poses(w: &World) -> Arc<Vec<Pose>> {
-    Arc::new(w.vehicles.iter().map(Pose::of).collect())
-}
-
-/// The environments, the replay buffer and the counts of what they have produced. Its
-/// whole state follows from the seed and the actions taken, which is how a checkpoint
-/// restores it (see [`train_sac`]).
-struct Collector<'a> {
-    config: &'a SacRunConfig,
-    net: &'a Arc<RoadNetwork>,
-    envs: Vec<Env>,
-    replay: Replay,
-    episodes_started: usize,
-    episodes: usize,
-    transitions: usize,
-    /// (return, crashed) of the last 100 finished episodes.
-    recent: std::collections::VecDeque<(f64, bool)>,
-}
-
-impl<'a> Collector<'a> {
-    fn new(config: &'a SacRunConfig, net: &'a Arc<RoadNetwork>) -> Result<Self, TrainError> {
-        let mut c = Self {
-            config,
-            net,
-            envs: Vec::new(),
-            replay: Replay {
-                items: Vec::new(),
-                next: 0,
-                capacity: config.sac.buffer_capacity,
-            },
-            episodes_started: 0,
-            episodes: 0,
-            transitions: 0,
-            recent: Default::default(),
-        };
-        for _ in 0..config.sac.envs {
-            let e = c.new_env()?;
-            c.envs.push(e);
-        }
-        Ok(c)
-    }
-
-    fn new_env(&mut self) -> Result<Env, TrainError> {
-        let seed = uwdt_policy::episode_seed(self.config.sac.seed, self.episodes_started);
-        self.episodes_started += 1;
-        let s = self
-            .config
-            .scenario
-            .sample(self.net, seed, None)
-            .map_err(|e| TrainError::Config(format!("scenario: {e}")))?;
-        Ok(Env {
-            world: s.world,
-            episode_return: 0.0,
-        })
-    }
-
-    /// Every environment's poses (the observations before a vector step).
-    fn observe(&self) -> Vec<Arc<Vec<Pose>>> {
-        self.envs.iter().map(|e| poses(&e.world)).collect()
-    }
-
-    /// Steps every environment with its action, in parallel; results in environment order.
-    fn step(&mut self, actions: &[usize]) -> Vec<uwdt_sim::world::StepResult> {
-        self.envs
-            .par_iter_mut()
-            .zip(actions.par_iter())
-            .map(|(e, &a)| e.world.step(MetaAction::from_id(a).expect("5 actions")))
-            .collect()
-    }
-
-    /// Stores environment `i`'s transition and restarts it if its episode ended. Returns
-    /// false (storing nothing) once the run has all its transitions.
-    fn record(
-        &mut self,
-        i: usize,
-        r: &uwdt_sim::world::StepResult,
-        before: &Arc<Vec<Pose>>,
-        action: usize,
-    ) -> Result<bool, TrainError> {
-        if self.transitions >= self.config.sac.env_steps {
-            return Ok(false);
-        }
-        self.envs[i].episode_return += r.reward;
-        self.replay.push(Stored {
-            s: before.clone(),
-            a: action as u8,
-            r: r.reward as f32,
-            done: r.terminated || (self.config.sac.time_limit == TimeLimit::Terminal && r.done()),
-            s2: poses(&self.envs[i].world),
-        });
-        self.transitions += 1;
-        if r.done() {
-            self.episodes += 1;
-            self.recent
-                .push_back((self.envs[i].episode_return, r.terminated));
-            if self.recent.len() > 100 {
-                self.recent.pop_front();
-            }
-            self.envs[i] = self.new_env()?;
-        }
-        Ok(true)
-    }
-
-    /// A fingerprint of every environment's state and the counts, to check that a
-    /// checkpoint's actions replay to the state it was written in.
-    fn fingerprint(&self) -> u64 {
-        let mut h = uwdt_store::Fnv1a::default();
-        let mut eat = |x: u64| h.write_u64(x);
-        eat(self.transitions as u64);
-        eat(self.episodes as u64);
-        eat(self.episodes_started as u64);
-        for e in &self.envs {
-            eat(e.episode_return.to_bits());
-            eat(e.world.steps);
-            eat(e.world.time.to_bits());
-            for v in &e.world.vehicles {
-                let p = Pose::of(v);
-                for x in [p.position[0], p.position[1], p.heading, p.speed] {
-                    eat(x.to_bits());
-                }
-            }
-        }
-        h.finish()
-    }
-
-    fn recent_stats(&self) -> (f64, f64) {
-        if self.recent.is_empty() {
-            return (f64::NAN, f64::NAN);
-        }
-        let n = self.recent.len() as f64;
-        (
-            self.recent.iter().map(|r| r.0).sum::<f64>() / n,
-            self.recent.iter().filter(|r| r.1).count() as f64 / n,
-        )
-    }
-}
-
-/// Adam on one scalar (the log-temperature).
-struct ScalarAdam {
-    m: f64,
-    v: f64,
-    t: i32,
-}
-
-impl ScalarAdam {
-    fn step(&mut self, x: &mut f64, g: f64, lr: f64) {
-        self.t += 1;
-        self.m = 0.9 * self.m + 0.1 * g;
-        self.v = 0.999 * self.v + 0.001 * g * g;
-        let mh = self.m / (1.0 - 0.9f64.powi(self.t));
-        let vh = self.v / (1.0 - 0.999f64.powi(self.t));
-        *x -= lr * mh / (vh.sqrt() + 1e-8);
-    }
 }
 
 /// The losses and temperature of one update.

@@ -2,6 +2,7 @@
 //! expert dataset (CQL) or from a replay buffer (SAC), with their occupancy grids
 //! recomputed from the stored vehicle poses.
 
+use candle_core::{Tensor, D};
 use rand::Rng;
 use rand_chacha::ChaCha20Rng;
 use rayon::prelude::*;
@@ -103,4 +104,14 @@ impl DatasetTransitions {
                 .collect(),
         }
     }
+}
+
+/// Row-wise Q(s, a) of `[b, A]` values: a one-hot mask times the values.
+pub(crate) fn pick(q: &Tensor, actions: &[u32]) -> candle_core::Result<Tensor> {
+    let (b, a) = q.dims2()?;
+    let mut m = vec![0f32; b * a];
+    for (i, &x) in actions.iter().enumerate() {
+        m[i * a + x as usize] = 1.0;
+    }
+    (q * Tensor::from_vec(m, (b, a), q.device())?)?.sum(D::Minus1)
 }
