@@ -383,14 +383,9 @@ fn a_closed_or_full_stdout_is_handled() {
 /// is refused before any run folder is made, naming the file.
 #[test]
 fn train_defaults_round_trip_and_bad_models_leave_no_folder() {
-    for (which, cmd) in [("sequence", "dt"), ("baselines", "cql")] {
-        let o = uwdt(&["train", "defaults", which]);
-        assert!(o.status.success(), "{}", stderr(&o));
-        let f = tmp(&format!("defaults-{which}.toml"));
-        std::fs::write(&f, &o.stdout).unwrap();
-        // a missing dataset is the only complaint: the file itself is accepted
-        let out = tmp(&format!("never-{which}"));
-        let o = uwdt(&[
+    // `uwdt train CMD` on a dataset that does not exist, with config file `f`
+    let train_missing = |cmd: &str, out: &PathBuf, f: &PathBuf| {
+        uwdt(&[
             "train",
             cmd,
             "--data",
@@ -399,23 +394,22 @@ fn train_defaults_round_trip_and_bad_models_leave_no_folder() {
             out.to_str().unwrap(),
             "--config",
             f.to_str().unwrap(),
-        ]);
+        ])
+    };
+    for (which, cmd) in [("sequence", "dt"), ("baselines", "cql")] {
+        let o = uwdt(&["train", "defaults", which]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let f = tmp(&format!("defaults-{which}.toml"));
+        std::fs::write(&f, &o.stdout).unwrap();
+        // a missing dataset is the only complaint: the file itself is accepted
+        let o = train_missing(cmd, &tmp(&format!("never-{which}")), &f);
         assert_bad_input(&o, "nonexistent-dataset");
     }
     let f = tmp("three-actions.toml");
     std::fs::write(&f, "[model]\nactions = 3\n").unwrap();
     let out = tmp("three-actions-run");
     let _ = std::fs::remove_dir_all(&out);
-    let o = uwdt(&[
-        "train",
-        "dt",
-        "--data",
-        "/nonexistent-dataset",
-        "--out",
-        out.to_str().unwrap(),
-        "--config",
-        f.to_str().unwrap(),
-    ]);
+    let o = train_missing("dt", &out, &f);
     assert_bad_input(&o, "actions = 3");
     assert!(stderr(&o).contains("three-actions.toml"), "{}", stderr(&o));
     assert!(!out.exists(), "no half-made run folder");

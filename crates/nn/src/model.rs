@@ -738,34 +738,26 @@ pub fn weighted_cross_entropy(
     valid: &[bool],
     weights: &[f32],
 ) -> Result<Tensor> {
-    let (b, k, a) = logits.dims3()?;
-    let n = b * k;
-    if targets.len() != n || valid.len() != n || weights.len() != n {
+    let a = logits.dims3()?.2;
+    if targets.len() != valid.len() {
         candle_core::bail!(
-            "cross-entropy: {n} slots but {} targets, {} flags, {} weights",
+            "cross-entropy: {} targets for {} slots",
             targets.len(),
-            valid.len(),
-            weights.len()
+            valid.len()
         );
     }
-    let m = valid.iter().filter(|v| **v).count();
-    if m == 0 {
-        candle_core::bail!("cross-entropy: the batch has no valid step");
-    }
-    let mut w = vec![0f32; n * a];
-    for i in 0..n {
-        if valid[i] {
-            let t = targets[i] as usize;
+    // the one-hot rows of the labels (padding rows stay zero)
+    let mut q = vec![0f32; targets.len() * a];
+    for (i, (&t, &v)) in targets.iter().zip(valid).enumerate() {
+        if v {
+            let t = t as usize;
             if t >= a {
                 candle_core::bail!("cross-entropy: target action {t} with {a} logits");
             }
-            w[i * a + t] = weights[i];
+            q[i * a + t] = 1.0;
         }
     }
-    let w = Tensor::from_vec(w, (b, k, a), logits.device())?;
-    (log_softmax(logits)? * w)?
-        .sum_all()?
-        .affine(-1.0 / m as f64, 0.0)
+    soft_cross_entropy(logits, &q, valid, weights)
 }
 
 /// Cross-entropy against target distributions `q` (`[slot][action]`, each row summing to 1
