@@ -53,6 +53,10 @@ pub struct TrainArgs {
     /// Dataset folder (made by `uwdt generate`).
     #[arg(long)]
     data: PathBuf,
+    /// Further dataset folders whose episodes join --data's (DAgger-style aggregation:
+    /// rounds of `generate --dart-noise policy --behaviour RUN`). Repeatable.
+    #[arg(long = "also-data")]
+    also_data: Vec<PathBuf>,
     /// Run folder: config, log, checkpoints, model.
     #[arg(long)]
     out: PathBuf,
@@ -475,7 +479,7 @@ fn train(a: &TrainArgs, learner: Learner) -> Result<()> {
         }
     }
     let pool = thread_pool(a.threads)?;
-    pool.install(|| train_run(&learner, file, &a.data, &a.out, a.resume))?;
+    pool.install(|| train_run_on(&learner, file, &a.data, &a.also_data, &a.out, a.resume))?;
     Ok(())
 }
 
@@ -483,8 +487,20 @@ fn train(a: &TrainArgs, learner: Learner) -> Result<()> {
 /// of `uwdt train`, used by `uwdt pipeline` too).
 pub fn train_run(
     learner: &Learner,
+    file: TrainFile,
+    data: &Path,
+    out: &Path,
+    resume: bool,
+) -> Result<uwdt_train::Summary> {
+    train_run_on(learner, file, data, &[], out, resume)
+}
+
+/// [`train_run`] on `data`'s episodes followed by those of every folder in `also`.
+pub fn train_run_on(
+    learner: &Learner,
     mut file: TrainFile,
     data: &Path,
+    also: &[PathBuf],
     out: &Path,
     resume: bool,
 ) -> Result<uwdt_train::Summary> {
@@ -494,9 +510,20 @@ pub fn train_run(
     file.model.validate()?;
     file.train.validate()?;
     check_plays_simulator(file.model.grid, file.model.actions)?;
-    let dataset = Arc::new(
-        Dataset::open(data).with_context(|| format!("cannot open dataset {}", data.display()))?,
-    );
+    let mut dataset =
+        Dataset::open(data).with_context(|| format!("cannot open dataset {}", data.display()))?;
+    let mut extra = Vec::new();
+    for d in also {
+        let more =
+            Dataset::open(d).with_context(|| format!("cannot open dataset {}", d.display()))?;
+        extra.push(uwdt_train::trainer::ExtraData {
+            dir: d.clone(),
+            checksum: more.meta.checksum.clone(),
+            episodes: more.episodes.len(),
+        });
+        dataset.episodes.extend(more.episodes);
+    }
+    let dataset = Arc::new(dataset);
     let seqs = Sequences::new(
         dataset.clone(),
         file.train.gamma,
@@ -541,6 +568,7 @@ pub fn train_run(
             episodes: dataset.episodes.len(),
             train_episodes: seqs.train.len(),
             validation_episodes: seqs.validation.len(),
+            also: extra,
         },
         target_return: seqs.max_initial_rtg(),
     };

@@ -408,3 +408,28 @@ fn damaged_models_and_cut_logs_are_refused() {
     assert!(e.contains("the checkpoint covers"), "{e}");
     assert!(!bytes(&log).contains(&0), "the log was not padded");
 }
+
+/// `--also-data` trains on the episodes of several datasets (DAgger-style aggregation) and
+/// records each in the run's configuration.
+#[test]
+fn also_data_joins_datasets() {
+    let cfg = config("also", "");
+    let run = tmp("also");
+    let d = dataset().to_str().unwrap().to_string();
+    ok(train(
+        "dt",
+        &run,
+        &cfg,
+        &["--epochs", "1", "--also-data", &d],
+    ));
+    let c: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("config.json")).unwrap()).unwrap();
+    let one = c["data"]["also"][0]["episodes"].as_u64().unwrap();
+    assert_eq!(c["data"]["episodes"].as_u64().unwrap(), 2 * one, "{c}");
+    assert_eq!(c["data"]["also"].as_array().unwrap().len(), 1);
+    // a plain run's configuration has no `also` at all (earlier runs stay as they were)
+    let plain = tmp("also-plain");
+    ok(train("dt", &plain, &cfg, &["--epochs", "1"]));
+    let text = std::fs::read_to_string(plain.join("config.json")).unwrap();
+    assert!(!text.contains("\"also\""), "{text}");
+}

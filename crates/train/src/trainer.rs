@@ -199,9 +199,22 @@ pub enum Objective {
 pub struct DataInfo {
     pub dir: PathBuf,
     pub checksum: Option<String>,
+    /// All episodes trained on (`dir`'s and those of `also`).
     pub episodes: usize,
     pub train_episodes: usize,
     pub validation_episodes: usize,
+    /// Further datasets whose episodes followed `dir`'s (`train --also-data`); written only
+    /// when there are any.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub also: Vec<ExtraData>,
+}
+
+/// A dataset joined to a run's main one.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ExtraData {
+    pub dir: PathBuf,
+    pub checksum: Option<String>,
+    pub episodes: usize,
 }
 
 /// Everything a run was made with (`config.json`).
