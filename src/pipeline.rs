@@ -188,12 +188,12 @@ impl Stages {
                 m.hash
             );
         }
-        // a folder left empty (killed before its command wrote anything) starts afresh
+        // a folder left empty (killed before its command wrote anything but its lock) starts
+        // afresh
         let started = dir.exists()
             && std::fs::read_dir(&dir)
                 .with_context(|| format!("cannot read {}", dir.display()))?
-                .next()
-                .is_some();
+                .any(|e| e.map_or(true, |e| e.file_name() != uwdt_store::LOCK_FILE));
         let resume = started && resumable;
         if dir.exists() && !resumable {
             std::fs::remove_dir_all(&dir)
