@@ -118,6 +118,12 @@ impl RunDir {
         // the lock first, so that of two trainers started on one folder the second is told
         // who holds it
         let lock = uwdt_store::lock_folder(out, "training").map_err(store_error)?;
+        // an earlier process killed mid-write left its temporaries (only ours are touched)
+        for e in std::fs::read_dir(out).map_err(io(out))?.flatten() {
+            if uwdt_store::is_temporary(&e.path()) {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
         if !resume {
             let mut entries = std::fs::read_dir(out).map_err(io(out))?;
             if entries.any(|e| e.map_or(true, |e| e.file_name() != uwdt_store::LOCK_FILE)) {
