@@ -480,3 +480,117 @@ fn outputs_never_replace_devices_or_inputs() {
     ]);
     assert_bad_input(&o, "horizon");
 }
+
+/// Every command that writes a file refuses, before any work and without touching it, an
+/// output path that is a FIFO (or a link to one): never replaced, never blocked on.
+#[cfg(unix)]
+#[test]
+fn no_output_path_replaces_a_fifo() {
+    use std::os::unix::fs::FileTypeExt;
+    let fifo = tmp("out.fifo");
+    let _ = std::fs::remove_file(&fifo);
+    if !std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .is_ok_and(|s| s.success())
+    {
+        return; // no mkfifo on this system
+    }
+    let link = tmp("out-link.json");
+    let _ = std::fs::remove_file(&link);
+    std::os::unix::fs::symlink(&fifo, &link).unwrap();
+    // inputs some commands need
+    let data = tmp("fifo-data");
+    let _ = std::fs::remove_dir_all(&data);
+    let eps = tmp("fifo-episodes.jsonl");
+    for args in [
+        vec![
+            "generate",
+            "--episodes",
+            "2",
+            "--budget",
+            "4",
+            "--horizon",
+            "2",
+            "--out",
+            data.to_str().unwrap(),
+        ],
+        vec![
+            "eval",
+            "--policy",
+            "faster",
+            "--episodes",
+            "2",
+            "--episodes-out",
+            eps.to_str().unwrap(),
+        ],
+    ] {
+        let o = uwdt(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    for out in [&fifo, &link] {
+        let f = out.to_str().unwrap();
+        let cases: Vec<Vec<&str>> = vec![
+            vec!["eval", "--policy", "idle", "--episodes", "2", "--json", f],
+            vec![
+                "eval",
+                "--policy",
+                "idle",
+                "--episodes",
+                "2",
+                "--episodes-out",
+                f,
+            ],
+            vec!["render", "--seed", "0", "--policy", "idle", "--out", f],
+            vec!["scenario", "--seed", "0", "--out", f],
+            vec![
+                "expert",
+                "consistency",
+                "--episodes",
+                "1",
+                "--replans",
+                "1",
+                "--budget",
+                "4",
+                "--horizon",
+                "2",
+                "--json",
+                f,
+            ],
+            vec![
+                "expert",
+                "relabel",
+                "--episodes",
+                eps.to_str().unwrap(),
+                "--budget",
+                "4",
+                "--horizon",
+                "2",
+                "--json",
+                f,
+            ],
+            vec![
+                "dataset",
+                "export",
+                data.to_str().unwrap(),
+                "--format",
+                "npz",
+                "--out",
+                f,
+            ],
+        ];
+        for args in cases {
+            let o = uwdt(&args);
+            assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+            assert!(
+                stderr(&o).contains("not a regular file"),
+                "{args:?}: {}",
+                stderr(&o)
+            );
+            assert!(
+                std::fs::metadata(&fifo).unwrap().file_type().is_fifo(),
+                "{args:?}"
+            );
+        }
+    }
+}
