@@ -23,7 +23,7 @@ pub fn check_writable(p: &Path) -> Result<()> {
     if p.is_dir() {
         anyhow::bail!("cannot write {}: it is a folder", p.display());
     }
-    uwdt_store::destination(p).map_err(|e| anyhow::anyhow!("cannot write {e}"))?;
+    uwdt_store::destination(p).context("cannot write")?;
     let probe = dir.join(format!(".uwdt-write-test-{}", std::process::id()));
     std::fs::File::create(&probe).with_context(|| {
         format!(
@@ -38,7 +38,7 @@ pub fn check_writable(p: &Path) -> Result<()> {
 
 /// Writes `bytes` to `p` atomically: a temporary file in the same folder, then a rename.
 pub fn write_atomic(p: &Path, bytes: &[u8]) -> Result<()> {
-    uwdt_store::write_atomic(p, bytes).map_err(|e| anyhow::anyhow!("cannot write {e}"))
+    uwdt_store::write_atomic(p, bytes).context("cannot write")
 }
 
 /// `p` made absolute with its folder resolved (the file itself need not exist), so that

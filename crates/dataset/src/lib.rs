@@ -89,7 +89,8 @@ impl EpisodeData {
 /// Errors of dataset files, each naming the file.
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
-    #[error("{file}: {source}")]
+    /// The OS error is the `source`, so a printed chain shows it once.
+    #[error("{}", file.display())]
     Io {
         file: PathBuf,
         source: std::io::Error,

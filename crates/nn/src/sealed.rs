@@ -70,12 +70,12 @@ pub fn verify(bytes: &[u8]) -> Result<(), String> {
 
 /// Writes `tensors` to `path` atomically, sealed.
 pub fn save(tensors: &HashMap<String, Tensor>, path: &Path) -> Result<(), String> {
-    let out = uwdt_store::AtomicFile::create(path).map_err(|e| e.to_string())?;
+    let out = uwdt_store::AtomicFile::create(path).map_err(|e| e.full_message())?;
     candle_core::safetensors::save(tensors, out.temp_path()).map_err(|e| e.to_string())?;
     let bytes = std::fs::read(out.temp_path()).map_err(|e| e.to_string())?;
     let sealed = seal(&bytes)?;
     std::fs::write(out.temp_path(), sealed).map_err(|e| e.to_string())?;
-    out.commit().map_err(|e| e.to_string())
+    out.commit().map_err(|e| e.full_message())
 }
 
 /// Reads the tensors of `path`, verifying its seal.

@@ -17,7 +17,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 pub enum StoreError {
     #[error("{} is in use by another uwdt ({holder}); wait for it to finish, or use another folder", path.display())]
     Busy { path: PathBuf, holder: String },
-    #[error("{}: {source}", path.display())]
+    /// The OS error is the `source`, so a printed chain shows it once.
+    #[error("{}", path.display())]
     Io {
         path: PathBuf,
         source: std::io::Error,
@@ -27,6 +28,15 @@ pub enum StoreError {
 }
 
 impl StoreError {
+    /// The whole message in one string, the OS error included (for callers that keep
+    /// only a message, not the error chain).
+    pub fn full_message(&self) -> String {
+        match self {
+            StoreError::Io { path, source } => format!("{}: {source}", path.display()),
+            e => e.to_string(),
+        }
+    }
+
     /// The file the error is about.
     pub fn path(&self) -> &Path {
         match self {
