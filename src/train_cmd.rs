@@ -57,12 +57,8 @@ pub struct TrainArgs {
     /// rounds of `generate --dart-noise policy --behaviour RUN`). Repeatable.
     #[arg(long = "also-data")]
     also_data: Vec<PathBuf>,
-    /// Run folder: config, log, checkpoints, model.
-    #[arg(long)]
-    out: PathBuf,
-    /// Continue an interrupted run in --out (same arguments); only the unfinished epoch is redone.
-    #[arg(long)]
-    resume: bool,
+    #[command(flatten)]
+    run: RunFolderOpts,
     /// Model and training configuration (TOML; see `uwdt train defaults`). Defaults: the paper's.
     #[arg(long)]
     config: Option<PathBuf>,
@@ -78,6 +74,18 @@ pub struct TrainArgs {
     /// Override train.learning_rate.
     #[arg(long)]
     learning_rate: Option<f64>,
+}
+
+/// The options every trainer shares: where its run folder is, whether to continue it, and
+/// how many threads.
+#[derive(Args)]
+pub struct RunFolderOpts {
+    /// Run folder: config, log, checkpoint, model.
+    #[arg(long)]
+    out: PathBuf,
+    /// Continue an interrupted run in --out (same arguments); only unfinished work is redone.
+    #[arg(long)]
+    resume: bool,
     /// Worker threads (default: all cores). The bytes do not depend on it.
     #[arg(long)]
     threads: Option<usize>,
@@ -137,8 +145,8 @@ pub fn run(cmd: TrainCommand) -> Result<()> {
             if let Some(s) = a.seed {
                 file.cql.seed = s;
             }
-            let pool = thread_pool(a.threads)?;
-            pool.install(|| train_cql(&file, &a.data, &a.out, a.resume))?;
+            let pool = thread_pool(a.run.threads)?;
+            pool.install(|| train_cql(&file, &a.data, &a.run.out, a.run.resume))?;
             Ok(())
         }
         TrainCommand::Sac(a) => {
@@ -158,8 +166,8 @@ pub fn run(cmd: TrainCommand) -> Result<()> {
                 density: None,
             };
             let scenario = load_scenario(&opts, &net)?;
-            let pool = thread_pool(a.threads)?;
-            pool.install(|| train_sac(&file, scenario, &a.out, a.resume))?;
+            let pool = thread_pool(a.run.threads)?;
+            pool.install(|| train_sac(&file, scenario, &a.run.out, a.run.resume))?;
             Ok(())
         }
         TrainCommand::Dt(a) => train(&a, Learner::Dt),
@@ -226,13 +234,9 @@ pub struct CqlArgs {
     /// Dataset folder (made by `uwdt generate`).
     #[arg(long)]
     data: PathBuf,
-    /// Run folder: config, log, checkpoint, model.
-    #[arg(long)]
-    out: PathBuf,
-    /// Continue an interrupted run in --out (same arguments).
-    #[arg(long)]
-    resume: bool,
-    /// Network and CQL configuration (TOML with [net] and [cql]; see `uwdt train defaults`).
+    #[command(flatten)]
+    run: RunFolderOpts,
+    /// Network and CQL configuration (TOML with [net] and [cql]; see `uwdt train defaults baselines`).
     #[arg(long)]
     config: Option<PathBuf>,
     /// Override cql.updates.
@@ -241,19 +245,13 @@ pub struct CqlArgs {
     /// Override cql.seed.
     #[arg(long)]
     seed: Option<u64>,
-    #[arg(long)]
-    threads: Option<usize>,
 }
 
 #[derive(Args)]
 pub struct SacArgs {
-    /// Run folder: config, log, checkpoint, model.
-    #[arg(long)]
-    out: PathBuf,
-    /// Continue an interrupted run in --out (same arguments).
-    #[arg(long)]
-    resume: bool,
-    /// Network and SAC configuration (TOML with [net] and [sac]; see `uwdt train defaults`).
+    #[command(flatten)]
+    run: RunFolderOpts,
+    /// Network and SAC configuration (TOML with [net] and [sac]; see `uwdt train defaults baselines`).
     #[arg(long)]
     config: Option<PathBuf>,
     /// Override sac.env_steps (environment transitions).
@@ -268,8 +266,6 @@ pub struct SacArgs {
     /// Scenario configuration the agent trains in (TOML; see `uwdt config`). Default: the paper's.
     #[arg(long)]
     scenario: Option<PathBuf>,
-    #[arg(long)]
-    threads: Option<usize>,
 }
 
 fn progress_bar(unit: &str) -> Bar {
@@ -478,8 +474,17 @@ fn train(a: &TrainArgs, learner: Learner) -> Result<()> {
             file.student.w_max = *w;
         }
     }
-    let pool = thread_pool(a.threads)?;
-    pool.install(|| train_run_on(&learner, file, &a.data, &a.also_data, &a.out, a.resume))?;
+    let pool = thread_pool(a.run.threads)?;
+    pool.install(|| {
+        train_run_on(
+            &learner,
+            file,
+            &a.data,
+            &a.also_data,
+            &a.run.out,
+            a.run.resume,
+        )
+    })?;
     Ok(())
 }
 
