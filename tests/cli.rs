@@ -355,14 +355,15 @@ fn consistency_and_relabel_run_end_to_end() {
 #[test]
 fn a_closed_or_full_stdout_is_handled() {
     use std::process::{Command, Stdio};
-    let mut child = Command::new(env!("CARGO_BIN_EXE_uwdt"))
+    // a pipe whose reader is gone before the program starts: its first write fails
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let o = Command::new(env!("CARGO_BIN_EXE_uwdt"))
         .args(["train", "defaults"])
-        .stdout(Stdio::piped())
+        .stdout(writer)
         .stderr(Stdio::piped())
-        .spawn()
+        .output()
         .unwrap();
-    drop(child.stdout.take()); // the reader closes before the first line
-    let o = child.wait_with_output().unwrap();
     assert!(o.status.success(), "{:?}: {}", o.status, stderr(&o));
     assert!(!stderr(&o).contains("panicked"), "{}", stderr(&o));
     if std::path::Path::new("/dev/full").exists() {

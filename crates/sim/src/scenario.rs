@@ -281,33 +281,38 @@ impl ScenarioConfig {
                 format!("must be in [1, {MAX_SPAWN_TRIES}]"),
             ));
         }
+        // the most vehicles of a kind an episode may get: the forced count when there is
+        // one, else the top of the drawn range
+        let at_most = |forced: Option<usize>,
+                       range: [usize; 2],
+                       names: [&str; 2],
+                       most: usize,
+                       what: &str| {
+            let (field, n) = match forced {
+                Some(n) => (names[0], n),
+                None => (names[1], range[1]),
+            };
+            if n > most {
+                return Err(bad(field, format!("at most {most} {what}, got {n}")));
+            }
+            Ok(())
+        };
         // one circulating vehicle per slot of circ_longitudinals: more would stack vehicles
         // on the same spawn points
-        let slots = self.circ_longitudinals.len();
-        let top_circ = self.force_n_circ.unwrap_or(self.n_circ_range[1]);
-        if top_circ > slots {
-            let field = if self.force_n_circ.is_some() {
-                "force_n_circ"
-            } else {
-                "n_circ_range"
-            };
-            return Err(bad(
-                field,
-                format!("at most {slots} circulating vehicles (one per entry of circ_longitudinals), got {top_circ}"),
-            ));
-        }
-        let top_interact = self.force_n_interact.unwrap_or(self.n_interact_range[1]);
-        if top_interact > MAX_INTERACT {
-            let field = if self.force_n_interact.is_some() {
-                "force_n_interact"
-            } else {
-                "n_interact_range"
-            };
-            return Err(bad(
-                field,
-                format!("at most {MAX_INTERACT} interacting vehicles, got {top_interact}"),
-            ));
-        }
+        at_most(
+            self.force_n_circ,
+            self.n_circ_range,
+            ["force_n_circ", "n_circ_range"],
+            self.circ_longitudinals.len(),
+            "circulating vehicles (one per entry of circ_longitudinals)",
+        )?;
+        at_most(
+            self.force_n_interact,
+            self.n_interact_range,
+            ["force_n_interact", "n_interact_range"],
+            MAX_INTERACT,
+            "interacting vehicles",
+        )?;
         Ok(())
     }
 
