@@ -223,13 +223,16 @@ fn npz_export_is_readable_by_numpy() {
         eprintln!("skipped: no {python} with numpy");
         return;
     }
+    // The export goes beside the dataset folder, not into it: `export` refuses to write
+    // into the dataset it reads.
     let d = tmp("npz");
-    generate(&d, &[]);
+    let data = d.join("data");
+    generate(&data, &[]);
     let out = d.join("expert.npz");
     let o = uwdt(&[
         "dataset",
         "export",
-        d.to_str().unwrap(),
+        data.to_str().unwrap(),
         "--format",
         "npz",
         "--out",
@@ -274,12 +277,13 @@ fn minari_loads_the_export() {
     let python = std::env::var("UWDT_MINARI_PYTHON")
         .expect("set UWDT_MINARI_PYTHON to a Python with minari[hdf5], numpy and pillow");
     let d = tmp("minari");
-    generate(&d, &[]);
+    let data = d.join("data");
+    generate(&data, &[]);
     let npz = d.join("expert.npz");
     let o = uwdt(&[
         "dataset",
         "export",
-        d.to_str().unwrap(),
+        data.to_str().unwrap(),
         "--out",
         npz.to_str().unwrap(),
     ]);
