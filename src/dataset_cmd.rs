@@ -232,7 +232,7 @@ pub fn run(cmd: DatasetCommand) -> Result<()> {
             observations,
         } => {
             if format != "npz" {
-                bail!("unknown export format {format:?}: expected npz (for Minari, see tools/minari_export.py)");
+                bail!("unknown export format {format:?}: expected npz (for Minari: uwdt.to_minari in the Python package)");
             }
             let obs = match observations.as_str() {
                 "grid" => ExportObservations::Grid,

@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 /// The data flow's order; a crate may depend only on crates to its left.
-const FLOW: [&str; 11] = [
+const FLOW: [&str; 12] = [
     "uwdt-store",
     "uwdt-sim",
     "uwdt-policy",
@@ -20,6 +20,7 @@ const FLOW: [&str; 11] = [
     "uwdt-render",
     "uwdt-report",
     "uwdt",
+    "uwdt-py",
 ];
 
 const BEGIN: &str =

@@ -214,15 +214,20 @@ impl Policy for DtPolicy {
         let obs = observation.expect("the runner computes the grid this policy asks for");
         // the factory checked the grid shape and the action count: the forward pass of a
         // loaded model on a grid of its own shape cannot fail
-        let (p, h) = self
-            .distribution(&obs.data)
-            .expect("decision transformer forward pass");
+        self.decide_observation(obs)
+            .expect("decision transformer forward pass")
+    }
+
+    /// `None` if the observation is not a grid of the model's shape.
+    fn decide_observation(&mut self, observation: &Observation) -> Option<Decision> {
+        let (p, h) = self.distribution(&observation.data).ok()?;
         let a = self.choose(&p);
         self.record_action(a);
-        Decision {
+        Some(Decision {
             action: MetaAction::from_id(a).expect("actions = 5"),
             entropy: Some(h),
-        }
+            probabilities: p.as_slice().try_into().ok(),
+        })
     }
 
     fn observe_reward(&mut self, reward: f64) {

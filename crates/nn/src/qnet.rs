@@ -339,13 +339,25 @@ impl uwdt_policy::Policy for ActionNetPolicy {
         observation: Option<&uwdt_sim::Observation>,
     ) -> uwdt_policy::Decision {
         let obs = observation.expect("the runner computes the grid this policy asks for");
-        let [c, h, w] = self.net.config.grid;
-        let mut hwc = vec![0f32; obs.data.len()];
-        crate::encoder::to_channels_last(&obs.data, c, h * w, &mut hwc);
         // the factory checked the shapes: the forward pass cannot fail
-        let out = self.net.forward(&hwc).expect("action network forward pass");
-        let (a, entropy) = match self.outputs {
-            Outputs::Values => (argmax(&out), None),
+        self.decide_observation(obs)
+            .expect("action network forward pass")
+    }
+
+    /// `None` if the observation is not a grid of the network's shape.
+    fn decide_observation(
+        &mut self,
+        observation: &uwdt_sim::Observation,
+    ) -> Option<uwdt_policy::Decision> {
+        let [c, h, w] = self.net.config.grid;
+        if observation.data.len() != c * h * w {
+            return None;
+        }
+        let mut hwc = vec![0f32; observation.data.len()];
+        crate::encoder::to_channels_last(&observation.data, c, h * w, &mut hwc);
+        let out = self.net.forward(&hwc).ok()?;
+        let (a, entropy, probabilities) = match self.outputs {
+            Outputs::Values => (argmax(&out), None, None),
             Outputs::Logits { sample } => {
                 let (p, h) = crate::model::softmax_entropy(&out);
                 let a = if sample {
@@ -353,13 +365,14 @@ impl uwdt_policy::Policy for ActionNetPolicy {
                 } else {
                     argmax(&out)
                 };
-                (a, Some(h))
+                (a, Some(h), p.as_slice().try_into().ok())
             }
         };
-        uwdt_policy::Decision {
-            action: uwdt_sim::MetaAction::from_id(a).expect("5 actions"),
+        Some(uwdt_policy::Decision {
+            action: uwdt_sim::MetaAction::from_id(a)?,
             entropy,
-        }
+            probabilities,
+        })
     }
 }
 

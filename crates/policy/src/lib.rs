@@ -16,12 +16,13 @@ pub use scripted::{ScriptedKind, ScriptedPolicy};
 
 use uwdt_sim::{MetaAction, Observation, ObservationKind, World};
 
-/// One decision: the action and, for stochastic models, the entropy of the distribution
-/// it was chosen from (nats).
+/// One decision: the action and, for models that choose from a distribution, that
+/// distribution (in [`MetaAction`] id order) and its entropy (nats).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Decision {
     pub action: MetaAction,
     pub entropy: Option<f64>,
+    pub probabilities: Option<[f64; 5]>,
 }
 
 impl From<MetaAction> for Decision {
@@ -29,6 +30,7 @@ impl From<MetaAction> for Decision {
         Self {
             action,
             entropy: None,
+            probabilities: None,
         }
     }
 }
@@ -43,6 +45,13 @@ pub trait Policy: Send {
     }
     /// Chooses the next meta-action.
     fn decide(&mut self, world: &World, observation: Option<&Observation>) -> Decision;
+    /// Chooses from the observation alone, for players outside the simulator (the Python
+    /// package's `load_policy`): `None` for policies that need the world itself (the
+    /// scripted ones, the expert). The observation must be of [`Policy::observation`]'s
+    /// kind and shape.
+    fn decide_observation(&mut self, _observation: &Observation) -> Option<Decision> {
+        None
+    }
     /// Called after each step with the (normalised) reward the decision earned; return-
     /// conditioned policies update their return-to-go here.
     fn observe_reward(&mut self, _reward: f64) {}

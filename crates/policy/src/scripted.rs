@@ -65,6 +65,17 @@ impl Policy for ScriptedPolicy {
     }
 
     fn decide(&mut self, _world: &World, _obs: Option<&Observation>) -> Decision {
+        self.next()
+    }
+
+    fn decide_observation(&mut self, _observation: &Observation) -> Option<Decision> {
+        Some(self.next())
+    }
+}
+
+impl ScriptedPolicy {
+    /// The next decision: scripted policies look at nothing.
+    fn next(&mut self) -> Decision {
         match self.kind {
             ScriptedKind::Idle => MetaAction::Idle.into(),
             ScriptedKind::Faster => MetaAction::Faster.into(),
@@ -74,6 +85,7 @@ impl Policy for ScriptedPolicy {
                 Decision {
                     action: a,
                     entropy: Some((5.0f64).ln()),
+                    probabilities: Some([0.2; 5]),
                 }
             }
         }

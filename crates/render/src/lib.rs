@@ -47,15 +47,44 @@ pub enum RenderError {
 const VIEW: f64 = 80.0;
 const HUD_H: usize = 36;
 
-struct Hud {
-    step: usize,
-    max_steps: usize,
-    speed: f64,
-    action: Option<MetaAction>,
-    reward: f64,
-    total: f64,
-    crashed: bool,
-    arrived: bool,
+/// What the HUD line above the picture says.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Hud {
+    pub step: usize,
+    pub max_steps: usize,
+    pub speed: f64,
+    /// The last decision, if any.
+    pub action: Option<MetaAction>,
+    /// The last step's reward and the episode's sum so far.
+    pub reward: f64,
+    pub total: f64,
+    pub crashed: bool,
+    pub arrived: bool,
+}
+
+/// One picture as 8-bit RGB, row-major `height × width × 3`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RgbImage {
+    pub width: usize,
+    pub height: usize,
+    pub rgb: Vec<u8>,
+}
+
+/// Draws one picture of `world` (the roundabout and its vehicles, the HUD on top) at
+/// `scale` pixels per metre: what a gymnasium `render()` returns.
+pub fn rgb_frame(world: &World, scale: f64, title: &str, hud: &Hud) -> RgbImage {
+    let c = draw(world, scale, title, hud);
+    let palette = raster::palette();
+    let mut rgb = Vec::with_capacity(c.pixels.len() * 3);
+    for &p in &c.pixels {
+        let k = 3 * p as usize;
+        rgb.extend_from_slice(&palette[k..k + 3]);
+    }
+    RgbImage {
+        width: c.width,
+        height: c.height,
+        rgb,
+    }
 }
 
 fn role_color(r: Role) -> Color {

@@ -1,0 +1,585 @@
+//! The environments without Python: one seeded episode stream per environment
+//! ([`EnvCore`]) and a batch of them stepped in parallel with gymnasium's next-step
+//! autoreset ([`VecCore`]). The Python classes in `lib.rs` only convert arguments and
+//! results, so everything here is plain Rust and tested as such.
+
+use rayon::prelude::*;
+use std::sync::Arc;
+use uwdt_policy::episode_seed;
+use uwdt_sim::observation::{GridConfig, KinematicsConfig, OccupancyGrid};
+use uwdt_sim::scenario::{Density, ScenarioConfig, MAX_INTERACT};
+use uwdt_sim::state::{ScenarioInfo, StateJson};
+use uwdt_sim::{Info, MetaAction, ObservationKind, RoadNetwork, StepResult, World};
+
+/// A bad argument, naming the field: raised as `ValueError` in Python.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BadInput(pub String);
+
+impl std::fmt::Display for BadInput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+fn bad(m: impl Into<String>) -> BadInput {
+    BadInput(m.into())
+}
+
+/// Parses JSON; the error starts with the path of the bad field (`.vehicles[0].speed:
+/// invalid type …`), or `: …` when the text is not JSON at all.
+fn from_json<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, String> {
+    let de = &mut serde_json::Deserializer::from_str(text);
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.into_inner();
+        if path == "." || path.is_empty() {
+            format!(": {inner}")
+        } else {
+            format!(".{path}: {inner}")
+        }
+    })
+}
+
+/// What every environment of a kind shares: the road, the scenario, the observation.
+#[derive(Debug)]
+pub struct Settings {
+    pub net: Arc<RoadNetwork>,
+    pub scenario: ScenarioConfig,
+    pub kind: ObservationKind,
+    grid: OccupancyGrid,
+    kinematics: KinematicsConfig,
+}
+
+/// Which text a scenario configuration came in.
+pub enum ConfigText<'a> {
+    /// A scenario TOML file's text (the `uwdt --config` format), with its path for errors.
+    Toml { text: &'a str, origin: &'a str },
+    /// The same fields as JSON (a Python dict, dumped).
+    Json(&'a str),
+}
+
+impl Settings {
+    pub fn new(config: Option<ConfigText>, observation: &str) -> Result<Self, BadInput> {
+        let kind = match observation {
+            "grid" => ObservationKind::Grid,
+            "kinematics" => ObservationKind::Kinematics,
+            "none" => ObservationKind::None,
+            other => {
+                return Err(bad(format!(
+                    "observation: {other:?}, expected \"grid\", \"kinematics\" or \"none\""
+                )))
+            }
+        };
+        let net = Arc::new(RoadNetwork::roundabout());
+        let (scenario, origin) = match config {
+            None => (
+                ScenarioConfig::default(),
+                "the default configuration".to_string(),
+            ),
+            Some(ConfigText::Toml { text, origin }) => (
+                toml::from_str(text)
+                    .map_err(|e| bad(format!("config {origin}: {}", e.message())))?,
+                format!("config {origin}"),
+            ),
+            Some(ConfigText::Json(text)) => (
+                from_json(text).map_err(|e| bad(format!("config{e}")))?,
+                "config".to_string(),
+            ),
+        };
+        scenario
+            .validate(&net)
+            .map_err(|e| bad(format!("{origin}: {e}")))?;
+        Ok(Self {
+            net,
+            scenario,
+            kind,
+            grid: OccupancyGrid::new(GridConfig::default()),
+            kinematics: KinematicsConfig::default(),
+        })
+    }
+
+    /// The observation's shape (highway-env's).
+    pub fn shape(&self) -> Vec<usize> {
+        match self.kind {
+            ObservationKind::Grid => self.grid.shape().to_vec(),
+            ObservationKind::Kinematics => vec![self.kinematics.vehicles_count, 5],
+            ObservationKind::None => vec![0],
+        }
+    }
+
+    /// Values in one observation.
+    pub fn obs_len(&self) -> usize {
+        self.shape().iter().product()
+    }
+
+    fn observe(&self, world: &World, out: &mut [f32]) {
+        match self.kind {
+            ObservationKind::Grid => self.grid.observe_into(world, out),
+            ObservationKind::Kinematics => out.copy_from_slice(&self.kinematics.observe(world)),
+            ObservationKind::None => {}
+        }
+    }
+}
+
+/// How the next episode starts (`reset`'s `options`).
+#[derive(Clone, Debug, Default)]
+pub struct ResetOptions {
+    pub density: Option<Density>,
+    pub n_interact: Option<usize>,
+    /// Start from this world state instead of sampling the scenario.
+    pub state: Option<StateJson>,
+}
+
+impl ResetOptions {
+    pub fn density(name: &str) -> Result<Density, BadInput> {
+        match name {
+            "low" => Ok(Density::Low),
+            "medium" => Ok(Density::Medium),
+            "high" => Ok(Density::High),
+            other => Err(bad(format!(
+                "options[\"density\"]: {other:?}, expected \"low\", \"medium\" or \"high\""
+            ))),
+        }
+    }
+
+    pub fn state(json: &str) -> Result<StateJson, BadInput> {
+        from_json(json).map_err(|e| {
+            bad(format!(
+                "options[\"state\"]{e} (expected a world state in the golden-trace schema)"
+            ))
+        })
+    }
+}
+
+/// What `reset` and `step` report beside the observation.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Report {
+    pub info: Info,
+    /// The episode's scenario seed (`None` for an episode started from a given state).
+    pub episode_seed: Option<u64>,
+    pub scenario: ScenarioInfo,
+    /// Set by `step`.
+    pub step: Option<StepReport>,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct StepReport {
+    pub action: MetaAction,
+    pub reward: f64,
+    pub raw_reward: f64,
+    pub terminated: bool,
+    pub truncated: bool,
+}
+
+impl From<(&StepResult, MetaAction)> for StepReport {
+    fn from((r, action): (&StepResult, MetaAction)) -> Self {
+        Self {
+            action,
+            reward: r.reward,
+            raw_reward: r.raw_reward,
+            terminated: r.terminated,
+            truncated: r.truncated,
+        }
+    }
+}
+
+/// The episode being played.
+#[derive(Clone, Debug)]
+pub struct Episode {
+    pub world: World,
+    pub seed: Option<u64>,
+    pub scenario: ScenarioInfo,
+    pub done: bool,
+    pub steps: usize,
+    pub total_reward: f64,
+    pub last: Option<StepReport>,
+}
+
+/// One environment: a stream of episodes. `reset(seed = S)` starts episode 0 of run seed
+/// `S`, whose scenario seed is `episode_seed(S, 0)`; each later `reset()` without a seed
+/// starts the next episode of the same run — the episodes `uwdt eval --seed S` plays. An
+/// environment never seeded plays run seed 0.
+#[derive(Clone, Debug)]
+pub struct EnvCore {
+    pub settings: Arc<Settings>,
+    run_seed: u64,
+    next_episode: usize,
+    pub episode: Option<Episode>,
+}
+
+impl EnvCore {
+    pub fn new(settings: Arc<Settings>) -> Self {
+        Self {
+            settings,
+            run_seed: 0,
+            next_episode: 0,
+            episode: None,
+        }
+    }
+
+    /// Starts an episode and writes its first observation into `obs`.
+    pub fn reset(
+        &mut self,
+        seed: Option<u64>,
+        options: &ResetOptions,
+        obs: &mut [f32],
+    ) -> Result<Report, BadInput> {
+        let s = &self.settings;
+        let (world, episode_seed_used, scenario) = match &options.state {
+            Some(state) => {
+                if seed.is_some() {
+                    return Err(bad(
+                        "seed: a reset from options[\"state\"] draws nothing; give a seed or a state, not both",
+                    ));
+                }
+                if options.density.is_some() || options.n_interact.is_some() {
+                    return Err(bad(
+                        "options: \"state\" fixes the traffic; give it without \"density\" or \"n_interact\"",
+                    ));
+                }
+                let world = state
+                    .to_world(s.net.clone())
+                    .map_err(|e| bad(format!("options[\"state\"]: {e}")))?;
+                (world, None, state.scenario.clone())
+            }
+            None => {
+                let mut config = std::borrow::Cow::Borrowed(&s.scenario);
+                if let Some(n) = options.n_interact {
+                    if n > MAX_INTERACT {
+                        return Err(bad(format!(
+                            "options[\"n_interact\"]: {n}, expected 0 to {MAX_INTERACT}"
+                        )));
+                    }
+                    config.to_mut().force_n_interact = Some(n);
+                    config
+                        .validate(&s.net)
+                        .map_err(|e| bad(format!("options[\"n_interact\"]: {e}")))?;
+                }
+                if let Some(seed) = seed {
+                    self.run_seed = seed;
+                    self.next_episode = 0;
+                }
+                let es = episode_seed(self.run_seed, self.next_episode);
+                let sc = config
+                    .sample(&s.net, es, options.density)
+                    .map_err(|e| bad(format!("the scenario: {e}")))?;
+                self.next_episode += 1;
+                (sc.world, Some(es), sc.info)
+            }
+        };
+        check_len(obs, s.obs_len())?;
+        s.observe(&world, obs);
+        let info = world.reset_info();
+        let done = world.is_done();
+        self.episode = Some(Episode {
+            world,
+            seed: episode_seed_used,
+            scenario: scenario.clone(),
+            done,
+            steps: 0,
+            total_reward: 0.0,
+            last: None,
+        });
+        Ok(Report {
+            info,
+            episode_seed: episode_seed_used,
+            scenario,
+            step: None,
+        })
+    }
+
+    /// Plays one decision and writes the next observation into `obs`.
+    pub fn step(&mut self, action: i64, obs: &mut [f32]) -> Result<Report, BadInput> {
+        let a = usize::try_from(action)
+            .ok()
+            .and_then(MetaAction::from_id)
+            .ok_or_else(|| {
+                bad(format!(
+                    "action: {action}, expected an integer 0 to 4 (LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER)"
+                ))
+            })?;
+        check_len(obs, self.settings.obs_len())?;
+        let Some(ep) = self.episode.as_mut() else {
+            return Err(bad("step: call reset() before the first step"));
+        };
+        if ep.done {
+            return Err(bad(
+                "step: the episode has ended (terminated or truncated): call reset()",
+            ));
+        }
+        let r = ep.world.step(a);
+        let rep = StepReport::from((&r, a));
+        ep.done = r.done();
+        ep.steps += 1;
+        ep.total_reward += r.reward;
+        ep.last = Some(rep.clone());
+        self.settings.observe(&ep.world, obs);
+        Ok(Report {
+            info: r.info,
+            episode_seed: ep.seed,
+            scenario: ep.scenario.clone(),
+            step: Some(rep),
+        })
+    }
+}
+
+fn check_len(obs: &[f32], n: usize) -> Result<(), BadInput> {
+    if obs.len() != n {
+        return Err(bad(format!(
+            "observation buffer: {} values, expected {n}",
+            obs.len()
+        )));
+    }
+    Ok(())
+}
+
+/// What one vectorised step reports per environment.
+#[derive(Clone, Debug, PartialEq)]
+pub struct VecStep {
+    pub reward: f64,
+    pub terminated: bool,
+    pub truncated: bool,
+    /// This step was an automatic reset (the action was ignored).
+    pub reset: bool,
+    pub report: Report,
+}
+
+/// N environments stepped together in a thread pool, with gymnasium 1.x's next-step
+/// autoreset: the step after an environment's episode ended resets it (its action is
+/// ignored; reward 0, not terminated, not truncated). Environment `i` of `reset(seed = S)`
+/// is a single environment reset with seed `S + i`, so the batch equals N single
+/// environments whatever the thread count.
+pub struct VecCore {
+    pub envs: Vec<EnvCore>,
+    pool: rayon::ThreadPool,
+}
+
+/// Most environments in one batch.
+pub const MAX_ENVS: usize = 4096;
+
+impl VecCore {
+    pub fn new(
+        settings: Arc<Settings>,
+        n: usize,
+        threads: Option<usize>,
+    ) -> Result<Self, BadInput> {
+        if !(1..=MAX_ENVS).contains(&n) {
+            return Err(bad(format!("num_envs: {n}, expected 1 to {MAX_ENVS}")));
+        }
+        let mut b = rayon::ThreadPoolBuilder::new();
+        if let Some(t) = threads {
+            let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+            let most = (4 * cores).max(64);
+            if !(1..=most).contains(&t) {
+                return Err(bad(format!(
+                    "threads: {t}, expected 1 to {most} (this machine has {cores} cores)"
+                )));
+            }
+            b = b.num_threads(t);
+        }
+        let pool = b
+            .build()
+            .map_err(|e| bad(format!("threads: cannot start the thread pool: {e}")))?;
+        Ok(Self {
+            envs: vec![EnvCore::new(settings); n],
+            pool,
+        })
+    }
+
+    pub fn len(&self) -> usize {
+        self.envs.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.envs.is_empty()
+    }
+
+    fn obs_len(&self) -> usize {
+        self.envs[0].settings.obs_len()
+    }
+
+    /// Resets every environment (environment `i` with seed `seeds[i]`, if given) into the
+    /// rows of `obs` (`len() × obs_len`).
+    pub fn reset(
+        &mut self,
+        seeds: Option<&[u64]>,
+        options: &ResetOptions,
+        obs: &mut [f32],
+    ) -> Result<Vec<Report>, BadInput> {
+        let n = self.len();
+        if let Some(s) = seeds {
+            if s.len() != n {
+                return Err(bad(format!("seed: {} seeds for {n} environments", s.len())));
+            }
+        }
+        let m = self.obs_len();
+        check_len(obs, n * m)?;
+        self.pool.install(|| {
+            self.envs
+                .par_iter_mut()
+                .zip(rows(obs, n, m))
+                .enumerate()
+                .map(|(i, (env, row))| env.reset(seeds.map(|s| s[i]), options, row))
+                .collect()
+        })
+    }
+
+    /// Steps every environment with its action (or resets those whose episode ended).
+    pub fn step(&mut self, actions: &[i64], obs: &mut [f32]) -> Result<Vec<VecStep>, BadInput> {
+        let n = self.len();
+        if actions.len() != n {
+            return Err(bad(format!(
+                "actions: {} actions for {n} environments",
+                actions.len()
+            )));
+        }
+        if let Some((i, a)) = actions
+            .iter()
+            .enumerate()
+            .find(|(_, &a)| !(0..5).contains(&a))
+        {
+            return Err(bad(format!(
+                "actions[{i}]: {a}, expected an integer 0 to 4 (LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER)"
+            )));
+        }
+        if let Some(i) = self.envs.iter().position(|e| e.episode.is_none()) {
+            return Err(bad(format!(
+                "step: environment {i} was never reset: call reset() first"
+            )));
+        }
+        let m = self.obs_len();
+        check_len(obs, n * m)?;
+        let none = ResetOptions::default();
+        self.pool.install(|| {
+            self.envs
+                .par_iter_mut()
+                .zip(rows(obs, n, m))
+                .zip(actions.par_iter())
+                .map(|((env, row), &a)| {
+                    if env.episode.as_ref().is_some_and(|e| e.done) {
+                        let report = env.reset(None, &none, row)?;
+                        Ok(VecStep {
+                            reward: 0.0,
+                            terminated: false,
+                            truncated: false,
+                            reset: true,
+                            report,
+                        })
+                    } else {
+                        let report = env.step(a, row)?;
+                        let s = report.step.as_ref().expect("a step report");
+                        Ok(VecStep {
+                            reward: s.reward,
+                            terminated: s.terminated,
+                            truncated: s.truncated,
+                            reset: false,
+                            report,
+                        })
+                    }
+                })
+                .collect()
+        })
+    }
+}
+
+/// The batch's rows, one per environment (of length 0 for the empty observation).
+fn rows(obs: &mut [f32], n: usize, m: usize) -> Vec<&mut [f32]> {
+    if m == 0 {
+        (0..n).map(|_| <&mut [f32]>::default()).collect()
+    } else {
+        obs.chunks_mut(m).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn settings() -> Arc<Settings> {
+        Arc::new(Settings::new(None, "grid").unwrap())
+    }
+
+    #[test]
+    fn the_stream_of_episodes_is_uwdt_evals() {
+        let s = settings();
+        let mut env = EnvCore::new(s.clone());
+        let mut obs = vec![0f32; s.obs_len()];
+        let r0 = env
+            .reset(Some(777), &ResetOptions::default(), &mut obs)
+            .unwrap();
+        let r1 = env.reset(None, &ResetOptions::default(), &mut obs).unwrap();
+        assert_eq!(r0.episode_seed, Some(episode_seed(777, 0)));
+        assert_eq!(r1.episode_seed, Some(episode_seed(777, 1)));
+        let again = env
+            .reset(Some(777), &ResetOptions::default(), &mut obs)
+            .unwrap();
+        assert_eq!(again, r0);
+    }
+
+    #[test]
+    fn bad_actions_and_order_are_named() {
+        let s = settings();
+        let mut env = EnvCore::new(s.clone());
+        let mut obs = vec![0f32; s.obs_len()];
+        assert!(env.step(1, &mut obs).unwrap_err().0.contains("reset()"));
+        env.reset(Some(1), &ResetOptions::default(), &mut obs)
+            .unwrap();
+        assert!(env
+            .step(5, &mut obs)
+            .unwrap_err()
+            .0
+            .starts_with("action: 5"));
+        assert!(env
+            .step(-1, &mut obs)
+            .unwrap_err()
+            .0
+            .starts_with("action: -1"));
+        assert!(Settings::new(None, "pixels")
+            .unwrap_err()
+            .0
+            .starts_with("observation"));
+        let e = Settings::new(Some(ConfigText::Json(r#"{"ego_speedd": 3}"#)), "grid").unwrap_err();
+        assert!(e.0.contains("ego_speedd"), "{e}");
+    }
+
+    #[test]
+    fn the_batch_equals_single_environments_whatever_the_threads() {
+        let s = settings();
+        let m = s.obs_len();
+        let n = 3;
+        let run = |threads| {
+            let mut v = VecCore::new(s.clone(), n, Some(threads)).unwrap();
+            let mut obs = vec![0f32; n * m];
+            let seeds: Vec<u64> = (0..n as u64).map(|i| 40 + i).collect();
+            v.reset(Some(&seeds), &ResetOptions::default(), &mut obs)
+                .unwrap();
+            let mut trace = vec![obs.clone()];
+            for t in 0..40 {
+                let actions: Vec<i64> = (0..n as i64).map(|i| (t + i) % 5).collect();
+                let steps = v.step(&actions, &mut obs).unwrap();
+                trace.push(obs.clone());
+                trace.push(steps.iter().map(|s| s.reward as f32).collect());
+            }
+            trace
+        };
+        let one = run(1);
+        assert_eq!(one, run(2));
+        // environment 1 alone
+        let mut env = EnvCore::new(s.clone());
+        let mut obs = vec![0f32; m];
+        env.reset(Some(41), &ResetOptions::default(), &mut obs)
+            .unwrap();
+        assert_eq!(&one[0][m..2 * m], &obs[..]);
+        for t in 0..40 {
+            let a = (t + 1) % 5;
+            let reward = if env.episode.as_ref().unwrap().done {
+                env.reset(None, &ResetOptions::default(), &mut obs).unwrap();
+                0.0
+            } else {
+                env.step(a, &mut obs).unwrap().step.unwrap().reward
+            };
+            assert_eq!(&one[1 + 2 * t as usize][m..2 * m], &obs[..], "step {t}");
+            assert_eq!(one[2 + 2 * t as usize][1], reward as f32);
+        }
+    }
+}

@@ -1,0 +1,121 @@
+"""Datasets as numpy arrays (equal to the npz export) and trained policies played from
+Python (equal to `uwdt eval`)."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import uwdt
+from conftest import run_uwdt
+
+
+def test_load_dataset_equals_the_npz_export(dataset_dir, tmp_path):
+    npz = tmp_path / "expert.npz"
+    run_uwdt("dataset", "export", str(dataset_dir), "--out", str(npz))
+    z = np.load(npz)
+    ds = uwdt.load_dataset(dataset_dir)
+    assert len(ds) == 8 and ds.meta["format"] == "uwdt-expert-dataset"
+    for k, v in ds.arrays.items():
+        np.testing.assert_array_equal(v, z[k], err_msg=k)
+        assert v.dtype == z[k].dtype, k
+    starts, lengths = z["episode_starts"], z["episode_lengths"]
+    for i in range(len(ds)):
+        obs = ds.observations(i)
+        s, n = starts[i], lengths[i]
+        np.testing.assert_array_equal(obs[:-1], z["observations"][s : s + n])
+        np.testing.assert_array_equal(obs[-1], z["final_observations"][i])
+    ep = ds.episode(3)
+    assert ep["observations"].shape[0] == len(ep["actions"]) + 1
+    assert sum(1 for _ in ds) == 8
+
+
+def test_bad_datasets_are_named(tmp_path, dataset_dir):
+    with pytest.raises((ValueError, OSError)) as e:
+        uwdt.load_dataset(tmp_path / "nothing")
+    assert "nothing" in str(e.value)
+    ds = uwdt.load_dataset(dataset_dir)
+    with pytest.raises(ValueError, match="episode"):
+        ds.observations(99)
+    with pytest.raises(ValueError, match="episode"):
+        ds.episode(-1)
+
+
+def play_python(policy, seed, episodes):
+    env = uwdt.RoundaboutEnv()
+    out = []
+    for k in range(episodes):
+        obs, info = env.reset(seed=seed) if k == 0 else env.reset()
+        policy.reset(info["episode_seed"])
+        a = policy.act(obs)
+        actions = []
+        while True:
+            actions.append(a)
+            obs, r, te, tr, info = env.step(a)
+            if te or tr:
+                break
+            a = policy.act(obs, r)
+        out.append(actions)
+    return out
+
+
+def eval_actions(policy, seed, episodes, tmp_path):
+    out = tmp_path / "eval.jsonl"
+    run_uwdt("eval", "--policy", policy, "--episodes", str(episodes), "--seed", str(seed), "--episodes-out", str(out))
+    return [[s["action"] for s in json.loads(line)["steps"]] for line in out.read_text().splitlines()]
+
+
+def test_a_trained_dt_plays_as_uwdt_eval_plays_it(dt_run, tmp_path):
+    p = uwdt.load_policy(dt_run)
+    assert p.algorithm == "dt"
+    assert play_python(p, 9, 4) == eval_actions(str(dt_run), 9, 4, tmp_path)
+    assert p.probabilities is not None and abs(sum(p.probabilities) - 1) < 1e-9
+    assert p.entropy is not None and p.entropy >= 0
+
+
+def test_scripted_policies(tmp_path):
+    p = uwdt.load_policy("faster")
+    assert play_python(p, 2, 2) == eval_actions("faster", 2, 2, tmp_path)
+    assert p.probabilities is None
+
+
+def test_policy_bad_input(dt_run):
+    p = uwdt.load_policy(dt_run)
+    p.reset(0)
+    obs, _ = uwdt.RoundaboutEnv().reset(seed=0)
+    with pytest.raises(ValueError, match="reward"):
+        p.act(obs, 1.0)
+    p.act(obs)
+    with pytest.raises(ValueError, match="reward"):
+        p.act(obs)
+    with pytest.raises(ValueError, match="observation"):
+        p.act(np.zeros((4, 50, 40), dtype=np.float32), 1.0)
+    with pytest.raises(ValueError, match="observation"):
+        p.act(np.full((4, 50, 41), np.nan, dtype=np.float32), 1.0)
+    with pytest.raises(ValueError, match="run"):
+        uwdt.load_policy("/nonexistent/run")
+    with pytest.raises(ValueError, match="target_return"):
+        uwdt.load_policy(dt_run, target_return=float("inf"))
+    with pytest.raises(ValueError, match="sample"):
+        uwdt.load_policy("faster", sample=True)
+
+
+def test_to_minari_writes_a_dataset_minari_loads(dataset_dir, tmp_path, monkeypatch):
+    """Needs `minari[hdf5]` (not installed by CI: skipped there)."""
+    minari = pytest.importorskip("minari")
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "store"))
+    uwdt.to_minari(dataset_dir, "uwdt/test/expert-v0")
+    ds = minari.load_dataset("uwdt/test/expert-v0")
+    src = uwdt.load_dataset(dataset_dir)
+    assert ds.total_episodes == len(src)
+    steps = 0
+    for k, ep in enumerate(ds.iterate_episodes()):
+        n = len(ep.actions)
+        assert ep.observations.shape == (n + 1, 4, 50, 41)
+        np.testing.assert_array_equal(ep.observations, src.observations(k))
+        np.testing.assert_array_equal(ep.actions, src.episode(k)["actions"])
+        assert ep.terminations[-1] or ep.truncations[-1]
+        assert ep.infos["mcts_visits"].shape == (n + 1, 5)
+        steps += n
+    assert steps == ds.total_steps == len(src.arrays["actions"])

@@ -1,0 +1,147 @@
+"""The single environment: gymnasium's checker, highway-env's spaces, seeds and the
+golden traces recorded from highway-env 1.12.1."""
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import uwdt
+from conftest import GOLDEN, run_uwdt
+
+
+def test_gymnasium_checker_passes():
+    check_env(uwdt.RoundaboutEnv(render_mode="rgb_array"), skip_render_check=False)
+    env = gym.make("uwdt/Roundabout-v0")
+    assert isinstance(env.unwrapped, uwdt.RoundaboutEnv)
+    check_env(env.unwrapped)
+
+
+def test_spaces_are_highway_envs():
+    env = uwdt.RoundaboutEnv()
+    assert env.action_space == gym.spaces.Discrete(5)
+    assert env.observation_space.shape == (4, 50, 41)
+    assert env.observation_space.dtype == np.float32
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (4, 50, 41) and obs.dtype == np.float32
+    assert obs.min() >= -1 and obs.max() <= 1
+    # the ego sits in cell (25, 20) of the presence layer
+    assert obs[0, 25, 20] == 1
+    for k in ("speed", "crashed", "arrived", "on_exit_lane", "lane_index", "distance", "rewards", "episode_seed"):
+        assert k in info, k
+    kin = uwdt.RoundaboutEnv(observation="kinematics")
+    o, _ = kin.reset(seed=0)
+    assert o.shape == (5, 5) and kin.observation_space.shape == (5, 5)
+    none = uwdt.RoundaboutEnv(observation="none")
+    o, _ = none.reset(seed=0)
+    assert o.shape == (0,)
+    _, r, te, tr, info = none.step(3)
+    assert {"action", "raw_reward"} <= set(info)
+
+
+def play(env, seed, actions):
+    out = [env.reset(seed=seed)[0]]
+    for a in actions:
+        obs, r, te, tr, info = env.step(a)
+        out.append((obs, r, te, tr, info["speed"]))
+        if te or tr:
+            break
+    return out
+
+
+def test_same_seed_same_episode_and_the_stream_is_uwdt_evals(tmp_path):
+    acts = [3, 3, 1, 4, 0, 2, 3, 3]
+    a = play(uwdt.RoundaboutEnv(), 11, acts)
+    b = play(uwdt.RoundaboutEnv(), 11, acts)
+    assert np.array_equal(a[0], b[0])
+    for x, y in zip(a[1:], b[1:]):
+        assert np.array_equal(x[0], y[0]) and x[1:] == y[1:]
+    # reset(seed=S) and the resets after it play `uwdt eval --seed S`'s episodes
+    out = tmp_path / "episodes.jsonl"
+    run_uwdt("eval", "--policy", "faster", "--episodes", "3", "--seed", "5", "--episodes-out", str(out))
+    rows = [json.loads(line) for line in out.read_text().splitlines()]
+    assert len(rows) == 3
+    env = uwdt.RoundaboutEnv()
+    for k, row in enumerate(rows):
+        _, info = env.reset(seed=5) if k == 0 else env.reset()
+        assert info["episode_seed"] == row["seed"]
+        assert info["n_interact"] == row["n_interact"]
+        for st in row["steps"]:
+            _, r, te, tr, info = env.step(3)
+            assert (r, info["speed"], info["crashed"]) == (st["reward"], st["speed"], st["crashed"])
+
+
+@pytest.mark.parametrize("i", range(28))
+def test_golden_traces_from_highway_env(golden_traces, i):
+    """Start from a recorded initial state, play its actions, compare every reward, flag
+    and speed exactly and every stored grid: presence and velocities exactly, on_road up to
+    the few cells whose waypoint lies on a cell edge (the Rust parity test, which re-bins
+    such points, shows each is an edge tie)."""
+    t = golden_traces[i]
+    trace = json.loads((GOLDEN / t["file"]).read_text())
+    grids = np.load(GOLDEN / t["grid_file"])
+    env = uwdt.RoundaboutEnv()
+    obs, info = env.reset(options={"state": trace["initial_state"]})
+    assert info["speed"] == trace["initial_info"]["speed"]
+    seen = {0: obs}
+    for k, (a, st) in enumerate(zip(trace["applied_actions"], trace["steps"])):
+        obs, r, te, tr, info = env.step(a)
+        seen[k + 1] = obs
+        assert (r, te, tr) == (st["reward"], st["terminated"], st["truncated"]), f"step {k + 1}"
+        assert info["speed"] == st["info"]["speed"] and info["crashed"] == st["info"]["crashed"]
+        assert list(info["lane_index"]) == st["info"]["lane_index"]
+    for j, s in enumerate(t["grid_steps"]):
+        np.testing.assert_array_equal(seen[s][:3], grids[j][:3], err_msg=f"{t['name']} step {s}")
+        assert (seen[s][3] != grids[j][3]).sum() <= 4, f"{t['name']} step {s}: on_road"
+
+
+def test_a_state_round_trips():
+    env = uwdt.RoundaboutEnv()
+    env.reset(seed=3)
+    for _ in range(3):
+        env.step(3)
+    state = env.state()
+    ref = [env.step(a)[0] for a in (1, 4, 3)]
+    again = uwdt.RoundaboutEnv()
+    again.reset(options={"state": state})
+    for a, o in zip((1, 4, 3), ref):
+        np.testing.assert_array_equal(again.step(a)[0], o)
+
+
+def test_density_and_n_interact_options():
+    env = uwdt.RoundaboutEnv()
+    for _ in range(5):
+        assert env.reset(options={"density": "high"})[1]["n_interact"] == 4
+    assert env.reset(options={"n_interact": 2})[1]["n_interact"] == 2
+
+
+def test_config_as_dict_and_toml(tmp_path):
+    env = uwdt.RoundaboutEnv(config={"force_n_circ": 0, "force_n_interact": 0, "exit_longitudinals": []})
+    _, info = env.reset(seed=0)
+    assert info["n_circ"] == 0 and info["n_interact"] == 0
+    p = tmp_path / "s.toml"
+    p.write_text("ego_speed = 16.0\n[env]\nduration = 5.0\n")
+    env = uwdt.RoundaboutEnv(config=p)
+    _, info = env.reset(seed=0)
+    assert info["speed"] == 16.0
+    n = 0
+    while True:
+        *_, te, tr, _ = env.step(1)
+        n += 1
+        if te or tr:
+            break
+    assert n <= 10
+
+
+def test_render_returns_rgb_frames():
+    env = uwdt.RoundaboutEnv(render_mode="rgb_array", render_scale=2.0)
+    env.reset(seed=0)
+    a = env.render()
+    env.step(3)
+    b = env.render()
+    assert a.dtype == np.uint8 and a.ndim == 3 and a.shape[2] == 3
+    assert a.shape == b.shape and not np.array_equal(a, b)
+    assert uwdt.RoundaboutEnv().render() is None

@@ -1,0 +1,77 @@
+"""The vector environment: gymnasium's make_vec, equal to N single environments, the same
+batch whatever the thread count, next-step autoreset."""
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode
+
+import uwdt
+
+N = 6
+
+
+def actions_at(t):
+    return np.array([(t + i) % 5 for i in range(N)], dtype=np.int64)
+
+
+def run_vector(threads, steps=40):
+    v = uwdt.RoundaboutVectorEnv(num_envs=N, threads=threads)
+    obs, _ = v.reset(seed=100)
+    out = [obs]
+    for t in range(steps):
+        o, r, te, tr, info = v.step(actions_at(t))
+        out.append((o, r, te, tr, info["_reset"]))
+    return out
+
+
+def test_make_vec_gives_the_rust_batch():
+    v = gym.make_vec("uwdt/Roundabout-v0", num_envs=4)
+    assert isinstance(v.unwrapped, uwdt.RoundaboutVectorEnv)
+    assert v.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    obs, info = v.reset(seed=0)
+    assert obs.shape == (4, 4, 50, 41) and obs.dtype == np.float32
+    assert v.single_observation_space.shape == (4, 50, 41)
+    assert v.action_space == gym.spaces.MultiDiscrete([5] * 4)
+    assert info["_speed"].all()
+
+
+def test_the_batch_is_n_single_envs_with_next_step_autoreset():
+    batch = run_vector(threads=2)
+    for i in range(N):
+        env = uwdt.RoundaboutEnv()
+        obs, _ = env.reset(seed=100 + i)
+        np.testing.assert_array_equal(batch[0][i], obs)
+        done = False
+        resets = 0
+        for t in range(40):
+            o, r, te, tr, was_reset = batch[t + 1]
+            if done:
+                # the step after the end resets: action ignored, reward 0, flags clear
+                obs, _ = env.reset()
+                assert was_reset[i] and r[i] == 0 and not te[i] and not tr[i]
+                done = False
+                resets += 1
+            else:
+                obs, reward, term, trunc, _ = env.step(int(actions_at(t)[i]))
+                assert not was_reset[i]
+                assert (r[i], te[i], tr[i]) == (reward, term, trunc)
+                done = term or trunc
+            np.testing.assert_array_equal(o[i], obs, err_msg=f"env {i} step {t}")
+        assert resets >= 1, "40 steps hold at least one episode end"
+
+
+def test_same_seed_same_batch_whatever_the_threads():
+    a, b = run_vector(threads=1), run_vector(threads=3)
+    np.testing.assert_array_equal(a[0], b[0])
+    for x, y in zip(a[1:], b[1:]):
+        for u, w in zip(x, y):
+            np.testing.assert_array_equal(u, w)
+
+
+def test_unseeded_environments_differ_and_seed_lists_work():
+    v = uwdt.RoundaboutVectorEnv(num_envs=3)
+    _, info = v.reset()
+    assert len(set(info["episode_seed"].tolist())) == 3
+    _, again = v.reset(seed=[0, 1, 2])
+    assert info["episode_seed"].tolist() == again["episode_seed"].tolist()

@@ -1,0 +1,95 @@
+"""`RoundaboutVectorEnv`: N roundabouts stepped together in Rust threads, with the GIL
+released, into one numpy batch — `gymnasium.make_vec("uwdt/Roundabout-v0", num_envs=N)`."""
+from __future__ import annotations
+
+from typing import Any, Optional
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from . import _args, _uwdt
+
+
+class RoundaboutVectorEnv(VectorEnv):
+    """N independent roundabouts with gymnasium 1.x's next-step autoreset: the step after
+    an environment's episode ends resets it (its action is ignored, its reward is 0).
+
+    Environment i of `reset(seed=S)` is a `RoundaboutEnv` reset with seed S + i (or the
+    i-th of a list of seeds), so the batch equals N single environments, whatever
+    `threads` is (default: one per core). A first reset without a seed uses S = 0.
+    `info` holds arrays of length N (`speed`, `crashed`, `arrived`, `on_exit_lane`,
+    `distance`, `raw_reward`, `episode_seed`, `n_interact`) with gymnasium's `_key` masks;
+    after a step `_reset` marks the environments that were reset.
+
+    Not thread-safe: one Python thread steps a vector environment at a time.
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        config: Any = None,
+        observation: str = "grid",
+        threads: Optional[int] = None,
+        render_mode: Optional[str] = None,
+    ):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs: {num_envs!r}, expected a positive integer")
+        if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+            raise ValueError(f"threads: {threads!r}, expected a positive integer or None")
+        if render_mode is not None:
+            raise ValueError(f"render_mode: {render_mode!r}: the vector environment does not render (use RoundaboutEnv)")
+        if not isinstance(observation, str):
+            raise ValueError(f'observation: {observation!r}, expected "grid", "kinematics" or "none"')
+        toml_text, origin, json_text = _args.config(config)
+        self._sim = _uwdt.VecSimulator(
+            num_envs,
+            config_toml=toml_text,
+            config_origin=origin,
+            config_json=json_text,
+            observation=observation,
+            threads=threads,
+        )
+        self.num_envs = num_envs
+        self.render_mode = None
+        self.single_observation_space = spaces.Box(
+            low=-np.inf, high=np.inf, shape=tuple(self._sim.shape), dtype=np.float32
+        )
+        self.single_action_space = spaces.Discrete(5)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self._seeded = False
+
+    def reset(self, *, seed: Any = None, options: Optional[dict] = None):
+        if seed is None:
+            seeds = None if self._seeded else list(range(self.num_envs))
+        elif isinstance(seed, (list, tuple)):
+            if len(seed) != self.num_envs:
+                raise ValueError(f"seed: {len(seed)} seeds for {self.num_envs} environments")
+            seeds = [_args.seed(s, f"seed[{i}]") for i, s in enumerate(seed)]
+        else:
+            s = _args.seed(seed)
+            if s + self.num_envs - 1 > _args.MAX_SEED:
+                raise ValueError(f"seed: {s} + {self.num_envs - 1} exceeds 2**64 - 1")
+            seeds = [s + i for i in range(self.num_envs)]
+        kwargs = _args.reset_options(options, allow_state=False)
+        obs, info = self._sim.reset(seeds=seeds, **kwargs)
+        self._seeded = True
+        return obs, _masked(info, self.num_envs)
+
+    def step(self, actions):
+        a = _args.actions(actions, self.num_envs)
+        obs, rewards, terminations, truncations, info = self._sim.step(a)
+        return obs, rewards, terminations, truncations, _masked(info, self.num_envs)
+
+
+def _masked(info: dict, n: int) -> dict:
+    """gymnasium's vector info: every key has a boolean `_key` array (here all set)."""
+    out = dict(info)
+    for k in list(info):
+        if not k.startswith("_"):
+            out["_" + k] = np.ones(n, dtype=bool)
+    return out
