@@ -9,24 +9,13 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use uwdt_dataset::Dataset;
 use uwdt_eval::{evaluate, EvalOptions, EvalSummary};
-use uwdt_nn::{ActionNetConfig, ModelConfig};
 use uwdt_sim::RoadNetwork;
-use uwdt_train::cql::CqlConfig;
-use uwdt_train::sac::SacConfig;
+pub use uwdt_train::settings::{check_plays_simulator, BaselineFile, TrainFile};
 use uwdt_train::trainer::{DataInfo, EpochLog, StepLog, TeacherInfo};
 use uwdt_train::{
     EntropyRange, EntropyWeights, Objective, RunConfig, Sequences, StudentConfig, Teacher,
-    TrainConfig, TrainObserver,
+    TrainObserver,
 };
-
-/// Everything a training run can be configured with (TOML; `uwdt train defaults`).
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct TrainFile {
-    pub model: ModelConfig,
-    pub train: TrainConfig,
-    pub student: StudentConfig,
-}
 
 #[derive(Subcommand)]
 pub enum TrainCommand {
@@ -112,13 +101,8 @@ fn read_train_file(p: &Option<PathBuf>) -> Result<TrainFile> {
         Some(p) => {
             let f: TrainFile = files::read_toml(p, "training configuration")?;
             // settings are checked against the file they came from, before any work
-            let check = || -> Result<()> {
-                f.model.validate()?;
-                check_plays_simulator(f.model.grid, f.model.actions)?;
-                f.train.validate()?;
-                Ok(())
-            };
-            check().with_context(|| format!("in {}", p.display()))?;
+            f.validate()
+                .with_context(|| format!("in {}", p.display()))?;
             Ok(f)
         }
     }
@@ -183,15 +167,6 @@ pub fn run(cmd: TrainCommand) -> Result<()> {
     }
 }
 
-/// The value-based baselines' configuration (TOML; `uwdt train defaults` prints it too).
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct BaselineFile {
-    pub net: ActionNetConfig,
-    pub cql: CqlConfig,
-    pub sac: SacConfig,
-}
-
 fn read_baseline_file(p: &Option<PathBuf>) -> Result<BaselineFile> {
     match p {
         None => Ok(BaselineFile::default()),
@@ -202,31 +177,6 @@ fn read_baseline_file(p: &Option<PathBuf>) -> Result<BaselineFile> {
             Ok(f)
         }
     }
-}
-
-impl BaselineFile {
-    /// Every setting checked, the network against the simulator too.
-    pub fn validate(&self) -> Result<()> {
-        self.net.validate()?;
-        check_plays_simulator(self.net.grid, self.net.actions)?;
-        self.cql.validate()?;
-        self.sac.validate()?;
-        Ok(())
-    }
-}
-
-/// A network must take the simulator's grid and give one output per meta-action, checked
-/// before a run folder is made.
-pub fn check_plays_simulator(grid: [usize; 3], actions: usize) -> Result<()> {
-    let want = uwdt_sim::observation::OccupancyGrid::new(Default::default()).shape();
-    if grid != want {
-        bail!("model grid {grid:?}: the simulator's occupancy grid is {want:?}");
-    }
-    let n = uwdt_sim::MetaAction::ALL.len();
-    if actions != n {
-        bail!("model actions = {actions}: the simulator has {n} meta-actions (expected {n})");
-    }
-    Ok(())
 }
 
 #[derive(Args)]

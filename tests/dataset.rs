@@ -405,3 +405,21 @@ fn edited_metadata_is_named() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("counts"));
 }
+
+/// A second writer in a folder fails at once and names the holder (here this test
+/// process, which holds the folder's lock as a running `generate` would).
+#[test]
+fn a_folder_in_use_is_refused_naming_its_holder() {
+    let d = tmp("locked");
+    std::fs::create_dir_all(&d).unwrap();
+    let _held = uwdt_store::lock_folder(&d, "test").unwrap();
+    let mut args = vec!["generate", "--out", d.to_str().unwrap()];
+    args.extend_from_slice(SMALL);
+    let o = uwdt(&args);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("in use by another uwdt") && err.contains(&std::process::id().to_string()),
+        "{err}"
+    );
+}

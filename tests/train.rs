@@ -433,3 +433,18 @@ fn also_data_joins_datasets() {
     let text = std::fs::read_to_string(plain.join("config.json")).unwrap();
     assert!(!text.contains("\"also\""), "{text}");
 }
+
+/// A run folder another process is writing is refused at once, naming the holder.
+#[test]
+fn a_run_folder_in_use_is_refused_naming_its_holder() {
+    let run = tmp("locked-run");
+    std::fs::create_dir_all(&run).unwrap();
+    let _held = uwdt_store::lock_folder(&run, "test").unwrap();
+    let o = train("dt", &run, &config("locked", ""), &["--epochs", "1"]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("in use by another uwdt") && err.contains(&std::process::id().to_string()),
+        "{err}"
+    );
+}

@@ -280,7 +280,13 @@ impl Meta {
     pub fn read(dir: &Path) -> Result<Self, DatasetError> {
         let file = dir.join(META);
         let text = std::fs::read_to_string(&file).map_err(io(&file))?;
-        let m: Meta = serde_json::from_str(&text).map_err(|e| DatasetError::Corrupt {
+        Self::parse(&text, &file)
+    }
+
+    /// Parses and checks the text of a `meta.json` (`file` names it in errors).
+    pub fn parse(text: &str, file: &Path) -> Result<Self, DatasetError> {
+        let file = file.to_path_buf();
+        let m: Meta = serde_json::from_str(text).map_err(|e| DatasetError::Corrupt {
             file: file.clone(),
             message: format!("not a dataset metadata file: {e}"),
         })?;

@@ -526,6 +526,21 @@ impl Model {
         load_tensors(&m.params, &mut m.buffers, path)?;
         Ok(m)
     }
+
+    /// A model of `config` from a saved file's bytes (`file` names it in errors).
+    pub fn load_bytes(
+        config: ModelConfig,
+        bytes: &[u8],
+        file: &str,
+    ) -> std::result::Result<Self, ModelError> {
+        let mut m = Self::new(config, 0)?;
+        let map = crate::sealed::load_bytes(bytes).map_err(|message| ModelError::Checkpoint {
+            file: file.to_string(),
+            message,
+        })?;
+        fill_tensors(&m.params, &mut m.buffers, map, file)?;
+        Ok(m)
+    }
 }
 
 /// Registers one parameter: name, shape, initial values.

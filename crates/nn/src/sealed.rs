@@ -81,8 +81,13 @@ pub fn save(tensors: &HashMap<String, Tensor>, path: &Path) -> Result<(), String
 /// Reads the tensors of `path`, verifying its seal.
 pub fn load(path: &Path) -> Result<HashMap<String, Tensor>, String> {
     let bytes = std::fs::read(path).map_err(|e| e.to_string())?;
-    verify(&bytes)?;
-    candle_core::safetensors::load_buffer(&bytes, &Device::Cpu).map_err(|e| e.to_string())
+    load_bytes(&bytes)
+}
+
+/// The tensors of a (sealed) safetensors file's bytes, its seal verified.
+pub fn load_bytes(bytes: &[u8]) -> Result<HashMap<String, Tensor>, String> {
+    verify(bytes)?;
+    candle_core::safetensors::load_buffer(bytes, &Device::Cpu).map_err(|e| e.to_string())
 }
 
 #[cfg(test)]

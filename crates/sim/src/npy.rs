@@ -55,9 +55,10 @@ pub fn parse(bytes: &[u8]) -> Result<NpyF32, NpyError> {
         std::str::from_utf8(header).map_err(|_| NpyError::Header("header is not text".into()))?;
     let descr = header_value(header, "descr").ok_or_else(|| NpyError::Header("no descr".into()))?;
     if !descr.starts_with("'<f4'") {
+        // (by characters: the header is text, and a byte cut could split one)
         return Err(NpyError::Header(format!(
             "dtype {} (expected '<f4')",
-            &descr[..descr.len().min(8)]
+            descr.chars().take(8).collect::<String>()
         )));
     }
     let fortran = header_value(header, "fortran_order")
@@ -67,10 +68,13 @@ pub fn parse(bytes: &[u8]) -> Result<NpyF32, NpyError> {
     }
     let shape_txt =
         header_value(header, "shape").ok_or_else(|| NpyError::Header("no shape".into()))?;
-    let close = shape_txt
+    let inner = shape_txt
+        .strip_prefix('(')
+        .ok_or_else(|| NpyError::Header("bad shape: expected a tuple".into()))?;
+    let close = inner
         .find(')')
         .ok_or_else(|| NpyError::Header("bad shape".into()))?;
-    let shape = shape_txt[1..close]
+    let shape = inner[..close]
         .split(',')
         .map(str::trim)
         .filter(|s| !s.is_empty())
@@ -79,15 +83,19 @@ pub fn parse(bytes: &[u8]) -> Result<NpyF32, NpyError> {
                 .map_err(|_| NpyError::Header(format!("bad shape entry {s:?}")))
         })
         .collect::<Result<Vec<_>, _>>()?;
-    let n: usize = shape.iter().product();
+    // a forged shape must not overflow the size it implies
+    let bytes_needed = shape
+        .iter()
+        .try_fold(4usize, |a, &d| a.checked_mul(d))
+        .ok_or_else(|| NpyError::Header(format!("shape {shape:?} is too large")))?;
     let body = &bytes[off + hlen..];
-    if body.len() < 4 * n {
+    if body.len() < bytes_needed {
         return Err(NpyError::Truncated {
-            expected: 4 * n,
+            expected: bytes_needed,
             found: body.len(),
         });
     }
-    let data = body[..4 * n]
+    let data = body[..bytes_needed]
         .chunks_exact(4)
         .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
         .collect();

@@ -209,20 +209,21 @@ impl Checker<'_> {
     }
 }
 
-fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, TraceError> {
+/// Loads a trace file.
+pub fn load_trace(path: &Path) -> Result<TraceJson, TraceError> {
     let text = std::fs::read_to_string(path).map_err(|source| TraceError::Io {
         path: path.to_path_buf(),
         source,
     })?;
-    serde_json::from_str(&text).map_err(|source| TraceError::Json {
-        path: path.to_path_buf(),
-        source,
-    })
+    parse_trace(&text, path)
 }
 
-/// Loads a trace file.
-pub fn load_trace(path: &Path) -> Result<TraceJson, TraceError> {
-    let t: TraceJson = read_json(path)?;
+/// Parses and checks a trace's text (`path` names it in errors).
+pub fn parse_trace(text: &str, path: &Path) -> Result<TraceJson, TraceError> {
+    let t: TraceJson = serde_json::from_str(text).map_err(|source| TraceError::Json {
+        path: path.to_path_buf(),
+        source,
+    })?;
     let invalid = |message: String| TraceError::Invalid {
         path: path.to_path_buf(),
         message,

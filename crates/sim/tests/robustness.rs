@@ -108,3 +108,43 @@ proptest! {
         let _ = npy::parse(&header);
     }
 }
+
+/// Headers found by the fuzzer (`fuzz/`, target `npy`) and their relatives: each is an
+/// error, never a panic.
+#[test]
+fn fuzzer_found_npy_headers_are_errors() {
+    let npy = |header: &str, body: &[u8]| {
+        let mut b = b"\x93NUMPY\x01\x00".to_vec();
+        b.extend_from_slice(&(header.len() as u16).to_le_bytes());
+        b.extend_from_slice(header.as_bytes());
+        b.extend_from_slice(body);
+        b
+    };
+    // a `)` before the tuple's `(` (the crash: a slice that ended before it began)
+    let b = npy(
+        "{'descr': '<f4', 'fortran_order': False, 'shape':)(1, 4, 5, 3), }",
+        &[0; 64],
+    );
+    assert!(npy::parse(&b).is_err());
+    // a shape whose size overflows
+    let b = npy(
+        "{'descr': '<f4', 'fortran_order': False, 'shape': (18446744073709551615, 2), }",
+        &[0; 8],
+    );
+    assert!(npy::parse(&b)
+        .unwrap_err()
+        .to_string()
+        .contains("too large"));
+    // a dtype whose eighth byte falls inside a multi-byte character
+    let b = npy(
+        "{'descr': '<f8ééééé', 'fortran_order': False, 'shape': (1,), }",
+        &[0; 8],
+    );
+    assert!(npy::parse(&b).is_err());
+    // and a good one still parses
+    let b = npy(
+        "{'descr': '<f4', 'fortran_order': False, 'shape': (2,), }",
+        &1f32.to_le_bytes().repeat(2),
+    );
+    assert_eq!(npy::parse(&b).unwrap().data, vec![1.0, 1.0]);
+}

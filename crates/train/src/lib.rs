@@ -15,6 +15,7 @@ pub mod run;
 mod run_dir;
 pub mod sac;
 pub mod sequence;
+pub mod settings;
 pub mod trainer;
 pub mod transitions;
 pub mod weights;
