@@ -55,3 +55,29 @@ def dt_run(tmp_path_factory, dataset_dir) -> Path:
     run = base / "dt"
     run_uwdt("train", "dt", "--data", str(dataset_dir), "--out", str(run), "--config", str(cfg), "--epochs", "2")
     return run
+
+
+@pytest.fixture(scope="session")
+def baseline_config(tmp_path_factory) -> Path:
+    """A small CQL / SAC configuration (the paper's grid, fewer channels, few updates)."""
+    cfg = tmp_path_factory.mktemp("baseline") / "small.toml"
+    cfg.write_text(
+        "[net]\nconv_channels = [8, 8, 16]\nembedding = 16\nhidden = 32\n"
+        "[cql]\nupdates = 12\nbatch_size = 8\ncheckpoint_every = 4\ntarget_update_interval = 5\n"
+        "[sac]\nenv_steps = 120\nenvs = 4\nlearning_starts = 40\nbatch_size = 8\nlog_every = 5\n"
+    )
+    return cfg
+
+
+@pytest.fixture(scope="session")
+def cql_run(tmp_path_factory, dataset_dir, baseline_config) -> Path:
+    run = tmp_path_factory.mktemp("cql") / "cql"
+    run_uwdt("train", "cql", "--data", str(dataset_dir), "--out", str(run), "--config", str(baseline_config))
+    return run
+
+
+@pytest.fixture(scope="session")
+def sac_run(tmp_path_factory, baseline_config) -> Path:
+    run = tmp_path_factory.mktemp("sac") / "sac"
+    run_uwdt("train", "sac", "--out", str(run), "--config", str(baseline_config))
+    return run

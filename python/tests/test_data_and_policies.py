@@ -74,6 +74,23 @@ def test_a_trained_dt_plays_as_uwdt_eval_plays_it(dt_run, tmp_path):
     assert p.entropy is not None and p.entropy >= 0
 
 
+def test_cql_and_sac_runs_play_as_uwdt_eval_plays_them(cql_run, sac_run, tmp_path):
+    cql = uwdt.load_policy(cql_run)
+    assert cql.algorithm == "cql"
+    assert play_python(cql, 4, 3) == eval_actions(str(cql_run), 4, 3, tmp_path)
+    assert cql.probabilities is None  # greedy in Q: no distribution
+    sac = uwdt.load_policy(sac_run)
+    assert sac.algorithm == "sac"
+    assert play_python(sac, 4, 3) == eval_actions(str(sac_run), 4, 3, tmp_path)
+    assert sac.probabilities is not None and abs(sum(sac.probabilities) - 1) < 1e-9
+    # sampling SAC: the same seeds draw the same actions as `uwdt eval --sample`
+    sampled = uwdt.load_policy(sac_run, sample=True)
+    out = tmp_path / "sampled.jsonl"
+    run_uwdt("eval", "--policy", str(sac_run), "--sample", "--episodes", "3", "--seed", "4", "--episodes-out", str(out))
+    want = [[s["action"] for s in json.loads(line)["steps"]] for line in out.read_text().splitlines()]
+    assert play_python(sampled, 4, 3) == want
+
+
 def test_scripted_policies(tmp_path):
     p = uwdt.load_policy("faster")
     assert play_python(p, 2, 2) == eval_actions("faster", 2, 2, tmp_path)

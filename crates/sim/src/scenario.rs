@@ -229,6 +229,15 @@ impl ScenarioConfig {
                 return Err(bad("ring_nodes", format!("no road {} -> {}", w[0], w[1])));
             }
         }
+        // a ring closes: interacting vehicles are placed upstream of the entry, round it
+        if let (Some(last), Some(first)) = (self.ring_nodes.last(), self.ring_nodes.first()) {
+            if net.road_by_names(last, first).is_none() {
+                return Err(bad(
+                    "ring_nodes",
+                    format!("no road {last} -> {first}: the ring must close (its last node leads to its first)"),
+                ));
+            }
+        }
         if !self.ring_nodes.contains(&self.entry_node) {
             return Err(bad("entry_node", "must be one of ring_nodes"));
         }
@@ -561,6 +570,22 @@ mod tests {
     fn field_of(cfg: &ScenarioConfig) -> String {
         let net = RoadNetwork::roundabout();
         cfg.validate(&net).unwrap_err().to_string()
+    }
+
+    /// Found by the fuzzer (`fuzz/`, target `scenario_toml`): a ring of consecutive roads
+    /// that does not close passed validation and panicked when the interacting vehicles
+    /// were placed upstream of the entry, round the ring.
+    #[test]
+    fn a_ring_that_does_not_close_is_refused() {
+        let net = Arc::new(RoadNetwork::roundabout());
+        let cfg = ScenarioConfig {
+            ring_nodes: ["se", "ex", "ee", "nx", "ne"].map(String::from).to_vec(),
+            force_n_interact: Some(4),
+            ..ScenarioConfig::default()
+        };
+        let e = field_of(&cfg);
+        assert!(e.contains("ring_nodes") && e.contains("must close"), "{e}");
+        assert!(cfg.sample(&net, 7, None).is_err());
     }
 
     /// Counts that would stack vehicles or make a reset take unbounded time are refused,
