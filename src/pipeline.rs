@@ -25,6 +25,9 @@ use uwdt_expert::MctsConfig;
 use uwdt_report::{histogram, line_grid, Panel, Series};
 use uwdt_sim::scenario::{Density, ScenarioConfig};
 use uwdt_sim::RoadNetwork;
+use uwdt_train::cql::CqlLogLine;
+use uwdt_train::sac::SacLogLine;
+use uwdt_train::trainer::LogLine;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -799,11 +802,10 @@ fn report(
         let log = std::fs::read_to_string(root.join(src).join("log.jsonl"))?;
         let (mut x, mut tr, mut va) = (Vec::new(), Vec::new(), Vec::new());
         for line in log.lines() {
-            let v: serde_json::Value = serde_json::from_str(line)?;
-            if v["kind"] == "epoch" {
-                x.push(v["epoch"].as_f64().unwrap_or(0.0) + 1.0);
-                tr.push(v["train_loss"].as_f64().unwrap_or(f64::NAN));
-                va.push(v["validation_loss"].as_f64().unwrap_or(f64::NAN));
+            if let LogLine::Epoch(e) = serde_json::from_str(line)? {
+                x.push(e.epoch as f64 + 1.0);
+                tr.push(e.train_loss);
+                va.push(e.validation_loss.unwrap_or(f64::NAN));
             }
         }
         let s = |n: &str, y: Vec<f64>| Series {
@@ -821,30 +823,38 @@ fn report(
             y_range: None,
         });
     }
-    for (src, key, label, title, series) in [
+    let read_log = |src: &str| std::fs::read_to_string(root.join(src).join("log.jsonl"));
+    let cql: Vec<CqlLogLine> = read_log("cql")?
+        .lines()
+        .map(serde_json::from_str)
+        .collect::<Result<_, _>>()?;
+    let sac: Vec<SacLogLine> = read_log("sac")?
+        .lines()
+        .map(serde_json::from_str)
+        .collect::<Result<_, _>>()?;
+    let points = |xy: &mut dyn Iterator<Item = (usize, f64)>| -> (Vec<f64>, Vec<f64>) {
+        xy.map(|(u, v)| (u as f64, v)).unzip()
+    };
+    for ((x, y), label, title, series) in [
         (
-            "cql",
-            "loss",
+            points(&mut cql.iter().map(|l| (l.updates, l.loss))),
             "loss",
             "CQL (TD + α·conservative)",
             "training loss",
         ),
         (
-            "sac",
-            "recent_return",
+            points(&mut sac.iter().map(|l| (l.updates, l.recent_return))),
             "return (last 100 episodes)",
             "SAC",
             "episode return",
         ),
-        ("sac", "alpha", "α", "SAC temperature", "temperature α"),
+        (
+            points(&mut sac.iter().map(|l| (l.updates, l.alpha))),
+            "α",
+            "SAC temperature",
+            "temperature α",
+        ),
     ] {
-        let log = std::fs::read_to_string(root.join(src).join("log.jsonl"))?;
-        let (mut x, mut y) = (Vec::new(), Vec::new());
-        for line in log.lines() {
-            let v: serde_json::Value = serde_json::from_str(line)?;
-            x.push(v["updates"].as_f64().unwrap_or(f64::NAN));
-            y.push(v[key].as_f64().unwrap_or(f64::NAN));
-        }
         curves.push(Panel {
             title: title.into(),
             x_label: "updates".into(),

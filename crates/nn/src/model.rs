@@ -41,6 +41,13 @@ pub enum ActionToken {
     Hidden,
 }
 
+/// Most parameters a network may have (the paper's has about 0.3 million).
+pub const MAX_PARAMETERS: u64 = 100_000_000;
+/// Most channels, units or cells along one dimension.
+const MAX_DIM: usize = 4096;
+/// Most layers, and the largest kernel, stride and padding.
+const MAX_GEOMETRY: usize = 64;
+
 /// Sizes of the network. Defaults are the paper's (Sec. IV, Table III).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -136,6 +143,39 @@ impl ModelConfig {
         if self.kernel == 0 || self.stride == 0 {
             return bad("kernel", "kernel and stride must be at least 1");
         }
+        // every size bounded before anything is computed from it (far above the paper's
+        // network, far below what would exhaust memory)
+        let dims = [
+            (
+                "grid",
+                self.grid.iter().copied().max().unwrap_or(0),
+                MAX_DIM,
+            ),
+            (
+                "conv_channels",
+                self.conv_channels.iter().copied().max().unwrap_or(0),
+                MAX_DIM,
+            ),
+            ("conv_channels", self.conv_channels.len(), MAX_GEOMETRY),
+            ("kernel", self.kernel, MAX_GEOMETRY),
+            ("stride", self.stride, MAX_GEOMETRY),
+            ("padding", self.padding, MAX_GEOMETRY),
+            ("d_model", self.d_model, MAX_DIM),
+            ("context", self.context, 1024),
+            ("layers", self.layers, MAX_GEOMETRY),
+            ("heads", self.heads, MAX_DIM),
+            ("mlp_ratio", self.mlp_ratio, 16),
+            ("max_timestep", self.max_timestep, 100_000),
+            ("actions", self.actions, 1024),
+        ];
+        for (field, v, most) in dims {
+            if v > most {
+                return Err(ModelError::Config {
+                    field,
+                    message: format!("{v} is too large (at most {most})"),
+                });
+            }
+        }
         let (mut h, mut w) = (self.grid[1], self.grid[2]);
         for _ in &self.conv_channels {
             if h + 2 * self.padding < self.kernel || w + 2 * self.padding < self.kernel {
@@ -170,7 +210,33 @@ impl ModelConfig {
         if self.actions < 2 {
             return bad("actions", "need at least 2 actions");
         }
+        let n = self.parameter_bound();
+        if n > MAX_PARAMETERS {
+            return Err(ModelError::Config {
+                field: "conv_channels",
+                message: format!(
+                    "the network would have about {n} parameters (at most {MAX_PARAMETERS}): fewer or narrower layers, or a larger stride"
+                ),
+            });
+        }
         Ok(())
+    }
+
+    /// An upper bound of the parameter count (all sizes already bounded, so no overflow).
+    fn parameter_bound(&self) -> u64 {
+        let (k, d) = (self.kernel as u64, self.d_model as u64);
+        let mut cin = self.grid[0] as u64;
+        let mut n = 0u64;
+        for &c in &self.conv_channels {
+            let c = c as u64;
+            n += k * k * cin * c + 5 * c;
+            cin = c;
+        }
+        let (h, w, c) = self.feature_map();
+        n += (h * w * c) as u64 * d + d;
+        let per_layer = (4 + 2 * self.mlp_ratio as u64) * d * d + 16 * d;
+        n += self.layers as u64 * per_layer;
+        n + (self.max_timestep as u64 + 2 * self.actions as u64 + 8) * d
     }
 
     /// Feature-map size after the convolutions: (rows, columns, channels).
@@ -527,19 +593,18 @@ impl Model {
         Ok(m)
     }
 
-    /// A model of `config` from a saved file's bytes (`file` names it in errors).
+    /// A model of `config` from a saved file's bytes, its seal verified (`file` names it in
+    /// errors).
     pub fn load_bytes(
         config: ModelConfig,
         bytes: &[u8],
         file: &str,
     ) -> std::result::Result<Self, ModelError> {
-        let mut m = Self::new(config, 0)?;
         let map = crate::sealed::load_bytes(bytes).map_err(|message| ModelError::Checkpoint {
             file: file.to_string(),
             message,
         })?;
-        fill_tensors(&m.params, &mut m.buffers, map, file)?;
-        Ok(m)
+        Self::from_tensors(config, map, file)
     }
 }
 

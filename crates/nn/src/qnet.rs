@@ -82,10 +82,10 @@ impl ActionNetConfig {
 
     /// Checks every size, naming the first bad field.
     pub fn validate(&self) -> std::result::Result<(), ModelError> {
-        if self.hidden == 0 {
+        if self.hidden == 0 || self.hidden > 4096 {
             return Err(ModelError::Config {
                 field: "hidden",
-                message: "must be at least 1".into(),
+                message: format!("{}: expected 1 to 4096", self.hidden),
             });
         }
         self.encoder().validate()

@@ -264,3 +264,49 @@ fn the_bc_layout_ignores_returns_and_stays_causal() {
         }
     }
 }
+
+/// Found by the fuzzer (`fuzz/`, target `train_toml`): a configuration that validated but
+/// asked for billions of parameters (`conv_channels = [33, 64174]`, stride 1) exhausted
+/// memory when the network was built. Every size is now bounded, and so is the total.
+#[test]
+fn oversized_networks_are_refused_before_anything_is_allocated() {
+    let refused = |cfg: ModelConfig, field: &str| {
+        let t0 = std::time::Instant::now();
+        let e = Model::new(cfg, 0).err().expect("refused").to_string();
+        assert!(e.contains(field), "{e}");
+        assert!(t0.elapsed().as_secs() < 1, "refused at once");
+    };
+    refused(
+        ModelConfig {
+            conv_channels: vec![33, 64174],
+            stride: 1,
+            padding: 2,
+            ..ModelConfig::default()
+        },
+        "conv_channels",
+    );
+    refused(
+        ModelConfig {
+            conv_channels: vec![2048, 2048],
+            stride: 1,
+            ..ModelConfig::default()
+        },
+        "parameters",
+    );
+    refused(
+        ModelConfig {
+            padding: usize::MAX / 2,
+            ..ModelConfig::default()
+        },
+        "padding",
+    );
+    refused(
+        ModelConfig {
+            d_model: 1 << 20,
+            ..ModelConfig::default()
+        },
+        "d_model",
+    );
+    // the paper's network is far inside the bounds
+    assert!(Model::new(ModelConfig::default(), 0).is_ok());
+}

@@ -135,6 +135,20 @@ fn huber(x: &Tensor) -> candle_core::Result<Tensor> {
 }
 
 /// Row-wise log Σ exp, stabilised by the (constant) row maximum.
+/// One line of a CQL run's `log.jsonl`: the mean losses since the previous line.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CqlLogLine {
+    pub updates: usize,
+    #[serde(deserialize_with = "crate::run_dir::f64_or_nan")]
+    pub loss: f64,
+    #[serde(deserialize_with = "crate::run_dir::f64_or_nan")]
+    pub td: f64,
+    #[serde(deserialize_with = "crate::run_dir::f64_or_nan")]
+    pub conservative: f64,
+    #[serde(deserialize_with = "crate::run_dir::f64_or_nan")]
+    pub mean_q: f64,
+}
+
 fn logsumexp(q: &Tensor) -> candle_core::Result<Tensor> {
     let mx = q.max_keepdim(D::Minus1)?.detach();
     (q.broadcast_sub(&mx)?.exp()?.sum_keepdim(D::Minus1)?.log()? + mx)?.squeeze(D::Minus1)
@@ -276,11 +290,14 @@ pub fn train_cql(
             };
             progress.seconds += t0.elapsed().as_secs_f64();
             t0 = std::time::Instant::now();
-            run.log(&serde_json::json!({
-                "updates": progress.updates_done,
-                "loss": last.loss, "td": last.td, "conservative": last.conservative,
-                "mean_q": last.mean_q,
-            }))?;
+            let line = CqlLogLine {
+                updates: progress.updates_done,
+                loss: last.loss,
+                td: last.td,
+                conservative: last.conservative,
+                mean_q: last.mean_q,
+            };
+            run.log(&serde_json::to_value(&line).expect("serialisable"))?;
             progress.optimizer_t = opt.t;
             progress.log_bytes = run.log_bytes();
             let mut tensors = Tensors::new();

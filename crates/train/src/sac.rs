@@ -32,6 +32,28 @@ use uwdt_sim::RoadNetwork;
 mod collect;
 use collect::Collector;
 
+/// One line of a SAC run's `log.jsonl`: progress and the mean losses since the previous line.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SacLogLine {
+    pub updates: usize,
+    pub env_steps: usize,
+    pub episodes: usize,
+    #[serde(deserialize_with = "crate::run_dir::f64_or_nan")]
+    pub critic_loss: f64,
+    #[serde(deserialize_with = "crate::run_dir::f64_or_nan")]
+    pub actor_loss: f64,
+    #[serde(deserialize_with = "crate::run_dir::f64_or_nan")]
+    pub alpha: f64,
+    #[serde(deserialize_with = "crate::run_dir::f64_or_nan")]
+    pub entropy: f64,
+    /// Mean return and collision rate of the last 100 finished episodes (NaN before any).
+    #[serde(deserialize_with = "crate::run_dir::f64_or_nan")]
+    pub recent_return: f64,
+    #[serde(deserialize_with = "crate::run_dir::f64_or_nan")]
+    pub recent_collision_rate: f64,
+    pub seconds: f64,
+}
+
 /// SAC's hyper-parameters.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -570,13 +592,19 @@ pub fn train_sac(
                     sums = SacLosses::default();
                     p.sums_n = 0;
                     let (ret, col_rate) = col.recent_stats();
-                    run.log(&serde_json::json!({
-                        "updates": p.updates, "env_steps": t, "episodes": col.episodes,
-                        "critic_loss": last.critic, "actor_loss": last.actor,
-                        "alpha": last.alpha, "entropy": last.entropy,
-                        "recent_return": ret, "recent_collision_rate": col_rate,
-                        "seconds": p.seconds + t0.elapsed().as_secs_f64(),
-                    }))?;
+                    let line = SacLogLine {
+                        updates: p.updates,
+                        env_steps: t,
+                        episodes: col.episodes,
+                        critic_loss: last.critic,
+                        actor_loss: last.actor,
+                        alpha: last.alpha,
+                        entropy: last.entropy,
+                        recent_return: ret,
+                        recent_collision_rate: col_rate,
+                        seconds: p.seconds + t0.elapsed().as_secs_f64(),
+                    };
+                    run.log(&serde_json::to_value(&line).expect("serialisable"))?;
                     learner.actor.save(&out.join("model.safetensors"))?;
                     logged = true;
                 }

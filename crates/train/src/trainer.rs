@@ -245,6 +245,15 @@ pub struct StepLog {
     pub max_weight: Option<f64>,
 }
 
+/// One line of a sequence run's `log.jsonl`, as read back: `{"kind": "step", …}` or
+/// `{"kind": "epoch", …}`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase")]
+pub enum LogLine {
+    Step(StepLog),
+    Epoch(EpochLog),
+}
+
 /// One finished epoch, as logged.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct EpochLog {
