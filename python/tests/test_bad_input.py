@@ -52,10 +52,13 @@ def test_options_seeds_and_construction():
     raises('options["density"]', env.reset, options={"density": "extreme"})
     raises('options["n_interact"]', env.reset, options={"n_interact": -1})
     raises('options["n_interact"]', env.reset, options={"n_interact": 1000})
-    raises('"state"', env.reset, options={"state": {"vehicles": []}, "density": "low"})
     other = uwdt.RoundaboutEnv()
     other.reset(seed=0)
-    raises("seed", env.reset, seed=1, options={"state": other.state()})
+    state = other.state()
+    raises("fixes the traffic", env.reset, options={"state": state, "density": "low"})
+    raises("seed", env.reset, seed=1, options={"state": state})
+    raises('options["n_interact"]', env.reset, options={"n_interact": 2**70})
+    raises("render_scale", uwdt.RoundaboutEnv, render_scale=100)
     raises("seed", env.reset, seed=-1)
     raises("seed", env.reset, seed=1.5)
     raises("observation", uwdt.RoundaboutEnv, observation="pixels")
@@ -63,6 +66,7 @@ def test_options_seeds_and_construction():
     raises("ego_speedd", uwdt.RoundaboutEnv, config={"ego_speedd": 3})
     raises("config", uwdt.RoundaboutEnv, config=42)
     raises("num_envs", uwdt.RoundaboutVectorEnv, num_envs=0)
+    raises("duration", uwdt.RoundaboutEnv, config={"env": {"duration": 1e300}})
     raises("options: unknown key 'state'", uwdt.RoundaboutVectorEnv(num_envs=1).reset, options={"state": {}})
 
 
@@ -86,7 +90,7 @@ def test_bad_toml_names_the_file_and_key(tmp_path):
     p = tmp_path / "bad.toml"
     p.write_text("ego_speed = 'fast'\n")
     msg = raises("bad.toml", uwdt.RoundaboutEnv, config=p)
-    assert "ego_speed" in msg or "invalid type" in msg, msg
+    assert "ego_speed" in msg, msg
     with pytest.raises(FileNotFoundError):
         uwdt.RoundaboutEnv(config=tmp_path / "missing.toml")
 

@@ -17,6 +17,8 @@ def test_load_dataset_equals_the_npz_export(dataset_dir, tmp_path):
     z = np.load(npz)
     ds = uwdt.load_dataset(dataset_dir)
     assert len(ds) == 8 and ds.meta["format"] == "uwdt-expert-dataset"
+    # every field of the export but the grids, and nothing else
+    assert set(ds.arrays) == set(z.files) - {"observations", "final_observations"}
     for k, v in ds.arrays.items():
         np.testing.assert_array_equal(v, z[k], err_msg=k)
         assert v.dtype == z[k].dtype, k

@@ -75,3 +75,7 @@ def test_unseeded_environments_differ_and_seed_lists_work():
     assert len(set(info["episode_seed"].tolist())) == 3
     _, again = v.reset(seed=[0, 1, 2])
     assert info["episode_seed"].tolist() == again["episode_seed"].tolist()
+    # None in a list: that environment's stream goes on (its second episode)
+    _, mixed = v.reset(seed=[0, None, 2])
+    assert mixed["episode_seed"][0] == info["episode_seed"][0]
+    assert mixed["episode_seed"][1] != info["episode_seed"][1]

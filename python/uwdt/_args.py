@@ -9,6 +9,8 @@ from typing import Any, Optional, Tuple
 
 import numpy as np
 
+from ._uwdt import MAX_INTERACT
+
 MAX_SEED = 2**64 - 1
 ACTIONS = "0 LANE_LEFT, 1 IDLE, 2 LANE_RIGHT, 3 FASTER, 4 SLOWER"
 
@@ -30,6 +32,20 @@ def config(config: Any) -> Tuple[Optional[str], Optional[str], Optional[str]]:
     raise ValueError(
         f"config: {type(config).__name__}, expected None, a path to a scenario TOML file or a dict"
     )
+
+
+def scale(value: Any) -> float:
+    """`render_scale`: pixels per metre."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not 0.5 <= value <= 16:
+        raise ValueError(f"render_scale: {value!r}, expected 0.5 to 16 pixels per metre")
+    return float(value)
+
+
+def index(value: Any, n: int, field: str = "episode") -> int:
+    """An index 0 .. n - 1 (not a bool)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not 0 <= value < n:
+        raise ValueError(f"{field}: {value!r}, expected an integer 0 to {n - 1}")
+    return int(value)
 
 
 def seed(value: Any, field: str = "seed") -> Optional[int]:
@@ -91,8 +107,8 @@ def reset_options(options: Any, allow_state: bool = True) -> dict:
                 raise ValueError(f'options["density"]: {v!r}, expected "low", "medium" or "high"')
             out["density"] = v
         elif k == "n_interact":
-            if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 0:
-                raise ValueError(f'options["n_interact"]: {v!r}, expected a non-negative integer')
+            if isinstance(v, bool) or not isinstance(v, numbers.Integral) or not 0 <= v <= MAX_INTERACT:
+                raise ValueError(f'options["n_interact"]: {v!r}, expected an integer 0 to {MAX_INTERACT}')
             out["n_interact"] = int(v)
         else:
             if isinstance(v, str):

@@ -7,7 +7,7 @@ from typing import Any, Dict, Iterator, Optional
 
 import numpy as np
 
-from . import _uwdt
+from . import _args, _uwdt
 
 #: per-step fields, flat over the decision steps of all episodes (the npz export's names)
 STEP_FIELDS = (
@@ -46,13 +46,11 @@ class Dataset:
         return self._arrays
 
     def observations(self, episode: int) -> np.ndarray:
-        return self._d.observations(int(episode) if isinstance(episode, (int, np.integer)) else episode)
+        return self._d.observations(_args.index(episode, len(self)))
 
     def episode(self, i: int) -> Dict[str, Any]:
         a = self.arrays
-        n = len(self)
-        if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= i < n:
-            raise ValueError(f"episode: {i!r}, expected 0 to {n - 1}")
+        i = _args.index(i, len(self))
         s, k = int(a["episode_starts"][i]), int(a["episode_lengths"][i])
         ep = {f: a[f][s : s + k] for f in STEP_FIELDS}
         ep["observations"] = self.observations(i)

@@ -50,7 +50,7 @@ class RoundaboutEnv(gym.Env):
             config_toml=toml_text, config_origin=origin, config_json=json_text, observation=observation
         )
         self.render_mode = render_mode
-        self.render_scale = float(render_scale)
+        self.render_scale = _args.scale(render_scale)
         self.observation_space = spaces.Box(
             low=-np.inf, high=np.inf, shape=tuple(self._sim.shape), dtype=np.float32
         )

@@ -69,7 +69,8 @@ class RoundaboutVectorEnv(VectorEnv):
         elif isinstance(seed, (list, tuple)):
             if len(seed) != self.num_envs:
                 raise ValueError(f"seed: {len(seed)} seeds for {self.num_envs} environments")
-            seeds = [_args.seed(s, f"seed[{i}]") for i, s in enumerate(seed)]
+            # as gymnasium's vector envs: None leaves that environment's stream to go on
+            seeds = [None if s is None else _args.seed(s, f"seed[{i}]") for i, s in enumerate(seed)]
         else:
             s = _args.seed(seed)
             if s + self.num_envs - 1 > _args.MAX_SEED:

@@ -210,10 +210,13 @@ impl ModelConfig {
         if self.actions < 2 {
             return bad("actions", "need at least 2 actions");
         }
-        let n = self.parameter_bound();
+        let parts = self.parameter_bound();
+        let n: u64 = parts.iter().map(|p| p.1).sum();
         if n > MAX_PARAMETERS {
+            // name the setting behind the largest part
+            let (field, _) = parts.iter().max_by_key(|p| p.1).expect("three parts");
             return Err(ModelError::Config {
-                field: "conv_channels",
+                field,
                 message: format!(
                     "the network would have about {n} parameters (at most {MAX_PARAMETERS}): fewer or narrower layers, or a larger stride"
                 ),
@@ -222,21 +225,28 @@ impl ModelConfig {
         Ok(())
     }
 
-    /// An upper bound of the parameter count (all sizes already bounded, so no overflow).
-    fn parameter_bound(&self) -> u64 {
+    /// Upper bounds of the parameter count by part, each with the setting that sizes it:
+    /// the convolutions, the projection of their feature map, the transformer (every size
+    /// is bounded already, so nothing overflows).
+    fn parameter_bound(&self) -> [(&'static str, u64); 3] {
         let (k, d) = (self.kernel as u64, self.d_model as u64);
         let mut cin = self.grid[0] as u64;
-        let mut n = 0u64;
+        let mut conv = 0u64;
         for &c in &self.conv_channels {
             let c = c as u64;
-            n += k * k * cin * c + 5 * c;
+            conv += k * k * cin * c + 5 * c;
             cin = c;
         }
         let (h, w, c) = self.feature_map();
-        n += (h * w * c) as u64 * d + d;
+        let projection = (h * w * c) as u64 * d + d;
         let per_layer = (4 + 2 * self.mlp_ratio as u64) * d * d + 16 * d;
-        n += self.layers as u64 * per_layer;
-        n + (self.max_timestep as u64 + 2 * self.actions as u64 + 8) * d
+        let transformer = self.layers as u64 * per_layer
+            + (self.max_timestep as u64 + 2 * self.actions as u64 + 8) * d;
+        [
+            ("conv_channels", conv),
+            ("stride", projection),
+            ("d_model", transformer),
+        ]
     }
 
     /// Feature-map size after the convolutions: (rows, columns, channels).

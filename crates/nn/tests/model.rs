@@ -295,6 +295,14 @@ fn oversized_networks_are_refused_before_anything_is_allocated() {
     );
     refused(
         ModelConfig {
+            d_model: 4096,
+            layers: 64,
+            ..ModelConfig::default()
+        },
+        "d_model",
+    );
+    refused(
+        ModelConfig {
             padding: usize::MAX / 2,
             ..ModelConfig::default()
         },

@@ -6,7 +6,7 @@
 use rayon::prelude::*;
 use std::sync::Arc;
 use uwdt_policy::episode_seed;
-use uwdt_sim::observation::{GridConfig, KinematicsConfig, OccupancyGrid};
+use uwdt_sim::observation::{KinematicsConfig, OccupancyGrid};
 use uwdt_sim::scenario::{Density, ScenarioConfig, MAX_INTERACT};
 use uwdt_sim::state::{ScenarioInfo, StateJson};
 use uwdt_sim::{Info, MetaAction, ObservationKind, RoadNetwork, StepResult, World};
@@ -36,6 +36,21 @@ fn from_json<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, String> {
             format!(": {inner}")
         } else {
             format!(".{path}: {inner}")
+        }
+    })
+}
+
+/// As [`from_json`], for TOML.
+fn from_toml<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, String> {
+    let de = toml::Deserializer::new(text);
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.into_inner();
+        let m = inner.message().to_string();
+        if path == "." || path.is_empty() {
+            format!(": {m}")
+        } else {
+            format!(": field `{path}`: {m}")
         }
     })
 }
@@ -77,8 +92,7 @@ impl Settings {
                 "the default configuration".to_string(),
             ),
             Some(ConfigText::Toml { text, origin }) => (
-                toml::from_str(text)
-                    .map_err(|e| bad(format!("config {origin}: {}", e.message())))?,
+                from_toml(text).map_err(|e| bad(format!("config {origin}{e}")))?,
                 format!("config {origin}"),
             ),
             Some(ConfigText::Json(text)) => (
@@ -93,18 +107,14 @@ impl Settings {
             net,
             scenario,
             kind,
-            grid: OccupancyGrid::new(GridConfig::default()),
+            grid: uwdt_dataset::paper_grid(),
             kinematics: KinematicsConfig::default(),
         })
     }
 
     /// The observation's shape (highway-env's).
     pub fn shape(&self) -> Vec<usize> {
-        match self.kind {
-            ObservationKind::Grid => self.grid.shape().to_vec(),
-            ObservationKind::Kinematics => vec![self.kinematics.vehicles_count, 5],
-            ObservationKind::None => vec![0],
-        }
+        self.kind.shape()
     }
 
     /// Values in one observation.
@@ -260,10 +270,11 @@ impl EnvCore {
                     self.next_episode = 0;
                 }
                 let es = episode_seed(self.run_seed, self.next_episode);
+                // counted even if it fails, so that the next reset draws another episode
+                self.next_episode += 1;
                 let sc = config
                     .sample(&s.net, es, options.density)
                     .map_err(|e| bad(format!("the scenario: {e}")))?;
-                self.next_episode += 1;
                 (sc.world, Some(es), sc.info)
             }
         };
@@ -402,7 +413,7 @@ impl VecCore {
     /// rows of `obs` (`len() × obs_len`).
     pub fn reset(
         &mut self,
-        seeds: Option<&[u64]>,
+        seeds: Option<&[Option<u64>]>,
         options: &ResetOptions,
         obs: &mut [f32],
     ) -> Result<Vec<Report>, BadInput> {
@@ -419,7 +430,7 @@ impl VecCore {
                 .par_iter_mut()
                 .zip(rows(obs, n, m))
                 .enumerate()
-                .map(|(i, (env, row))| env.reset(seeds.map(|s| s[i]), options, row))
+                .map(|(i, (env, row))| env.reset(seeds.and_then(|s| s[i]), options, row))
                 .collect()
         })
     }
@@ -550,7 +561,7 @@ mod tests {
         let run = |threads| {
             let mut v = VecCore::new(s.clone(), n, Some(threads)).unwrap();
             let mut obs = vec![0f32; n * m];
-            let seeds: Vec<u64> = (0..n as u64).map(|i| 40 + i).collect();
+            let seeds: Vec<Option<u64>> = (0..n as u64).map(|i| Some(40 + i)).collect();
             v.reset(Some(&seeds), &ResetOptions::default(), &mut obs)
                 .unwrap();
             let mut trace = vec![obs.clone()];

@@ -230,7 +230,7 @@ impl Simulator {
     ) -> PyResult<Bound<'py, numpy::PyArrayDyn<u8>>> {
         if !(scale.is_finite() && (0.5..=16.0).contains(&scale)) {
             return Err(PyValueError::new_err(format!(
-                "scale: {scale}, expected 0.5 to 16 pixels per metre"
+                "render_scale: {scale}, expected 0.5 to 16 pixels per metre"
             )));
         }
         let g = exclusive(&self.core, "environment")?;
@@ -348,12 +348,13 @@ impl VecSimulator {
         Ok(exclusive(&self.core, "vector environment")?.len())
     }
 
-    /// Resets every environment: `(observations, info)`; environment `i` gets `seeds[i]`.
+    /// Resets every environment: `(observations, info)`; environment `i` gets `seeds[i]`
+    /// (`None`: the next episode of its run).
     #[pyo3(signature = (seeds=None, density=None, n_interact=None))]
     fn reset<'py>(
         &self,
         py: Python<'py>,
-        seeds: Option<Vec<u64>>,
+        seeds: Option<Vec<Option<u64>>>,
         density: Option<&str>,
         n_interact: Option<usize>,
     ) -> PyResult<(Bound<'py, numpy::PyArrayDyn<f32>>, BatchInfo<'py>)> {
@@ -433,6 +434,7 @@ fn _uwdt(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(dataset::open_dataset, m)?)?;
     m.add_function(wrap_pyfunction!(policy::load_policy, m)?)?;
     m.add("MAX_ENVS", crate::core::MAX_ENVS)?;
+    m.add("MAX_INTERACT", uwdt_sim::scenario::MAX_INTERACT)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -3,12 +3,11 @@
 
 use crate::{chain, exclusive};
 use numpy::{PyReadonlyArrayDyn, PyUntypedArrayMethods};
-use pyo3::exceptions::PyValueError;
+use pyo3::exceptions::{PyOSError, PyValueError};
 use pyo3::prelude::*;
 use std::path::Path;
 use std::sync::Mutex;
 use uwdt_policy::{Decision, ScriptedKind, ScriptedPolicy};
-use uwdt_sim::observation::{GridConfig, OccupancyGrid};
 use uwdt_sim::{Observation, ObservationKind};
 use uwdt_train::{open_run, PlayOptions};
 
@@ -78,14 +77,13 @@ pub fn load_policy(
             })?;
             Ok::<_, uwdt_train::TrainError>((f.build(), f.name(), r.algorithm()))
         })
-        .map_err(|e| PyValueError::new_err(chain(&e)))?;
+        .map_err(|e| match e {
+            uwdt_train::TrainError::Io { .. } => PyOSError::new_err(chain(&e)),
+            _ => PyValueError::new_err(chain(&e)),
+        })?;
     let shape = match policy.observation() {
-        ObservationKind::Grid => Some(OccupancyGrid::new(GridConfig::default()).shape().to_vec()),
-        ObservationKind::Kinematics => Some(vec![
-            uwdt_sim::KinematicsConfig::default().vehicles_count,
-            5,
-        ]),
         ObservationKind::None => None,
+        kind => Some(kind.shape()),
     };
     Ok(Policy {
         player: Mutex::new(Player {
@@ -155,7 +153,7 @@ impl Policy {
         if let Some(want) = &self.shape {
             if &shape != want {
                 return Err(PyValueError::new_err(format!(
-                    "observation: shape {shape:?}, expected {want:?} (the paper's occupancy grid)"
+                    "observation: shape {shape:?}, expected {want:?} (what this policy was trained on)"
                 )));
             }
         }

@@ -46,6 +46,18 @@ pub enum ObservationKind {
     None,
 }
 
+impl ObservationKind {
+    /// The shape of this kind's observation (highway-env's): `[4, 50, 41]` for the paper's
+    /// grid, `[5, 5]` for Kinematics, `[0]` for none.
+    pub fn shape(self) -> Vec<usize> {
+        match self {
+            ObservationKind::Grid => OccupancyGrid::new(GridConfig::default()).shape().to_vec(),
+            ObservationKind::Kinematics => vec![KinematicsConfig::default().vehicles_count, 5],
+            ObservationKind::None => vec![0],
+        }
+    }
+}
+
 /// An observation tensor, row-major with its shape.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Observation {

@@ -63,6 +63,11 @@ impl Default for EnvConfig {
     }
 }
 
+/// Longest episode a configuration may ask for [s] (the paper's: 11 s).
+pub const MAX_DURATION: f64 = 3600.0;
+/// Highest simulation frequency [Hz] (the paper's: 15 Hz).
+pub const MAX_FREQUENCY: u32 = 1000;
+
 impl EnvConfig {
     /// Simulation frames per decision step.
     pub fn frames_per_decision(&self) -> u32 {
@@ -85,12 +90,19 @@ impl EnvConfig {
         if self.simulation_frequency == 0 || self.policy_frequency == 0 {
             return Err("simulation_frequency and policy_frequency must be positive".into());
         }
+        // bounded so that an episode's length (and its frames) is bounded
+        if self.simulation_frequency > MAX_FREQUENCY {
+            return Err(format!(
+                "simulation_frequency {} is too large (at most {MAX_FREQUENCY} Hz)",
+                self.simulation_frequency
+            ));
+        }
         if self.policy_frequency > self.simulation_frequency {
             return Err("policy_frequency must not exceed simulation_frequency".into());
         }
-        if !(self.duration.is_finite() && self.duration > 0.0) {
+        if !(self.duration.is_finite() && self.duration > 0.0 && self.duration <= MAX_DURATION) {
             return Err(format!(
-                "duration must be a positive number of seconds, got {}",
+                "duration must be a positive number of seconds, at most {MAX_DURATION}, got {}",
                 self.duration
             ));
         }

@@ -148,3 +148,30 @@ fn fuzzer_found_npy_headers_are_errors() {
     );
     assert_eq!(npy::parse(&b).unwrap().data, vec![1.0, 1.0]);
 }
+
+/// Found in review: a duration of 1e300 s validated and `max_decisions` never returned (and
+/// 4e9 Hz would have stepped billions of frames). Both are bounded now.
+#[test]
+fn episode_length_and_frequency_are_bounded() {
+    use uwdt_sim::EnvConfig;
+    for (config, field) in [
+        (
+            EnvConfig {
+                duration: 1e300,
+                ..EnvConfig::default()
+            },
+            "duration",
+        ),
+        (
+            EnvConfig {
+                simulation_frequency: 4_000_000_000,
+                ..EnvConfig::default()
+            },
+            "simulation_frequency",
+        ),
+    ] {
+        let e = config.validate().unwrap_err();
+        assert!(e.contains(field), "{e}");
+    }
+    assert!(EnvConfig::default().validate().is_ok());
+}

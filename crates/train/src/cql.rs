@@ -134,7 +134,6 @@ fn huber(x: &Tensor) -> candle_core::Result<Tensor> {
     m.sqr()?.affine(0.5, 0.0)? + (a - m)?
 }
 
-/// Row-wise log Σ exp, stabilised by the (constant) row maximum.
 /// One line of a CQL run's `log.jsonl`: the mean losses since the previous line.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CqlLogLine {
@@ -149,6 +148,7 @@ pub struct CqlLogLine {
     pub mean_q: f64,
 }
 
+/// Row-wise log Σ exp, stabilised by the (constant) row maximum.
 fn logsumexp(q: &Tensor) -> candle_core::Result<Tensor> {
     let mx = q.max_keepdim(D::Minus1)?.detach();
     (q.broadcast_sub(&mx)?.exp()?.sum_keepdim(D::Minus1)?.log()? + mx)?.squeeze(D::Minus1)
