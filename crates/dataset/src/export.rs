@@ -2,7 +2,7 @@
 //! with numpy alone: `np.load("expert.npz")`. Arrays are flat over decision steps, with
 //! per-episode arrays alongside (see `docs/dataset.md`).
 
-use crate::{Dataset, DatasetError};
+use crate::{Dataset, DatasetError, EpisodeData, StepData};
 use std::io::{Seek, SeekFrom, Write};
 use std::path::Path;
 use uwdt_sim::RoadNetwork;
@@ -155,6 +155,139 @@ impl<W: Write + Seek> Zip<W> {
     }
 }
 
+/// The values of one exported array, by numpy dtype.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Values {
+    I64(Vec<i64>),
+    U32(Vec<u32>),
+    U64(Vec<u64>),
+    F64(Vec<f64>),
+    Bool(Vec<bool>),
+}
+
+impl Values {
+    /// numpy's type string.
+    pub fn descr(&self) -> &'static str {
+        match self {
+            Values::I64(_) => "<i8",
+            Values::U32(_) => "<u4",
+            Values::U64(_) => "<u8",
+            Values::F64(_) => "<f8",
+            Values::Bool(_) => "|b1",
+        }
+    }
+
+    fn to_le_bytes(&self) -> Vec<u8> {
+        match self {
+            Values::I64(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+            Values::U32(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+            Values::U64(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+            Values::F64(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+            Values::Bool(v) => v.iter().map(|&x| x as u8).collect(),
+        }
+    }
+}
+
+/// One exported array beside the grids: its name in the npz, its shape, its values.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Column {
+    pub name: &'static str,
+    pub shape: Vec<usize>,
+    pub values: Values,
+}
+
+/// Every array of the export but the observations, in the npz's order: per-step arrays
+/// flat over the episodes' decision steps, then per-episode ones (`docs/dataset.md`). The
+/// Python package's `load_dataset` reads the same table.
+pub fn columns(eps: &[EpisodeData]) -> Vec<Column> {
+    let steps = || eps.iter().flat_map(|e| e.steps.iter());
+    let t = steps().count();
+    let n = eps.len();
+    let col = |name, shape: Vec<usize>, values| Column {
+        name,
+        shape,
+        values,
+    };
+    let i64s = |f: fn(&StepData) -> i64| Values::I64(steps().map(f).collect());
+    let f64s = |f: fn(&StepData) -> f64| Values::F64(steps().map(f).collect());
+    let bools = |f: fn(&StepData) -> bool| Values::Bool(steps().map(f).collect());
+    let per_episode = |f: fn(&EpisodeData) -> i64| Values::I64(eps.iter().map(f).collect());
+    let mut at = 0i64;
+    let starts = eps
+        .iter()
+        .map(|e| {
+            let s = at;
+            at += e.steps.len() as i64;
+            s
+        })
+        .collect();
+    vec![
+        col("actions", vec![t], i64s(|s| s.action as i64)),
+        col("executed_actions", vec![t], i64s(|s| s.executed as i64)),
+        col("rewards", vec![t], f64s(|s| s.reward)),
+        col("raw_rewards", vec![t], f64s(|s| s.raw_reward)),
+        col("terminations", vec![t], bools(|s| s.terminated)),
+        col("truncations", vec![t], bools(|s| s.truncated)),
+        col("arrived", vec![t], bools(|s| s.arrived)),
+        col("speeds", vec![t], f64s(|s| s.speed)),
+        col(
+            "lanes",
+            vec![t, 2],
+            Values::I64(
+                steps()
+                    .flat_map(|s| [s.lane.0 as i64, s.lane.1 as i64])
+                    .collect(),
+            ),
+        ),
+        col(
+            "mcts_visits",
+            vec![t, 5],
+            Values::U32(steps().flat_map(|s| s.visits).collect()),
+        ),
+        col(
+            "mcts_values",
+            vec![t, 5],
+            Values::F64(steps().flat_map(|s| s.values).collect()),
+        ),
+        col(
+            "episode_index",
+            vec![t],
+            Values::I64(
+                eps.iter()
+                    .flat_map(|e| std::iter::repeat_n(e.index as i64, e.steps.len()))
+                    .collect(),
+            ),
+        ),
+        col("episode_starts", vec![n], Values::I64(starts)),
+        col(
+            "episode_lengths",
+            vec![n],
+            per_episode(|e| e.steps.len() as i64),
+        ),
+        col(
+            "episode_seeds",
+            vec![n],
+            Values::U64(eps.iter().map(|e| e.seed).collect()),
+        ),
+        col("episode_n_circ", vec![n], per_episode(|e| e.n_circ as i64)),
+        col(
+            "episode_n_interact",
+            vec![n],
+            per_episode(|e| e.n_interact as i64),
+        ),
+        col(
+            "episode_crashed",
+            vec![n],
+            Values::Bool(eps.iter().map(|e| e.crashed).collect()),
+        ),
+        col(
+            "episode_arrived",
+            vec![n],
+            Values::Bool(eps.iter().map(|e| e.arrived).collect()),
+        ),
+    ]
+}
+
 /// What to put in the export.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ExportObservations {
@@ -187,7 +320,6 @@ pub fn write_npz(
     let grid = crate::paper_grid();
     let [c, nx, ny] = grid.shape();
     let mut buf = vec![0f32; grid.len()];
-    let steps = || eps.iter().flat_map(|e| e.steps.iter());
     macro_rules! array {
         ($name:expr, $descr:expr, $shape:expr, $write:expr) => {
             z.member(concat!($name, ".npy"), |sink| {
@@ -260,85 +392,13 @@ pub fn write_npz(
             );
         }
     }
-    fn bytes_of<T: Copy, const N: usize>(
-        xs: impl Iterator<Item = T>,
-        f: impl Fn(T) -> [u8; N],
-    ) -> Vec<u8> {
-        xs.flat_map(f).collect()
+    for col in columns(eps) {
+        z.member(&format!("{}.npy", col.name), |sink| {
+            sink(&uwdt_sim::npy::header(col.values.descr(), &col.shape))?;
+            sink(&col.values.to_le_bytes())
+        })
+        .map_err(ioe)?;
     }
-    array!("actions", "<i8", [t_total], |sink: Sink| sink(&bytes_of(
-        steps().map(|s| s.action as i64),
-        i64::to_le_bytes
-    )));
-    array!("executed_actions", "<i8", [t_total], |sink: Sink| sink(
-        &bytes_of(steps().map(|s| s.executed as i64), i64::to_le_bytes)
-    ));
-    array!("rewards", "<f8", [t_total], |sink: Sink| sink(&bytes_of(
-        steps().map(|s| s.reward),
-        f64::to_le_bytes
-    )));
-    array!("raw_rewards", "<f8", [t_total], |sink: Sink| sink(
-        &bytes_of(steps().map(|s| s.raw_reward), f64::to_le_bytes)
-    ));
-    array!("terminations", "|b1", [t_total], |sink: Sink| sink(
-        &steps().map(|s| s.terminated as u8).collect::<Vec<u8>>()
-    ));
-    array!("truncations", "|b1", [t_total], |sink: Sink| sink(
-        &steps().map(|s| s.truncated as u8).collect::<Vec<u8>>()
-    ));
-    array!("arrived", "|b1", [t_total], |sink: Sink| sink(
-        &steps().map(|s| s.arrived as u8).collect::<Vec<u8>>()
-    ));
-    array!("speeds", "<f8", [t_total], |sink: Sink| sink(&bytes_of(
-        steps().map(|s| s.speed),
-        f64::to_le_bytes
-    )));
-    array!("lanes", "<i8", [t_total, 2], |sink: Sink| sink(&bytes_of(
-        steps().flat_map(|s| [s.lane.0 as i64, s.lane.1 as i64]),
-        i64::to_le_bytes
-    )));
-    array!("mcts_visits", "<u4", [t_total, 5], |sink: Sink| sink(
-        &bytes_of(steps().flat_map(|s| s.visits), u32::to_le_bytes)
-    ));
-    array!("mcts_values", "<f8", [t_total, 5], |sink: Sink| sink(
-        &bytes_of(steps().flat_map(|s| s.values), f64::to_le_bytes)
-    ));
-    array!("episode_index", "<i8", [t_total], |sink: Sink| sink(
-        &bytes_of(
-            eps.iter()
-                .flat_map(|e| std::iter::repeat_n(e.index as i64, e.steps.len())),
-            i64::to_le_bytes
-        )
-    ));
-    array!("episode_starts", "<i8", [n_eps], |sink: Sink| {
-        let mut at = 0i64;
-        sink(&bytes_of(
-            eps.iter().map(|e| {
-                let s = at;
-                at += e.steps.len() as i64;
-                s
-            }),
-            i64::to_le_bytes,
-        ))
-    });
-    array!("episode_lengths", "<i8", [n_eps], |sink: Sink| sink(
-        &bytes_of(eps.iter().map(|e| e.steps.len() as i64), i64::to_le_bytes)
-    ));
-    array!("episode_seeds", "<u8", [n_eps], |sink: Sink| sink(
-        &bytes_of(eps.iter().map(|e| e.seed), u64::to_le_bytes)
-    ));
-    array!("episode_n_circ", "<i8", [n_eps], |sink: Sink| sink(
-        &bytes_of(eps.iter().map(|e| e.n_circ as i64), i64::to_le_bytes)
-    ));
-    array!("episode_n_interact", "<i8", [n_eps], |sink: Sink| sink(
-        &bytes_of(eps.iter().map(|e| e.n_interact as i64), i64::to_le_bytes)
-    ));
-    array!("episode_crashed", "|b1", [n_eps], |sink: Sink| sink(
-        &eps.iter().map(|e| e.crashed as u8).collect::<Vec<u8>>()
-    ));
-    array!("episode_arrived", "|b1", [n_eps], |sink: Sink| sink(
-        &eps.iter().map(|e| e.arrived as u8).collect::<Vec<u8>>()
-    ));
     let mut f = z.finish().map_err(ioe)?;
     f.flush().map_err(ioe)?;
     drop(f);

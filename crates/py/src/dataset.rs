@@ -9,7 +9,8 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::Path;
 use std::sync::Arc;
-use uwdt_dataset::{paper_grid, DatasetError, EpisodeData, StepData};
+use uwdt_dataset::export::{columns, Values};
+use uwdt_dataset::{paper_grid, DatasetError, EpisodeData};
 use uwdt_sim::observation::OccupancyGrid;
 use uwdt_sim::RoadNetwork;
 
@@ -75,115 +76,20 @@ impl Dataset {
     }
 
     /// Every per-step and per-episode field of the npz export except the grids, by the
-    /// export's names (`actions`, `rewards`, …, `episode_starts`, `episode_seeds`, …).
+    /// export's names (`actions`, `rewards`, …, `episode_starts`, `episode_seeds`, …): the
+    /// export's own table, `uwdt_dataset::export::columns`.
     fn arrays<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let eps = &self.data.episodes;
-        let steps = || eps.iter().flat_map(|e| e.steps.iter());
         let d = PyDict::new(py);
-        let per_step_i64 = |f: fn(&StepData) -> i64| steps().map(f).collect::<Vec<i64>>();
-        let per_step_f64 = |f: fn(&StepData) -> f64| steps().map(f).collect::<Vec<f64>>();
-        let per_step_bool = |f: fn(&StepData) -> bool| steps().map(f).collect::<Vec<bool>>();
-        d.set_item(
-            "actions",
-            per_step_i64(|s| s.action as i64).into_pyarray(py),
-        )?;
-        d.set_item(
-            "executed_actions",
-            per_step_i64(|s| s.executed as i64).into_pyarray(py),
-        )?;
-        d.set_item("rewards", per_step_f64(|s| s.reward).into_pyarray(py))?;
-        d.set_item(
-            "raw_rewards",
-            per_step_f64(|s| s.raw_reward).into_pyarray(py),
-        )?;
-        d.set_item(
-            "terminations",
-            per_step_bool(|s| s.terminated).into_pyarray(py),
-        )?;
-        d.set_item(
-            "truncations",
-            per_step_bool(|s| s.truncated).into_pyarray(py),
-        )?;
-        d.set_item("arrived", per_step_bool(|s| s.arrived).into_pyarray(py))?;
-        d.set_item("speeds", per_step_f64(|s| s.speed).into_pyarray(py))?;
-        let t = steps().count();
-        d.set_item(
-            "lanes",
-            steps()
-                .flat_map(|s| [s.lane.0 as i64, s.lane.1 as i64])
-                .collect::<Vec<i64>>()
-                .into_pyarray(py)
-                .reshape([t, 2])?,
-        )?;
-        d.set_item(
-            "mcts_visits",
-            steps()
-                .flat_map(|s| s.visits)
-                .collect::<Vec<u32>>()
-                .into_pyarray(py)
-                .reshape([t, 5])?,
-        )?;
-        d.set_item(
-            "mcts_values",
-            steps()
-                .flat_map(|s| s.values)
-                .collect::<Vec<f64>>()
-                .into_pyarray(py)
-                .reshape([t, 5])?,
-        )?;
-        d.set_item(
-            "episode_index",
-            eps.iter()
-                .flat_map(|e| std::iter::repeat_n(e.index as i64, e.steps.len()))
-                .collect::<Vec<i64>>()
-                .into_pyarray(py),
-        )?;
-        let mut at = 0i64;
-        d.set_item(
-            "episode_starts",
-            eps.iter()
-                .map(|e| {
-                    let s = at;
-                    at += e.steps.len() as i64;
-                    s
-                })
-                .collect::<Vec<i64>>()
-                .into_pyarray(py),
-        )?;
-        let per_ep_i64 = |f: fn(&EpisodeData) -> i64| eps.iter().map(f).collect::<Vec<i64>>();
-        d.set_item(
-            "episode_lengths",
-            per_ep_i64(|e| e.steps.len() as i64).into_pyarray(py),
-        )?;
-        d.set_item(
-            "episode_seeds",
-            eps.iter()
-                .map(|e| e.seed)
-                .collect::<Vec<u64>>()
-                .into_pyarray(py),
-        )?;
-        d.set_item(
-            "episode_n_circ",
-            per_ep_i64(|e| e.n_circ as i64).into_pyarray(py),
-        )?;
-        d.set_item(
-            "episode_n_interact",
-            per_ep_i64(|e| e.n_interact as i64).into_pyarray(py),
-        )?;
-        d.set_item(
-            "episode_crashed",
-            eps.iter()
-                .map(|e| e.crashed)
-                .collect::<Vec<bool>>()
-                .into_pyarray(py),
-        )?;
-        d.set_item(
-            "episode_arrived",
-            eps.iter()
-                .map(|e| e.arrived)
-                .collect::<Vec<bool>>()
-                .into_pyarray(py),
-        )?;
+        for c in columns(&self.data.episodes) {
+            let shape = c.shape.as_slice();
+            match c.values {
+                Values::I64(v) => d.set_item(c.name, v.into_pyarray(py).reshape(shape)?)?,
+                Values::U32(v) => d.set_item(c.name, v.into_pyarray(py).reshape(shape)?)?,
+                Values::U64(v) => d.set_item(c.name, v.into_pyarray(py).reshape(shape)?)?,
+                Values::F64(v) => d.set_item(c.name, v.into_pyarray(py).reshape(shape)?)?,
+                Values::Bool(v) => d.set_item(c.name, v.into_pyarray(py).reshape(shape)?)?,
+            }
+        }
         Ok(d)
     }
 
