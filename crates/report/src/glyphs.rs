@@ -145,7 +145,7 @@ mod tests {
 
     #[test]
     fn reads_dejavu_metrics() {
-        let g = Glyphs::parse(crate::figures::FONT_BYTES).expect("font parses");
+        let g = Glyphs::parse(crate::figures::text::FONT_BYTES).expect("font parses");
         // DejaVu Sans: ascender 1901, descender -483, 2048 units per em.
         assert_eq!(g.height_units, 2384.0);
         let (adv_a, _) = g.h_metrics('a').unwrap();
