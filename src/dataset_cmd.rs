@@ -162,7 +162,7 @@ pub fn generate(a: GenerateArgs) -> Result<()> {
         .iter()
         .map(|&k| spec.shard_episodes(k).len())
         .sum();
-    let bar = crate::progress::bar(todo as u64, "episodes");
+    let bar = uwdt_study::progress::bar(todo as u64, "episodes");
     let t0 = std::time::Instant::now();
     let behaviour = match &a.behaviour {
         None => None,

@@ -109,7 +109,7 @@ fn cmd_relabel(a: RelabelArgs) -> Result<()> {
     }
     let expert = a.mcts.config();
     let pool = crate::thread_pool(a.threads)?;
-    let bar = crate::progress::bar(episodes.len() as u64, "episodes");
+    let bar = uwdt_study::progress::bar(episodes.len() as u64, "episodes");
     let labels = pool
         .install(|| relabel(&expert, &scenario, &net, &episodes, &|| bar.inc(1)))
         .with_context(|| format!("replaying {}", a.episodes.display()))?;
@@ -175,7 +175,7 @@ fn cmd_consistency(a: ConsistencyArgs) -> Result<()> {
         jitter: a.jitter,
     };
     let pool = crate::thread_pool(a.threads)?;
-    let bar = crate::progress::bar(a.episodes as u64, "episodes");
+    let bar = uwdt_study::progress::bar(a.episodes as u64, "episodes");
     let report = pool.install(|| consistency(&expert, &scenario, &net, &spec, &|| bar.inc(1)))?;
     bar.finish_and_clear();
     let row = |name: &str, g: &Agreement| {

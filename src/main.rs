@@ -29,7 +29,6 @@ mod expert_cmd;
 mod files;
 mod pipeline;
 mod policies;
-mod progress;
 mod train_cmd;
 
 use anyhow::{bail, Context, Result};
@@ -280,11 +279,7 @@ fn load_scenario(opts: &ScenarioOpts, net: &RoadNetwork) -> Result<ScenarioConfi
 
 /// `--episodes` within [1, `uwdt_dataset::MAX_EPISODES`] (results are kept per episode).
 fn check_episodes(n: usize) -> Result<()> {
-    let most = uwdt_dataset::MAX_EPISODES;
-    if !(1..=most).contains(&n) {
-        bail!("--episodes {n}: expected 1 to {most}");
-    }
-    Ok(())
+    Ok(uwdt_study::check_episodes(n)?)
 }
 
 fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
@@ -352,7 +347,7 @@ fn cmd_eval(a: EvalArgs) -> Result<()> {
         density: a.scenario.density,
         scenario: scenario.clone(),
     };
-    let bar = crate::progress::bar(a.episodes as u64, "episodes");
+    let bar = uwdt_study::progress::bar(a.episodes as u64, "episodes");
     let pool = thread_pool(a.threads)?;
     let t0 = std::time::Instant::now();
     let records = pool.install(|| evaluate(&opts, &net, factory.as_ref(), &|_| bar.inc(1)))?;

@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 /// The data flow's order; a crate may depend only on crates to its left.
-const FLOW: [&str; 12] = [
+const FLOW: [&str; 13] = [
     "uwdt-store",
     "uwdt-sim",
     "uwdt-policy",
@@ -19,6 +19,7 @@ const FLOW: [&str; 12] = [
     "uwdt-eval",
     "uwdt-render",
     "uwdt-report",
+    "uwdt-study",
     "uwdt",
     "uwdt-py",
 ];

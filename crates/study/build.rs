@@ -16,7 +16,7 @@ fn main() {
     println!("cargo:rustc-env=UWDT_RUSTC_VERSION={version}");
     // candle-core's version(s) as the workspace's Cargo.lock resolved them
     let lock = PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").expect("set by cargo"))
-        .join("Cargo.lock");
+        .join("../../Cargo.lock");
     let text = std::fs::read_to_string(&lock).unwrap_or_default();
     let versions: Vec<&str> = text
         .split("[[package]]")

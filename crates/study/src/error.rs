@@ -1,0 +1,135 @@
+//! Why a study (or one of its stages) cannot go on. Each variant names the file or the
+//! stage; the error below it is its `source`, so a printed chain shows every level once.
+
+use std::path::PathBuf;
+
+#[derive(Debug, thiserror::Error)]
+pub enum StudyError {
+    /// A setting out of range, or a combination that cannot work (names the field).
+    #[error("{0}")]
+    Config(String),
+    /// A file or folder operation failed (`action` says which: "cannot read", …).
+    #[error("{action} {}", path.display())]
+    Io {
+        action: &'static str,
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    /// A file the study reads is not what it should be.
+    #[error("{} is not {what}", path.display())]
+    Parse {
+        path: PathBuf,
+        what: &'static str,
+        source: serde_json::Error,
+    },
+    /// Settings that could not be written out as TOML or JSON.
+    #[error("cannot serialise {what}: {message}")]
+    Serialise { what: &'static str, message: String },
+    /// A stage failed while running.
+    #[error("stage {stage}")]
+    Stage {
+        stage: String,
+        source: Box<StudyError>,
+    },
+    /// A stage ran to its end but what it wrote does not load.
+    #[error("stage {stage}: its outputs do not verify")]
+    Unverified {
+        stage: String,
+        source: Box<StudyError>,
+    },
+    /// A stage marked done whose outputs no longer load.
+    #[error("stage {stage} in {} is marked done but its outputs do not verify; delete that folder to make it again", dir.display())]
+    Damaged {
+        stage: String,
+        dir: PathBuf,
+        source: Box<StudyError>,
+    },
+    /// A stage folder made from other settings: never overwritten.
+    #[error("stage {stage} in {} was made from another configuration (hash {found} ≠ {expected}): delete that folder or choose another --out", dir.display())]
+    Stale {
+        stage: String,
+        dir: PathBuf,
+        found: String,
+        expected: String,
+    },
+    #[error("cannot open dataset {}", dir.display())]
+    OpenDataset {
+        dir: PathBuf,
+        source: uwdt_dataset::DatasetError,
+    },
+    #[error("cannot load the teacher {}", run.display())]
+    Teacher {
+        run: PathBuf,
+        source: Box<uwdt_train::TrainError>,
+    },
+    #[error("teacher entropy range from {}", file.display())]
+    EntropyRange {
+        file: PathBuf,
+        source: uwdt_train::WeightError,
+    },
+    #[error(transparent)]
+    Store(#[from] uwdt_store::StoreError),
+    #[error(transparent)]
+    Scenario(#[from] uwdt_sim::scenario::ScenarioError),
+    #[error(transparent)]
+    Expert(#[from] uwdt_expert::MctsConfigError),
+    #[error(transparent)]
+    Dataset(#[from] uwdt_dataset::DatasetError),
+    #[error(transparent)]
+    Train(#[from] uwdt_train::TrainError),
+    #[error(transparent)]
+    Pairing(#[from] uwdt_eval::study::PairingError),
+    #[error(transparent)]
+    Render(#[from] uwdt_render::RenderError),
+    #[error(transparent)]
+    Figure(#[from] uwdt_report::FigureError),
+    #[error("cannot start the worker threads")]
+    Threads(#[from] rayon::ThreadPoolBuildError),
+}
+
+impl StudyError {
+    pub(crate) fn io(
+        action: &'static str,
+        path: impl Into<PathBuf>,
+    ) -> impl FnOnce(std::io::Error) -> Self {
+        let path = path.into();
+        move |source| StudyError::Io {
+            action,
+            path,
+            source,
+        }
+    }
+
+    pub(crate) fn parse(
+        what: &'static str,
+        path: impl Into<PathBuf>,
+    ) -> impl FnOnce(serde_json::Error) -> Self {
+        let path = path.into();
+        move |source| StudyError::Parse { path, what, source }
+    }
+
+    pub(crate) fn toml(what: &'static str) -> impl FnOnce(toml::ser::Error) -> Self {
+        move |e| StudyError::Serialise {
+            what,
+            message: e.to_string(),
+        }
+    }
+
+    pub(crate) fn json(what: &'static str) -> impl FnOnce(serde_json::Error) -> Self {
+        move |e| StudyError::Serialise {
+            what,
+            message: e.to_string(),
+        }
+    }
+}
+
+pub type Result<T, E = StudyError> = std::result::Result<T, E>;
+
+/// Reads a JSON file the study wrote (an evaluation, an entropy report, a stage mark).
+pub(crate) fn read_json<T: serde::de::DeserializeOwned>(
+    path: &std::path::Path,
+    what: &'static str,
+) -> Result<T> {
+    let text = std::fs::read_to_string(path).map_err(StudyError::io("cannot read", path))?;
+    serde_json::from_str(&text).map_err(StudyError::parse(what, path))
+}

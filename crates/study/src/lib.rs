@@ -1,0 +1,36 @@
+//! # uwdt-study — the study as a library
+//!
+//! Owns what turns the crates below into the paper's study: training each method into its
+//! run folder ([`learners`]: DT, UWDT, BC, CQL, SAC), the teacher's deployment entropy
+//! ([`entropy`]), the study's configuration and presets ([`config`]), stage folders that
+//! resume and never overwrite ([`stages`]), the methods and evaluation groups compared
+//! ([`methods`]), the whole pipeline ([`pipeline::run`]) and its report ([`report`]:
+//! tables, figures, episodes). The CLI (`uwdt train`, `uwdt entropy`, `uwdt pipeline`)
+//! only parses its arguments and calls these; long jobs show a progress bar on stderr
+//! ([`progress`]).
+
+pub mod config;
+pub mod entropy;
+pub mod error;
+pub mod learners;
+pub mod methods;
+pub mod pipeline;
+pub mod progress;
+mod report;
+pub mod stages;
+
+pub use config::{Preset, StudyConfig};
+pub use error::StudyError;
+pub use pipeline::run;
+
+/// An episode count within [1, `uwdt_dataset::MAX_EPISODES`] (results are kept per
+/// episode).
+pub fn check_episodes(n: usize) -> Result<(), StudyError> {
+    let most = uwdt_dataset::MAX_EPISODES;
+    if !(1..=most).contains(&n) {
+        return Err(StudyError::Config(format!(
+            "--episodes {n}: expected 1 to {most}"
+        )));
+    }
+    Ok(())
+}

@@ -1,0 +1,65 @@
+//! The methods the study compares and the groups it evaluates them in, each method's
+//! policy, and the evaluation files (`ROOT/eval/<method>/<group>.json`).
+
+use crate::error::{read_json, Result};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use uwdt_eval::EpisodeRecord;
+use uwdt_expert::MctsConfig;
+use uwdt_sim::scenario::Density;
+
+/// The methods compared, in table order: (label, stage folder — or `mcts`, the expert).
+pub const METHODS: [(&str, &str); 6] = [
+    ("MCTS expert", "mcts"),
+    ("CQL", "cql"),
+    ("SAC", "sac"),
+    ("BC Transformer", "bc"),
+    ("DT", "teacher"),
+    ("UWDT", "uwdt"),
+];
+
+/// Evaluation groups: the paper's three densities and the mixed training distribution.
+pub const GROUPS: [(&str, Option<Density>); 4] = [
+    ("low", Some(Density::Low)),
+    ("medium", Some(Density::Medium)),
+    ("high", Some(Density::High)),
+    ("mixed", None),
+];
+
+/// The index of the mixed group in [`GROUPS`].
+pub const MIXED: usize = 3;
+
+/// One method's episodes in one group.
+#[derive(Serialize, Deserialize)]
+pub struct EvalFile {
+    pub method: String,
+    pub group: String,
+    pub seed: u64,
+    pub episodes: Vec<EpisodeRecord>,
+}
+
+/// A training stage's run folder verifies when its policy loads (configuration, and the
+/// model with its checksum).
+pub fn verify_run(dir: &Path) -> Result<()> {
+    uwdt_train::open_run(dir)?.policy(&uwdt_train::PlayOptions::default())?;
+    Ok(())
+}
+
+/// The policy of a method: the MCTS expert, or the run folder of its training stage.
+pub fn method_policy(
+    root: &Path,
+    src: &str,
+    expert: &MctsConfig,
+) -> Result<Box<dyn uwdt_policy::PolicyFactory>> {
+    if src == "mcts" {
+        Ok(Box::new(uwdt_expert::MctsPolicy::new(expert.clone())?))
+    } else {
+        Ok(uwdt_train::open_run(&root.join(src))?.policy(&uwdt_train::PlayOptions::default())?)
+    }
+}
+
+/// The evaluation of method `src` in `group`.
+pub fn read_eval(root: &Path, src: &str, group: &str) -> Result<EvalFile> {
+    let f = root.join("eval").join(src).join(format!("{group}.json"));
+    read_json(&f, "an evaluation file")
+}

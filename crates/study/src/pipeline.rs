@@ -1,0 +1,218 @@
+//! The whole study, stage by stage: expert dataset → DT teacher → deployment entropy →
+//! UWDT student → baselines (BC, CQL, SAC) → every method evaluated on the same seeds →
+//! the report. Each stage's hash covers its settings and the hashes of the stages it
+//! reads, so changing one setting redoes exactly the stages that depend on it.
+
+use crate::config::StudyConfig;
+use crate::entropy::{EntropyOptions, EntropyReport};
+use crate::error::{read_json, Result, StudyError};
+use crate::learners::{self, Learner};
+use crate::methods::{method_policy, verify_run, EvalFile, GROUPS, METHODS};
+use crate::stages::{hash_of, Stages};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use uwdt_eval::{evaluate, EvalOptions};
+use uwdt_sim::RoadNetwork;
+
+/// Runs (or resumes) the study `cfg` in the folder `root`, in the current rayon thread
+/// pool, and writes `root/report.md`; returns its path.
+pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
+    let t_all = std::time::Instant::now();
+    std::fs::create_dir_all(root).map_err(StudyError::io("cannot create", root))?;
+    let threads = rayon::current_num_threads();
+    let text = cfg.to_toml()?;
+    eprintln!(
+        "uwdt pipeline --preset {:?} into {} | {} threads",
+        cfg.preset,
+        root.display(),
+        threads
+    );
+    eprintln!("study configuration:\n{text}");
+    uwdt_store::write_atomic(&root.join("study.toml"), text.as_bytes())?;
+    let net = Arc::new(RoadNetwork::roundabout());
+    cfg.scenario.validate(&net)?;
+    let mut st = Stages::new(root);
+    // dataset
+    let spec = uwdt_dataset::DatasetSpec {
+        seed: cfg.dataset_seed,
+        episodes: cfg.dataset_episodes,
+        shard_size: 100,
+        scenario: cfg.scenario.clone(),
+        expert: cfg.expert.clone(),
+        dart_epsilon: cfg.dataset_dart_epsilon,
+        dart_noise: cfg.dataset_dart_noise,
+        behaviour: None,
+    };
+    spec.validate()?;
+    let h_data = hash_of(&spec);
+    let data = st.run(
+        "data",
+        &h_data,
+        true,
+        |dir, _| {
+            let bar = crate::progress::bar(spec.n_shards() as u64, "shards");
+            uwdt_dataset::generate(dir, &spec, None, &net, &|| bar.inc(1))?;
+            bar.finish_and_clear();
+            Ok(())
+        },
+        |dir| {
+            uwdt_dataset::Dataset::open(dir)?;
+            Ok(())
+        },
+    )?;
+    // the teacher = the DT baseline
+    let sequence = |learner: Learner, dir: &Path, resume: bool| -> Result<()> {
+        learners::train_sequence(&learner, cfg.sequence.clone(), &data, &[], dir, resume)?;
+        Ok(())
+    };
+    let h_teacher = hash_of(&("dt", &h_data, &cfg.sequence));
+    let teacher = st.run(
+        "teacher",
+        &h_teacher,
+        true,
+        |dir, resume| sequence(Learner::Dt, dir, resume),
+        verify_run,
+    )?;
+    let h_entropy = hash_of(&(
+        "entropy",
+        &h_teacher,
+        cfg.entropy_episodes,
+        cfg.entropy_seed,
+    ));
+    let entropy_file = teacher.join("entropy.json");
+    st.run(
+        "entropy",
+        &h_entropy,
+        false,
+        |dir, _| {
+            std::fs::create_dir_all(dir).map_err(StudyError::io("cannot create", dir))?;
+            let (report, _) = crate::entropy::measure(
+                &teacher,
+                &EntropyOptions {
+                    episodes: cfg.entropy_episodes,
+                    seed: cfg.entropy_seed,
+                    density: None,
+                    scenario: cfg.scenario.clone(),
+                },
+            )?;
+            eprintln!("{}", report.line());
+            report.write(&entropy_file)
+        },
+        |_| {
+            read_json::<EntropyReport>(&entropy_file, "an entropy report")?;
+            Ok(())
+        },
+    )?;
+    let h_uwdt = hash_of(&("uwdt", &h_entropy, &cfg.sequence));
+    let student = Learner::Uwdt {
+        teacher: teacher.clone(),
+    };
+    st.run(
+        "uwdt",
+        &h_uwdt,
+        true,
+        |dir, resume| sequence(student, dir, resume),
+        verify_run,
+    )?;
+    let h_bc = hash_of(&("bc", &h_data, &cfg.sequence));
+    st.run(
+        "bc",
+        &h_bc,
+        true,
+        |dir, resume| sequence(Learner::Bc, dir, resume),
+        verify_run,
+    )?;
+    let h_cql = hash_of(&("cql", &h_data, &cfg.baselines.net, &cfg.baselines.cql));
+    st.run(
+        "cql",
+        &h_cql,
+        true,
+        |dir, resume| {
+            learners::train_cql(&cfg.baselines, &data, dir, resume)?;
+            Ok(())
+        },
+        verify_run,
+    )?;
+    let h_sac = hash_of(&("sac", &cfg.scenario, &cfg.baselines.net, &cfg.baselines.sac));
+    st.run(
+        "sac",
+        &h_sac,
+        true,
+        |dir, resume| {
+            learners::train_sac(&cfg.baselines, cfg.scenario.clone(), dir, resume)?;
+            Ok(())
+        },
+        verify_run,
+    )?;
+    // evaluation: every method on the same seeds
+    let upstream = [
+        ("mcts", hash_of(&spec.expert)),
+        ("cql", h_cql),
+        ("sac", h_sac),
+        ("bc", h_bc),
+        ("teacher", h_teacher),
+        ("uwdt", h_uwdt),
+    ];
+    for (label, src) in METHODS {
+        let h = &upstream
+            .iter()
+            .find(|(s, _)| *s == src)
+            .expect("every method has a training stage")
+            .1;
+        let h_eval = hash_of(&(
+            "eval",
+            h,
+            cfg.eval_episodes_per_density,
+            cfg.eval_seed,
+            &cfg.scenario,
+        ));
+        let stage = format!("eval/{src}");
+        st.run(
+            &stage,
+            &h_eval,
+            false,
+            |dir, _| {
+                std::fs::create_dir_all(dir).map_err(StudyError::io("cannot create", dir))?;
+                let factory = method_policy(root, src, &cfg.expert)?;
+                for (gi, (group, density)) in GROUPS.iter().enumerate() {
+                    let opts = EvalOptions {
+                        episodes: cfg.eval_episodes_per_density,
+                        seed: cfg.eval_seed + gi as u64,
+                        density: *density,
+                        scenario: cfg.scenario.clone(),
+                    };
+                    let bar = crate::progress::bar(
+                        opts.episodes as u64,
+                        &format!("episodes {label} {group}"),
+                    );
+                    let eps = evaluate(&opts, &net, factory.as_ref(), &|_| bar.inc(1))?;
+                    bar.finish_and_clear();
+                    let f = EvalFile {
+                        method: label.to_string(),
+                        group: group.to_string(),
+                        seed: opts.seed,
+                        episodes: eps,
+                    };
+                    let text =
+                        serde_json::to_string(&f).map_err(StudyError::json("an evaluation"))?;
+                    uwdt_store::write_atomic(&dir.join(format!("{group}.json")), text.as_bytes())?;
+                }
+                Ok(())
+            },
+            |dir| {
+                for (group, _) in GROUPS {
+                    let f = dir.join(format!("{group}.json"));
+                    read_json::<EvalFile>(&f, "an evaluation file")?;
+                }
+                Ok(())
+            },
+        )?;
+    }
+    let report = crate::report::write(root, cfg, &st, &net, threads)?;
+    eprintln!(
+        "pipeline finished in {:.0} s: {}",
+        t_all.elapsed().as_secs_f64(),
+        report.display()
+    );
+    Ok(report)
+}

@@ -1,0 +1,122 @@
+//! Stage folders: each stage of the study writes into `ROOT/<name>` and, when it has
+//! finished, a `stage.json` with the hash of everything it was made from. A stage whose
+//! mark carries the same hash (and whose outputs still load) is skipped; an interrupted
+//! stage is resumed where it can be, redone otherwise; a folder made from other settings
+//! is an error naming it, never overwritten.
+
+use crate::error::{read_json, Result, StudyError};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// FNV-1a over the JSON of a value: the stage's identity.
+pub fn hash_of(v: &impl Serialize) -> String {
+    let bytes = serde_json::to_vec(v).expect("serialisable");
+    format!("{:016x}", uwdt_store::fnv1a64(&bytes))
+}
+
+#[derive(Serialize, Deserialize)]
+struct StageMark {
+    stage: String,
+    hash: String,
+    seconds: f64,
+}
+
+/// A finished (or skipped) stage, for the report.
+pub struct StageTime {
+    pub name: String,
+    pub seconds: f64,
+    /// Made by an earlier run and reused.
+    pub reused: bool,
+}
+
+/// The stages of one study folder, in the order they ran.
+pub struct Stages {
+    root: PathBuf,
+    pub done: Vec<StageTime>,
+}
+
+impl Stages {
+    pub fn new(root: &Path) -> Self {
+        Stages {
+            root: root.to_path_buf(),
+            done: Vec::new(),
+        }
+    }
+
+    /// Runs `stage` into `root/name` unless it is already done with the same `hash` and
+    /// its outputs pass `verify`. `work(dir, resume)` gets `resume = true` when an
+    /// unfinished attempt is there and the stage can resume it.
+    pub fn run(
+        &mut self,
+        name: &str,
+        hash: &str,
+        resumable: bool,
+        work: impl FnOnce(&Path, bool) -> Result<()>,
+        verify: impl Fn(&Path) -> Result<()>,
+    ) -> Result<PathBuf> {
+        let dir = self.root.join(name);
+        let mark = dir.join("stage.json");
+        if mark.exists() {
+            let m: StageMark = read_json(&mark, "a stage record")?;
+            if m.hash == hash {
+                // a finished stage is trusted only if what it made still checks out
+                verify(&dir).map_err(|e| StudyError::Damaged {
+                    stage: name.into(),
+                    dir: dir.clone(),
+                    source: Box::new(e),
+                })?;
+                eprintln!("[{name}] up to date ({}), skipped", dir.display());
+                self.done.push(StageTime {
+                    name: name.into(),
+                    seconds: m.seconds,
+                    reused: true,
+                });
+                return Ok(dir);
+            }
+            return Err(StudyError::Stale {
+                stage: name.into(),
+                dir,
+                found: m.hash,
+                expected: hash.into(),
+            });
+        }
+        // a folder left empty (killed before its command wrote anything but its lock)
+        // starts afresh
+        let started = dir.exists()
+            && std::fs::read_dir(&dir)
+                .map_err(StudyError::io("cannot read", &dir))?
+                .any(|e| e.map_or(true, |e| e.file_name() != uwdt_store::LOCK_FILE));
+        let resume = started && resumable;
+        if dir.exists() && !resumable {
+            std::fs::remove_dir_all(&dir)
+                .map_err(StudyError::io("cannot clear the unfinished", &dir))?;
+        }
+        eprintln!("[{name}] {}", if resume { "resuming" } else { "running" });
+        let t0 = std::time::Instant::now();
+        let stage = |e| StudyError::Stage {
+            stage: name.into(),
+            source: Box::new(e),
+        };
+        work(&dir, resume).map_err(stage)?;
+        verify(&dir).map_err(|e| StudyError::Unverified {
+            stage: name.into(),
+            source: Box::new(e),
+        })?;
+        let seconds = t0.elapsed().as_secs_f64();
+        std::fs::create_dir_all(&dir).map_err(StudyError::io("cannot create", &dir))?;
+        let text = serde_json::to_string_pretty(&StageMark {
+            stage: name.into(),
+            hash: hash.into(),
+            seconds,
+        })
+        .map_err(StudyError::json("a stage record"))?;
+        uwdt_store::write_atomic(&mark, text.as_bytes())?;
+        eprintln!("[{name}] done in {seconds:.0} s");
+        self.done.push(StageTime {
+            name: name.into(),
+            seconds,
+            reused: false,
+        });
+        Ok(dir)
+    }
+}
