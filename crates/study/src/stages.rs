@@ -120,3 +120,123 @@ impl Stages {
         Ok(dir)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scratch(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("uwdt-stages-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    fn make(dir: &Path) -> Result<()> {
+        std::fs::create_dir_all(dir).unwrap();
+        std::fs::write(dir.join("out.txt"), "made").unwrap();
+        Ok(())
+    }
+
+    fn check(dir: &Path) -> Result<()> {
+        std::fs::read_to_string(dir.join("out.txt"))
+            .map(|_| ())
+            .map_err(StudyError::io("cannot read", dir.join("out.txt")))
+    }
+
+    #[test]
+    fn a_finished_stage_is_skipped_and_another_configuration_refused() {
+        let root = scratch("skip");
+        let mut st = Stages::new(&root);
+        st.run("a", "h1", false, |d, _| make(d), check).unwrap();
+        assert!(!st.done[0].reused);
+        let mut ran = false;
+        st.run(
+            "a",
+            "h1",
+            false,
+            |d, _| {
+                ran = true;
+                make(d)
+            },
+            check,
+        )
+        .unwrap();
+        assert!(!ran && st.done[1].reused);
+        let e = st.run("a", "h2", false, |d, _| make(d), check).unwrap_err();
+        assert!(matches!(e, StudyError::Stale { .. }), "{e}");
+        // what was made is untouched
+        assert_eq!(
+            std::fs::read_to_string(root.join("a/out.txt")).unwrap(),
+            "made"
+        );
+        // a finished stage whose outputs are gone is not trusted
+        std::fs::remove_file(root.join("a/out.txt")).unwrap();
+        let e = st.run("a", "h1", false, |d, _| make(d), check).unwrap_err();
+        assert!(matches!(e, StudyError::Damaged { .. }), "{e}");
+        let _ = std::fs::remove_dir_all(&root);
+    }
+
+    #[test]
+    fn an_unfinished_stage_resumes_only_when_it_can() {
+        let root = scratch("resume");
+        std::fs::create_dir_all(root.join("r")).unwrap();
+        std::fs::write(root.join("r/partial"), "x").unwrap();
+        std::fs::create_dir_all(root.join("n")).unwrap();
+        std::fs::write(root.join("n/partial"), "x").unwrap();
+        let mut st = Stages::new(&root);
+        let mut seen = None;
+        st.run(
+            "r",
+            "h",
+            true,
+            |d, resume| {
+                seen = Some(resume);
+                make(d)
+            },
+            check,
+        )
+        .unwrap();
+        assert_eq!(seen, Some(true));
+        assert!(root.join("r/partial").exists());
+        st.run(
+            "n",
+            "h",
+            false,
+            |d, resume| {
+                seen = Some(resume);
+                make(d)
+            },
+            check,
+        )
+        .unwrap();
+        assert_eq!(seen, Some(false));
+        // a stage that cannot resume starts from an empty folder
+        assert!(!root.join("n/partial").exists());
+        let _ = std::fs::remove_dir_all(&root);
+    }
+
+    #[test]
+    fn a_failed_stage_names_itself_and_leaves_no_mark() {
+        let root = scratch("fail");
+        let mut st = Stages::new(&root);
+        let e = st
+            .run(
+                "f",
+                "h",
+                false,
+                |_, _| Err(StudyError::Config("boom".into())),
+                check,
+            )
+            .unwrap_err();
+        assert_eq!(e.to_string(), "stage f");
+        assert!(!root.join("f/stage.json").exists());
+        let _ = std::fs::remove_dir_all(&root);
+    }
+
+    #[test]
+    fn the_hash_is_the_content_not_the_object() {
+        assert_eq!(hash_of(&("a", 1)), hash_of(&("a", 1)));
+        assert_ne!(hash_of(&("a", 1)), hash_of(&("a", 2)));
+    }
+}
