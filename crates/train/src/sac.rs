@@ -86,6 +86,39 @@ pub struct SacConfig {
     /// Written only when not the default, so earlier runs keep their settings' hash.
     #[serde(skip_serializing_if = "TimeLimit::is_bootstrap")]
     pub time_limit: TimeLimit,
+    /// The reward the critic learns from (`docs/baselines.md`). A configuration without
+    /// it was written before the setting existed, when SAC learned the normalised reward.
+    #[serde(default = "SacReward::before_the_setting")]
+    pub reward: SacReward,
+}
+
+/// Which reward the critic is trained on; episode returns are always reported in the
+/// scenario's own reward.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SacReward {
+    /// The scenario's reward (the paper's eq. 2, mapped to [0, 1]): a halted ego still
+    /// earns 0.84 per step, so halting for ever is worth more than any drive with a few
+    /// per cent of crash risk — the greedy policy halts (`docs/baselines.md`).
+    Normalized,
+    /// The unnormalised terms `w_c c + w_v v + w_l l` (0 when halted, −1 for a crash):
+    /// the same ordering of outcomes without the positive offset that makes merely
+    /// staying alive pay.
+    Raw,
+}
+
+impl SacReward {
+    fn before_the_setting() -> Self {
+        SacReward::Normalized
+    }
+
+    /// The training reward of one step.
+    pub fn of(&self, r: &uwdt_sim::world::StepResult) -> f64 {
+        match self {
+            SacReward::Normalized => r.reward,
+            SacReward::Raw => r.raw_reward,
+        }
+    }
 }
 
 /// The critic's target at a time-out.
@@ -125,6 +158,7 @@ impl Default for SacConfig {
             grad_clip: 10.0,
             log_every: 100,
             time_limit: TimeLimit::Bootstrap,
+            reward: SacReward::Raw,
         }
     }
 }
@@ -663,4 +697,37 @@ pub fn train_sac(
     };
     run.write_json("summary.json", &summary)?;
     Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn new_runs_learn_the_raw_reward_and_older_configurations_keep_theirs() {
+        assert_eq!(SacConfig::default().reward, SacReward::Raw);
+        let mut v = serde_json::to_value(SacConfig::default()).unwrap();
+        assert_eq!(v["reward"], "raw");
+        // a configuration written before the setting existed trained on the normalised one
+        v.as_object_mut().unwrap().remove("reward");
+        let old: SacConfig = serde_json::from_value(v).unwrap();
+        assert_eq!(old.reward, SacReward::Normalized);
+    }
+
+    #[test]
+    fn the_raw_reward_pays_nothing_for_halting() {
+        let net = Arc::new(RoadNetwork::roundabout());
+        let scenario = ScenarioConfig::default();
+        let mut world = scenario.sample(&net, 3, None).unwrap().world;
+        // stop: SLOWER twice from 8 m/s, then wait
+        let mut last = None;
+        for _ in 0..4 {
+            last = Some(world.step(uwdt_sim::MetaAction::Slower));
+        }
+        let r = last.unwrap();
+        assert!(r.info.speed < 1.0, "{}", r.info.speed);
+        assert!(!r.terminated);
+        assert_eq!(SacReward::Raw.of(&r), 0.0);
+        assert!(SacReward::Normalized.of(&r) > 0.8);
+    }
 }

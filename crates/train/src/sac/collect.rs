@@ -156,7 +156,7 @@ impl<'a> Collector<'a> {
         self.replay.push(Stored {
             s: before.clone(),
             a: action as u8,
-            r: r.reward as f32,
+            r: self.config.sac.reward.of(r) as f32,
             done: r.terminated || (self.config.sac.time_limit == TimeLimit::Terminal && r.done()),
             s2: poses(&self.envs[i].world),
         });
