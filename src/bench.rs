@@ -317,7 +317,7 @@ fn conv(a: ConvArgs) -> Result<()> {
     if a.batch == 0 || a.runs == 0 {
         bail!("--batch and --runs must be at least 1");
     }
-    let t = uwdt_nn::conv::bench_encoder(a.batch, a.runs)?;
+    let t = uwdt_nn::timing::bench_encoder(a.batch, a.runs)?;
     outln!(
         "uwdt bench conv: 3x3 stride 2 padding 1, batch {}, median of {} runs, ms ({} threads)",
         a.batch,
@@ -345,7 +345,7 @@ fn conv(a: ConvArgs) -> Result<()> {
     }
     // the fused encoder's phases (what a training step spends in the encoder)
     outln!("fused encoder, phases of one training pass (ms):");
-    for (name, ms) in uwdt_nn::encoder::phase_timings(a.batch, a.runs)? {
+    for (name, ms) in uwdt_nn::timing::phase_timings(a.batch, a.runs)? {
         outln!("  {name:<34} {ms:>8.2}");
     }
     Ok(())

@@ -349,66 +349,6 @@ pub fn encode(
     Ok((e, stats))
 }
 
-/// Milliseconds (median of `runs`) of each phase of the fused encoder's training pass on
-/// `batch` images of the 50 × 41 grid: (phase, ms).
-pub fn phase_timings(batch: usize, runs: usize) -> Result<Vec<(String, f64)>> {
-    use rand::{Rng, SeedableRng};
-    let mut rng = rand_chacha::ChaCha20Rng::seed_from_u64(0);
-    let mut out = Vec::new();
-    let mut shape = [batch, 50, 41, 4];
-    for (i, o) in [32usize, 64, 128].into_iter().enumerate() {
-        let x: Vec<f32> = (0..shape.iter().product())
-            .map(|_| rng.gen_range(-1.0..1.0))
-            .collect();
-        let w: Vec<f32> = (0..9 * shape[3] * o)
-            .map(|_| rng.gen_range(-0.1..0.1))
-            .collect();
-        let g = Geom::new(&shape, &[3, 3, shape[3], o], 2, 1)?;
-        let keep = vec![1.0f32; batch * o];
-        let (gamma, beta) = (vec![1.0f32; o], vec![0.0f32; o]);
-        let mode = BatchNormMode::Train { keep: keep.clone() };
-        let (mut pre, mut y, mut st) = (Vec::new(), Vec::new(), (Vec::new(), Vec::new()));
-        let mut time = |name: &str, f: &mut dyn FnMut() -> Result<()>| -> Result<()> {
-            out.push((
-                format!("block {i} {name}"),
-                crate::conv::median_ms(&mut *f, runs)?,
-            ));
-            Ok(())
-        };
-        time("conv forward", &mut || {
-            pre = forward(&g, &x, &w);
-            Ok(())
-        })?;
-        time("batch-norm forward", &mut || {
-            (y, st) = bn_forward(&pre, o, g.pixels(), &gamma, &beta, &mode, 1e-5)?;
-            Ok(())
-        })?;
-        // the backward as the fused encoder runs it: the batch-norm sums, then both conv
-        // gradients with the batch-norm input gradient made block by block
-        let dy = y.clone();
-        let mut sums = (Vec::new(), Vec::new());
-        time("batch-norm gradient sums", &mut || {
-            sums = bn_grad_sums(&pre, &y, &dy, o, g.pixels(), &st, Some(&keep));
-            Ok(())
-        })?;
-        let coef = bn_input_coefficients(&gamma, &st, &sums.0, &sums.1, batch * g.pixels(), true);
-        let make = |r0: usize, out: &mut [f32]| {
-            bn_input_grad_rows(&coef, &pre, &y, &dy, Some(&keep), g.pixels(), r0, out)
-        };
-        let name = if i > 0 {
-            "conv weight + input gradient"
-        } else {
-            "conv weight gradient"
-        };
-        time(name, &mut || {
-            backward_fused(&g, &x, &w, i > 0, &make);
-            Ok(())
-        })?;
-        shape = [batch, g.ho, g.wo, o];
-    }
-    Ok(out)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

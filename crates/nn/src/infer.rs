@@ -1,113 +1,37 @@
 //! The decision path: the network's evaluation-mode forward pass on raw slices, without
 //! candle's autograd or tensor bookkeeping (a decision runs a few dozen small kernels; as
-//! candle ops their overhead was most of the time). Same kernels as training (`encoder`,
+//! candle ops their overhead was most of the time). The same parts as [`Model`]'s (each
+//! holding its weights as flat `Vec<f32>`s) and the same kernels as training (`encoder`,
 //! `dense`), checked equal to [`Model`]'s forward pass (tests below).
 
-use crate::dense::{attention_fwd, gelu_vec, layer_norm_fwd, linear_rows};
-use crate::encoder::{embed_eval, EncoderShape};
+use crate::dense::{attention_fwd, gelu_vec};
+use crate::layers::values;
+use crate::model::{Attention, Block, Embeddings, Mlp, Transformer};
 use crate::{Model, ModelConfig, Steps};
 use candle_core::Result;
-use std::collections::BTreeMap;
 
-/// The encoder's weights packed for the raw evaluation-mode forward pass.
-#[derive(Clone)]
-pub struct FrozenEncoder {
-    shape: EncoderShape,
-    packed: Vec<f32>,
-    running: Vec<(Vec<f32>, Vec<f32>)>,
-}
-
-impl FrozenEncoder {
-    /// From flattened parameters `encoder.*` and the batch-norm buffers.
-    pub(crate) fn new(
-        config: &ModelConfig,
-        p: &BTreeMap<String, Vec<f32>>,
-        buffers: &BTreeMap<String, Vec<f32>>,
-    ) -> Self {
-        let mut packed = Vec::new();
-        for i in 0..config.conv_channels.len() {
-            for s in ["conv", "bn", "bn"]
-                .iter()
-                .zip(["weight", "weight", "bias"])
-            {
-                packed.extend_from_slice(&p[&format!("encoder.{}{i}.{}", s.0, s.1)]);
-            }
-        }
-        packed.extend_from_slice(&p["encoder.proj.weight"]);
-        packed.extend_from_slice(&p["encoder.proj.bias"]);
-        let running = (0..config.conv_channels.len())
-            .map(|i| {
-                (
-                    buffers[&format!("encoder.bn{i}.running_mean")].clone(),
-                    buffers[&format!("encoder.bn{i}.running_var")].clone(),
-                )
-            })
-            .collect();
-        Self {
-            shape: crate::model::encoder_shape(config),
-            packed,
-            running,
-        }
-    }
-
-    /// State embeddings `[n, d]` of channels-last observations `[n, H, W, C]`.
-    pub fn embed(&self, hwc: &[f32]) -> Result<Vec<f32>> {
-        embed_eval(hwc, &self.packed, &self.shape, &self.running)
-    }
-}
-
-/// Every parameter of a map, flattened.
-pub(crate) fn flatten(
-    params: &BTreeMap<String, candle_core::Var>,
-) -> Result<BTreeMap<String, Vec<f32>>> {
-    params
-        .iter()
-        .map(|(k, v)| Ok((k.clone(), v.as_tensor().flatten_all()?.to_vec1::<f32>()?)))
-        .collect()
-}
+pub use crate::layers::FrozenEncoder;
 
 /// A frozen copy of a model's weights for playing.
 pub struct Inference {
     pub config: ModelConfig,
     encoder: FrozenEncoder,
-    p: BTreeMap<String, Vec<f32>>,
+    transformer: Transformer<Vec<f32>>,
 }
 
 impl Inference {
     pub fn new(model: &Model) -> Result<Self> {
         let config = model.config.clone();
-        let p = flatten(model.params())?;
         Ok(Self {
-            encoder: FrozenEncoder::new(&config, &p, model.running_stats()),
+            encoder: model.encoder.freeze(&config)?,
+            transformer: model.transformer.map(&mut |_, v| values(v))?,
             config,
-            p,
         })
     }
 
     /// State embeddings `[n, d]` of channels-last observations `[n, H, W, C]`.
     pub fn embed(&self, hwc: &[f32]) -> Result<Vec<f32>> {
         self.encoder.embed(hwc)
-    }
-
-    fn w(&self, name: &str) -> &[f32] {
-        &self.p[name]
-    }
-
-    fn linear(&self, x: &[f32], name: &str, i: usize) -> Vec<f32> {
-        let b = self.w(&format!("{name}.bias"));
-        linear_rows(x, self.w(&format!("{name}.weight")), b, i, b.len())
-    }
-
-    fn ln(&self, x: &[f32], name: &str) -> Vec<f32> {
-        let d = self.config.d_model;
-        layer_norm_fwd(
-            x,
-            self.w(&format!("{name}.weight")),
-            self.w(&format!("{name}.bias")),
-            d,
-            crate::model::LAYER_NORM_EPS,
-        )
-        .0
     }
 
     /// Action logits at the last slot of one window (`steps.b` = 1, every slot valid),
@@ -128,16 +52,38 @@ impl Inference {
                 emb.len()
             );
         }
-        let (n, st) = (c.tokens_per_step(), c.state_token());
-        let t = n * k;
-        let (time, act) = (self.w("embed.timestep"), self.w("embed.action"));
-        let mut x = vec![0f32; t * d];
-        for s in 0..k {
+        Ok(self.transformer.last_logits(c, emb, steps))
+    }
+}
+
+impl Transformer<Vec<f32>> {
+    /// [`Transformer::forward`]'s logits at the last state token of one full window; the
+    /// final LayerNorm and the head run on that token alone.
+    fn last_logits(&self, c: &ModelConfig, emb: &[f32], steps: &Steps) -> Vec<f32> {
+        let (n, st, d) = (c.tokens_per_step(), c.state_token(), c.d_model);
+        let t = n * steps.k;
+        let mut x = self.embed.forward(c, emb, steps);
+        let valid = vec![true; t];
+        for block in &self.blocks {
+            block.forward(c, &mut x, t, &valid);
+        }
+        let last = &x[(t - n + st) * d..(t - n + st + 1) * d];
+        self.head.forward(&self.ln_f.forward(last))
+    }
+}
+
+impl Embeddings<Vec<f32>> {
+    /// The window's tokens `[tokens_per_step·k, d]`, normalised.
+    fn forward(&self, c: &ModelConfig, emb: &[f32], steps: &Steps) -> Vec<f32> {
+        let (n, st, d) = (c.tokens_per_step(), c.state_token(), c.d_model);
+        let (time, act) = (&self.timestep, &self.action);
+        let mut x = vec![0f32; n * steps.k * d];
+        for s in 0..steps.k {
             let ts = (steps.timestep[s] as usize).min(c.max_timestep - 1);
             let te = &time[ts * d..(ts + 1) * d];
             let a = steps.action_in[s] as usize;
-            if c.return_token {
-                let (rw, rb) = (self.w("embed.rtg.weight"), self.w("embed.rtg.bias"));
+            if let Some(rtg) = &self.rtg {
+                let (rw, rb) = (&rtg.weight, &rtg.bias);
                 for j in 0..d {
                     x[(n * s) * d + j] = steps.rtg[s] * rw[j] + rb[j] + te[j];
                 }
@@ -147,30 +93,31 @@ impl Inference {
                 x[(n * s + st + 1) * d + j] = act[a * d + j] + te[j];
             }
         }
-        let mut x = self.ln(&x, "embed.ln");
-        let valid = vec![true; t];
-        for l in 0..c.layers {
-            let p = |s: &str| format!("block{l}.{s}");
-            let y = self.ln(&x, &p("ln1"));
-            let qkv = self.linear(&y, &p("attn.qkv"), d);
-            let (att, _) = attention_fwd(&qkv, 1, t, d, c.heads, &valid, None);
-            let y = self.linear(&att, &p("attn.proj"), d);
-            x.iter_mut().zip(&y).for_each(|(a, b)| *a += b);
-            let y = self.ln(&x, &p("ln2"));
-            let h = gelu_vec(&self.linear(&y, &p("mlp.fc"), d));
-            let y = self.linear(&h, &p("mlp.proj"), c.mlp_ratio * d);
-            x.iter_mut().zip(&y).for_each(|(a, b)| *a += b);
-        }
-        let last = &x[(t - n + st) * d..(t - n + st + 1) * d];
-        let last = layer_norm_fwd(
-            last,
-            self.w("ln_f.weight"),
-            self.w("ln_f.bias"),
-            d,
-            crate::model::LAYER_NORM_EPS,
-        )
-        .0;
-        Ok(self.linear(&last, "head", d))
+        self.ln.forward(&x)
+    }
+}
+
+impl Block<Vec<f32>> {
+    /// x ← x + attn(ln1(x)), then x ← x + mlp(ln2(x)), over the `t` tokens of one window.
+    fn forward(&self, c: &ModelConfig, x: &mut [f32], t: usize, valid: &[bool]) {
+        let y = self.attn.forward(c, &self.ln1.forward(x), t, valid);
+        x.iter_mut().zip(&y).for_each(|(a, b)| *a += b);
+        let y = self.mlp.forward(&self.ln2.forward(x));
+        x.iter_mut().zip(&y).for_each(|(a, b)| *a += b);
+    }
+}
+
+impl Attention<Vec<f32>> {
+    fn forward(&self, c: &ModelConfig, x: &[f32], t: usize, valid: &[bool]) -> Vec<f32> {
+        let qkv = self.qkv.forward(x);
+        let (att, _) = attention_fwd(&qkv, 1, t, c.d_model, c.heads, valid, None);
+        self.proj.forward(&att)
+    }
+}
+
+impl Mlp<Vec<f32>> {
+    fn forward(&self, x: &[f32]) -> Vec<f32> {
+        self.proj.forward(&gelu_vec(&self.fc.forward(x)))
     }
 }
 

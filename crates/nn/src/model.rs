@@ -1,112 +1,37 @@
-//! The paper's policy network: a CNN state encoder under a causal Decision Transformer.
+//! The paper's policy network: a CNN state encoder under a causal Decision Transformer,
+//! read top to bottom as nanoGPT's `model.py` is — the parts ([`Embeddings`],
+//! [`Attention`], [`Mlp`], [`Block`], [`Transformer`]), then the [`Model`] that owns them.
 //!
-//! Encoder (Sec. IV): three 3×3 stride-2 convolutions 4→32→64→128, each followed by batch
-//! normalisation, ReLU and spatial dropout; flatten; a linear layer to `d_model` (the
-//! "lazy" layer: its input size is derived from the grid shape). Channels-last throughout.
+//! Encoder (Sec. IV, [`StateEncoder`]): three 3×3 stride-2 convolutions 4→32→64→128, each
+//! followed by batch normalisation, ReLU and spatial dropout; flatten; a linear layer to
+//! `d_model` (the "lazy" layer: its input size is derived from the grid shape).
+//! Channels-last throughout.
 //!
 //! Transformer: per step the three tokens (R_t, s_t, a_t), each plus a learned timestep
 //! embedding, a LayerNorm, `layers` pre-LN GPT-2 blocks (causal self-attention, GELU
 //! MLP), a final LayerNorm, and the action head on the state tokens: the prediction for
 //! a_t reads R_1..R_t, s_1..s_t and a_1..a_{t-1} (the paper's X_{1:t}). See
 //! `docs/method.md` for every choice the paper leaves open.
+//!
+//! Each part holds its parameters as `P` (`Var` here; `Vec<f32>` in [`crate::infer`], which
+//! runs the same parts on raw slices) and gives them their checkpoint names in its `map`:
+//! `embed.*`, `block{l}.ln1.*`, `block{l}.attn.qkv.*`, …, `ln_f.*`, `head.*`.
 
-use crate::dense::layer_norm_rows;
-use crate::norm::{log_softmax, BatchNormMode, BatchStats};
+use crate::dense::{attention, gelu};
+use crate::layers::{dropout, normal, param, LayerNorm, Linear, StateEncoder, Visit};
+use crate::norm::{log_softmax, BatchStats};
+use crate::tensors::{fill_tensors, load_tensors, save_tensors, tensor_map};
 use candle_core::{DType, Device, Result, Tensor, Var};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha20Rng;
-use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
 
-/// Epsilon of every LayerNorm of the transformer (PyTorch's default, as the reference
-/// Decision Transformer uses).
-pub const LAYER_NORM_EPS: f32 = 1e-5;
+pub use crate::config::{ActionToken, ModelConfig, MAX_PARAMETERS};
+pub use crate::layers::{dropout_mask, Mode, LAYER_NORM_EPS};
 
-/// Which action fills the third token of step t.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum ActionToken {
-    /// (R_t, s_t, a_t): the standard Decision Transformer layout; a_t is causally hidden
-    /// from the state token that predicts it.
-    #[default]
-    Current,
-    /// (R_t, s_t, a_{t-1}), read literally; the first step's a_0 is a learned "no action"
-    /// token. The state token then does not see a_{t-1} (it comes after it).
-    Previous,
-    /// Every action slot holds the "no action" token: the model conditions on returns
-    /// and states only, never on its past actions (against the copycat failure of
-    /// imitation from histories, where a learner repeats its last action because the
-    /// expert's actions are persistent, and misses the moments they change).
-    Hidden,
-}
-
-/// Most parameters a network may have (the paper's has about 0.3 million).
-pub const MAX_PARAMETERS: u64 = 100_000_000;
-/// Most channels, units or cells along one dimension.
-const MAX_DIM: usize = 4096;
-/// Most layers, and the largest kernel, stride and padding.
-const MAX_GEOMETRY: usize = 64;
-
-/// Sizes of the network. Defaults are the paper's (Sec. IV, Table III).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ModelConfig {
-    /// Observation shape [channels, rows, columns] (the occupancy grid: 4 × 50 × 41).
-    pub grid: [usize; 3],
-    /// Output channels of the convolutions.
-    pub conv_channels: Vec<usize>,
-    pub kernel: usize,
-    pub stride: usize,
-    pub padding: usize,
-    /// Spatial (channel) dropout after each convolution block.
-    pub spatial_dropout: f32,
-    pub batch_norm_eps: f32,
-    /// Weight of the new batch in the running statistics (PyTorch's `momentum`).
-    pub batch_norm_momentum: f32,
-    /// Embedding size d = d_e.
-    pub d_model: usize,
-    /// Context length K in steps (3K tokens).
-    pub context: usize,
-    pub layers: usize,
-    pub heads: usize,
-    /// MLP hidden size as a multiple of d.
-    pub mlp_ratio: usize,
-    /// Dropout on embeddings, attention weights and residual branches.
-    pub dropout: f32,
-    pub actions: usize,
-    /// Size of the timestep embedding table (decision steps 0..max_timestep).
-    pub max_timestep: usize,
-    pub action_token: ActionToken,
-    /// Whether each step starts with a return-to-go token. `false` gives the
-    /// BC-Transformer baseline: tokens (s_t, a_t), no returns.
-    pub return_token: bool,
-}
-
-impl Default for ModelConfig {
-    fn default() -> Self {
-        Self {
-            grid: [4, 50, 41],
-            conv_channels: vec![32, 64, 128],
-            kernel: 3,
-            stride: 2,
-            padding: 1,
-            spatial_dropout: 0.1,
-            batch_norm_eps: 1e-5,
-            batch_norm_momentum: 0.1,
-            d_model: 32,
-            context: 20,
-            layers: 4,
-            heads: 1,
-            mlp_ratio: 4,
-            dropout: 0.1,
-            actions: 5,
-            max_timestep: 64,
-            action_token: ActionToken::Current,
-            return_token: true,
-        }
-    }
-}
+/// GPT-2's initialisation of the transformer's weights: N(0, 0.02²).
+const INIT_STD: f32 = 0.02;
 
 /// A configuration the network cannot be built from.
 #[derive(Debug, thiserror::Error)]
@@ -120,173 +45,6 @@ pub enum ModelError {
     Checkpoint { file: String, message: String },
     #[error(transparent)]
     Candle(#[from] candle_core::Error),
-}
-
-impl ModelConfig {
-    /// Checks every size, naming the first bad field.
-    pub fn validate(&self) -> std::result::Result<(), ModelError> {
-        let bad = |field, message: &str| {
-            Err(ModelError::Config {
-                field,
-                message: message.into(),
-            })
-        };
-        if self.grid.contains(&0) {
-            return bad("grid", "every dimension must be at least 1");
-        }
-        if self.conv_channels.is_empty() || self.conv_channels.contains(&0) {
-            return bad(
-                "conv_channels",
-                "need at least one layer, each with at least 1 channel",
-            );
-        }
-        if self.kernel == 0 || self.stride == 0 {
-            return bad("kernel", "kernel and stride must be at least 1");
-        }
-        // every size bounded before anything is computed from it (far above the paper's
-        // network, far below what would exhaust memory)
-        let dims = [
-            (
-                "grid",
-                self.grid.iter().copied().max().unwrap_or(0),
-                MAX_DIM,
-            ),
-            (
-                "conv_channels",
-                self.conv_channels.iter().copied().max().unwrap_or(0),
-                MAX_DIM,
-            ),
-            ("conv_channels", self.conv_channels.len(), MAX_GEOMETRY),
-            ("kernel", self.kernel, MAX_GEOMETRY),
-            ("stride", self.stride, MAX_GEOMETRY),
-            ("padding", self.padding, MAX_GEOMETRY),
-            ("d_model", self.d_model, MAX_DIM),
-            ("context", self.context, 1024),
-            ("layers", self.layers, MAX_GEOMETRY),
-            ("heads", self.heads, MAX_DIM),
-            ("mlp_ratio", self.mlp_ratio, 16),
-            ("max_timestep", self.max_timestep, 100_000),
-            ("actions", self.actions, 1024),
-        ];
-        for (field, v, most) in dims {
-            if v > most {
-                return Err(ModelError::Config {
-                    field,
-                    message: format!("{v} is too large (at most {most})"),
-                });
-            }
-        }
-        let (mut h, mut w) = (self.grid[1], self.grid[2]);
-        for _ in &self.conv_channels {
-            if h + 2 * self.padding < self.kernel || w + 2 * self.padding < self.kernel {
-                return bad("kernel", "the kernel does not fit the feature map");
-            }
-            h = (h + 2 * self.padding - self.kernel) / self.stride + 1;
-            w = (w + 2 * self.padding - self.kernel) / self.stride + 1;
-        }
-        for (field, p) in [
-            ("spatial_dropout", self.spatial_dropout),
-            ("dropout", self.dropout),
-        ] {
-            if !(0.0..1.0).contains(&p) {
-                return bad(field, "must be in [0, 1)");
-            }
-        }
-        if self.batch_norm_eps.is_nan()
-            || self.batch_norm_eps <= 0.0
-            || !(0.0..=1.0).contains(&self.batch_norm_momentum)
-        {
-            return bad("batch_norm_eps", "eps must be > 0 and momentum in [0, 1]");
-        }
-        if self.d_model == 0 || self.heads == 0 || !self.d_model.is_multiple_of(self.heads) {
-            return bad("heads", "d_model must be a positive multiple of heads");
-        }
-        if self.context == 0 || self.layers == 0 || self.mlp_ratio == 0 || self.max_timestep == 0 {
-            return bad(
-                "context",
-                "context, layers, mlp_ratio and max_timestep must be at least 1",
-            );
-        }
-        if self.actions < 2 {
-            return bad("actions", "need at least 2 actions");
-        }
-        let parts = self.parameter_bound();
-        let n: u64 = parts.iter().map(|p| p.1).sum();
-        if n > MAX_PARAMETERS {
-            // name the setting behind the largest part
-            let (field, _) = parts.iter().max_by_key(|p| p.1).expect("three parts");
-            return Err(ModelError::Config {
-                field,
-                message: format!(
-                    "the network would have about {n} parameters (at most {MAX_PARAMETERS}): fewer or narrower layers, or a larger stride"
-                ),
-            });
-        }
-        Ok(())
-    }
-
-    /// Upper bounds of the parameter count by part, each with the setting that sizes it:
-    /// the convolutions, the projection of their feature map, the transformer (every size
-    /// is bounded already, so nothing overflows).
-    fn parameter_bound(&self) -> [(&'static str, u64); 3] {
-        let (k, d) = (self.kernel as u64, self.d_model as u64);
-        let mut cin = self.grid[0] as u64;
-        let mut conv = 0u64;
-        for &c in &self.conv_channels {
-            let c = c as u64;
-            conv += k * k * cin * c + 5 * c;
-            cin = c;
-        }
-        let (h, w, c) = self.feature_map();
-        let projection = (h * w * c) as u64 * d + d;
-        let per_layer = (4 + 2 * self.mlp_ratio as u64) * d * d + 16 * d;
-        let transformer = self.layers as u64 * per_layer
-            + (self.max_timestep as u64 + 2 * self.actions as u64 + 8) * d;
-        [
-            ("conv_channels", conv),
-            ("stride", projection),
-            ("d_model", transformer),
-        ]
-    }
-
-    /// Feature-map size after the convolutions: (rows, columns, channels).
-    /// Tokens per step: (R, s, a) or, without returns, (s, a).
-    pub fn tokens_per_step(&self) -> usize {
-        if self.return_token {
-            3
-        } else {
-            2
-        }
-    }
-
-    /// Position of the state token (the one the action head reads) within a step.
-    pub fn state_token(&self) -> usize {
-        usize::from(self.return_token)
-    }
-
-    pub fn feature_map(&self) -> (usize, usize, usize) {
-        let (mut h, mut w) = (self.grid[1], self.grid[2]);
-        for _ in &self.conv_channels {
-            h = (h + 2 * self.padding - self.kernel) / self.stride + 1;
-            w = (w + 2 * self.padding - self.kernel) / self.stride + 1;
-        }
-        (h, w, *self.conv_channels.last().expect("validated"))
-    }
-}
-
-/// Training (batch statistics, dropout drawn from the generator) or evaluation.
-pub enum Mode<'a> {
-    Train(&'a mut ChaCha20Rng),
-    Eval,
-}
-
-impl Mode<'_> {
-    fn rng(&mut self) -> Option<&mut ChaCha20Rng> {
-        match self {
-            Mode::Train(r) => Some(r),
-            Mode::Eval => None,
-        }
-    }
 }
 
 /// A batch of `b` left-padded windows of `k` steps.
@@ -304,116 +62,323 @@ pub struct Steps {
     pub valid: Vec<bool>,
 }
 
-/// The network's parameters (trainable) and batch-norm running statistics (buffers).
+/// The token embeddings (`embed.*`): R_t through a linear layer, a_t and t through tables,
+/// the timestep's row added to every token of its step, then a LayerNorm.
+#[derive(Clone)]
+pub struct Embeddings<P> {
+    /// `embed.rtg`: R_t `[1]` → `[d]`; absent without return tokens (the BC-Transformer).
+    pub rtg: Option<Linear<P>>,
+    /// `embed.action` `[actions + 1, d]`: the meta-actions, then the "none" token.
+    pub action: P,
+    /// `embed.timestep` `[max_timestep, d]`.
+    pub timestep: P,
+    /// `embed.ln`.
+    pub ln: LayerNorm<P>,
+}
+
+impl<P> Embeddings<P> {
+    pub fn map<Q>(&self, at: &str, f: &mut Visit<P, Q>) -> Result<Embeddings<Q>> {
+        Ok(Embeddings {
+            rtg: self
+                .rtg
+                .as_ref()
+                .map(|l| l.map(&format!("{at}.rtg"), f))
+                .transpose()?,
+            action: f(format!("{at}.action"), &self.action)?,
+            timestep: f(format!("{at}.timestep"), &self.timestep)?,
+            ln: self.ln.map(&format!("{at}.ln"), f)?,
+        })
+    }
+}
+
+impl Embeddings<Var> {
+    fn init(c: &ModelConfig, rng: &mut ChaCha20Rng) -> Result<Self> {
+        let (d, rows) = (c.d_model, c.actions + 1);
+        let rtg = if c.return_token {
+            Some(Linear::normal(rng, 1, d, INIT_STD)?)
+        } else {
+            None
+        };
+        let action = param(&[rows, d], normal(rng, rows * d, INIT_STD))?;
+        let timestep = param(
+            &[c.max_timestep, d],
+            normal(rng, c.max_timestep * d, INIT_STD),
+        )?;
+        Ok(Self {
+            rtg,
+            action,
+            timestep,
+            ln: LayerNorm::new(d)?,
+        })
+    }
+
+    /// The tokens `[b, tokens_per_step·k, d]` of the windows, step by step (R_t, s_t, a_t),
+    /// from the state embeddings `emb` `[b·k, d]`; normalised, then dropped out.
+    fn forward(
+        &self,
+        c: &ModelConfig,
+        emb: &Tensor,
+        steps: &Steps,
+        mode: &mut Mode,
+    ) -> Result<Tensor> {
+        let (b, k, d) = (steps.b, steps.k, c.d_model);
+        let dev = self.timestep.device();
+        // steps past the table (longer episodes when playing) share its last row
+        let ts: Vec<u32> = steps
+            .timestep
+            .iter()
+            .map(|t| (*t).min(c.max_timestep as u32 - 1))
+            .collect();
+        let time = self
+            .timestep
+            .index_select(&Tensor::from_vec(ts, b * k, dev)?, 0)?;
+        let s = (emb + &time)?;
+        let a = (self
+            .action
+            .index_select(&Tensor::from_vec(steps.action_in.clone(), b * k, dev)?, 0)?
+            + &time)?;
+        let mut tokens = Vec::with_capacity(3);
+        if let Some(rtg) = &self.rtg {
+            let r = Tensor::from_vec(steps.rtg.clone(), (b * k, 1), dev)?;
+            tokens.push((rtg.forward(&r)? + &time)?);
+        }
+        tokens.extend([s, a]);
+        let x = Tensor::stack(&tokens, 1)?.reshape((b, c.tokens_per_step() * k, d))?;
+        dropout(&self.ln.forward(&x)?, c.dropout, mode)
+    }
+}
+
+/// Causal multi-head self-attention (`attn.qkv`: queries, keys and values side by side;
+/// `attn.proj`); padding keys are masked too.
+#[derive(Clone)]
+pub struct Attention<P> {
+    pub qkv: Linear<P>,
+    pub proj: Linear<P>,
+}
+
+impl<P> Attention<P> {
+    pub fn map<Q>(&self, at: &str, f: &mut Visit<P, Q>) -> Result<Attention<Q>> {
+        Ok(Attention {
+            qkv: self.qkv.map(&format!("{at}.qkv"), f)?,
+            proj: self.proj.map(&format!("{at}.proj"), f)?,
+        })
+    }
+}
+
+impl Attention<Var> {
+    /// The tokens `x` `[b, t, d]` attended over, with dropout on the attention weights and
+    /// on the output (the residual branch).
+    fn forward(
+        &self,
+        c: &ModelConfig,
+        x: &Tensor,
+        valid: &[bool],
+        mode: &mut Mode,
+    ) -> Result<Tensor> {
+        let (b, t, _) = x.dims3()?;
+        let h = c.heads;
+        let qkv = self.qkv.forward(x)?;
+        let drop = match mode.rng() {
+            Some(rng) if c.dropout > 0.0 => Some(dropout_mask(rng, b * h * t * t, c.dropout)),
+            _ => None,
+        };
+        let y = attention(&qkv, h, valid.to_vec(), drop)?;
+        dropout(&self.proj.forward(&y)?, c.dropout, mode)
+    }
+}
+
+/// The position-wise MLP: `mlp.fc` to `mlp_ratio·d`, GELU (tanh approximation), `mlp.proj`
+/// back to d.
+#[derive(Clone)]
+pub struct Mlp<P> {
+    pub fc: Linear<P>,
+    pub proj: Linear<P>,
+}
+
+impl<P> Mlp<P> {
+    pub fn map<Q>(&self, at: &str, f: &mut Visit<P, Q>) -> Result<Mlp<Q>> {
+        Ok(Mlp {
+            fc: self.fc.map(&format!("{at}.fc"), f)?,
+            proj: self.proj.map(&format!("{at}.proj"), f)?,
+        })
+    }
+}
+
+impl Mlp<Var> {
+    /// With dropout on the output (the residual branch).
+    fn forward(&self, c: &ModelConfig, x: &Tensor, mode: &mut Mode) -> Result<Tensor> {
+        let y = self.proj.forward(&gelu(&self.fc.forward(x)?)?)?;
+        dropout(&y, c.dropout, mode)
+    }
+}
+
+/// One pre-LN GPT-2 block (`block{l}.*`): x + attn(ln1(x)), then x + mlp(ln2(x)).
+#[derive(Clone)]
+pub struct Block<P> {
+    pub ln1: LayerNorm<P>,
+    pub attn: Attention<P>,
+    pub ln2: LayerNorm<P>,
+    pub mlp: Mlp<P>,
+}
+
+impl<P> Block<P> {
+    pub fn map<Q>(&self, at: &str, f: &mut Visit<P, Q>) -> Result<Block<Q>> {
+        Ok(Block {
+            ln1: self.ln1.map(&format!("{at}.ln1"), f)?,
+            attn: self.attn.map(&format!("{at}.attn"), f)?,
+            ln2: self.ln2.map(&format!("{at}.ln2"), f)?,
+            mlp: self.mlp.map(&format!("{at}.mlp"), f)?,
+        })
+    }
+}
+
+impl Block<Var> {
+    /// GPT-2's initialisation; `proj_std` is that of the two residual projections.
+    fn init(c: &ModelConfig, rng: &mut ChaCha20Rng, proj_std: f32) -> Result<Self> {
+        let (d, hidden) = (c.d_model, c.mlp_ratio * c.d_model);
+        let ln1 = LayerNorm::new(d)?;
+        let attn = Attention {
+            qkv: Linear::normal(rng, d, 3 * d, INIT_STD)?,
+            proj: Linear::normal(rng, d, d, proj_std)?,
+        };
+        let ln2 = LayerNorm::new(d)?;
+        let mlp = Mlp {
+            fc: Linear::normal(rng, d, hidden, INIT_STD)?,
+            proj: Linear::normal(rng, hidden, d, proj_std)?,
+        };
+        Ok(Self {
+            ln1,
+            attn,
+            ln2,
+            mlp,
+        })
+    }
+
+    fn forward(
+        &self,
+        c: &ModelConfig,
+        x: &Tensor,
+        valid: &[bool],
+        mode: &mut Mode,
+    ) -> Result<Tensor> {
+        let x = (x + self.attn.forward(c, &self.ln1.forward(x)?, valid, mode)?)?;
+        let y = self.mlp.forward(c, &self.ln2.forward(&x)?, mode)?;
+        x + y
+    }
+}
+
+/// Everything above the state encoder: the embeddings, the blocks, the final LayerNorm
+/// (`ln_f`) and the action head (`head`, read at the state tokens).
+#[derive(Clone)]
+pub struct Transformer<P> {
+    pub embed: Embeddings<P>,
+    pub blocks: Vec<Block<P>>,
+    pub ln_f: LayerNorm<P>,
+    pub head: Linear<P>,
+}
+
+impl<P> Transformer<P> {
+    /// The same transformer with every parameter mapped by `f`, in the order of its
+    /// checkpoint names' parts: `embed`, `block0` … `block{layers-1}`, `ln_f`, `head`.
+    pub fn map<Q>(&self, f: &mut Visit<P, Q>) -> Result<Transformer<Q>> {
+        let embed = self.embed.map("embed", f)?;
+        let mut blocks = Vec::with_capacity(self.blocks.len());
+        for (l, b) in self.blocks.iter().enumerate() {
+            blocks.push(b.map(&format!("block{l}"), f)?);
+        }
+        Ok(Transformer {
+            embed,
+            blocks,
+            ln_f: self.ln_f.map("ln_f", f)?,
+            head: self.head.map("head", f)?,
+        })
+    }
+}
+
+impl Transformer<Var> {
+    /// GPT-2's initialisation, drawn in the order embeddings, blocks, head.
+    fn init(c: &ModelConfig, rng: &mut ChaCha20Rng) -> Result<Self> {
+        let embed = Embeddings::init(c, rng)?;
+        // GPT-2 scales the residual projections by 1/sqrt(2·layers)
+        let proj_std = INIT_STD / (2.0 * c.layers as f32).sqrt();
+        let blocks = (0..c.layers)
+            .map(|_| Block::init(c, rng, proj_std))
+            .collect::<Result<Vec<_>>>()?;
+        let ln_f = LayerNorm::new(c.d_model)?;
+        let head = Linear::normal(rng, c.d_model, c.actions, INIT_STD)?;
+        Ok(Self {
+            embed,
+            blocks,
+            ln_f,
+            head,
+        })
+    }
+
+    /// Action logits `[b, k, actions]` at the state tokens (see [`Model::logits`]).
+    fn forward(
+        &self,
+        c: &ModelConfig,
+        emb: &Tensor,
+        steps: &Steps,
+        mode: &mut Mode,
+    ) -> Result<Tensor> {
+        let (b, k, d) = (steps.b, steps.k, c.d_model);
+        let per_step = c.tokens_per_step();
+        let t = per_step * k;
+        let mut x = self.embed.forward(c, emb, steps, mode)?;
+        // causal attention that also skips padding keys (left padding)
+        let valid: Vec<bool> = (0..b * t)
+            .map(|i| steps.valid[(i / t) * k + (i % t) / per_step])
+            .collect();
+        for block in &self.blocks {
+            x = block.forward(c, &x, &valid, mode)?;
+        }
+        let x = self.ln_f.forward(&x)?;
+        let states = x
+            .reshape((b, k, per_step, d))?
+            .narrow(2, c.state_token(), 1)?
+            .squeeze(2)?;
+        self.head.forward(&states)
+    }
+}
+
+/// The network: the state encoder and the transformer, their parameters (trainable) and
+/// the encoder's batch-norm running statistics (buffers).
 #[derive(Clone)]
 pub struct Model {
     pub config: ModelConfig,
+    pub(crate) encoder: StateEncoder<Var>,
+    pub(crate) transformer: Transformer<Var>,
+    /// The same `Var`s by checkpoint name, sorted: what the optimizer steps through and a
+    /// checkpoint holds.
     params: BTreeMap<String, Var>,
-    buffers: BTreeMap<String, Vec<f32>>,
     device: Device,
-}
-
-fn normal(rng: &mut ChaCha20Rng, n: usize, std: f32) -> Vec<f32> {
-    use rand_distr::{Distribution, Normal};
-    let d = Normal::new(0.0f32, std).expect("std > 0");
-    (0..n).map(|_| d.sample(rng)).collect()
-}
-
-fn uniform(rng: &mut ChaCha20Rng, n: usize, bound: f32) -> Vec<f32> {
-    (0..n).map(|_| rng.gen_range(-bound..bound)).collect()
-}
-
-/// Inverted-dropout mask values: 0 with probability p, else 1/(1-p).
-pub fn dropout_mask(rng: &mut ChaCha20Rng, n: usize, p: f32) -> Vec<f32> {
-    let keep = 1.0 / (1.0 - p);
-    (0..n)
-        .map(|_| if rng.gen::<f32>() < p { 0.0 } else { keep })
-        .collect()
 }
 
 impl Model {
     /// A freshly initialised network (PyTorch's default initialisation for the encoder,
-    /// GPT-2's N(0, 0.02) for the transformer), from `seed`.
+    /// GPT-2's N(0, 0.02) for the transformer), from `seed`: the encoder's values are
+    /// drawn first, then the transformer's.
     pub fn new(config: ModelConfig, seed: u64) -> std::result::Result<Self, ModelError> {
         config.validate()?;
         let mut rng = ChaCha20Rng::seed_from_u64(seed);
-        let dev = Device::Cpu;
+        let encoder = StateEncoder::init(&config, &mut rng)?;
+        let transformer = Transformer::init(&config, &mut rng)?;
         let mut params = BTreeMap::new();
-        let mut add = |name: String, shape: &[usize], v: Vec<f32>| -> Result<()> {
-            params.insert(name, Var::from_vec(v, shape, &dev)?);
+        let mut index = |name: String, v: &Var| -> Result<()> {
+            let twice = params.insert(name.clone(), v.clone()).is_some();
+            assert!(!twice, "two parameters are named {name}");
             Ok(())
         };
-        let mut buffers = BTreeMap::new();
-        init_encoder(&config, &mut rng, &mut add, &mut buffers)?;
-        let d = config.d_model;
-        let g = |rng: &mut ChaCha20Rng, n| normal(rng, n, 0.02);
-        if config.return_token {
-            add("embed.rtg.weight".into(), &[1, d], g(&mut rng, d))?;
-            add("embed.rtg.bias".into(), &[d], vec![0.0; d])?;
-        }
-        add(
-            "embed.action".into(),
-            &[config.actions + 1, d],
-            g(&mut rng, (config.actions + 1) * d),
-        )?;
-        add(
-            "embed.timestep".into(),
-            &[config.max_timestep, d],
-            g(&mut rng, config.max_timestep * d),
-        )?;
-        add("embed.ln.weight".into(), &[d], vec![1.0; d])?;
-        add("embed.ln.bias".into(), &[d], vec![0.0; d])?;
-        let h = config.mlp_ratio * d;
-        // GPT-2 scales the residual projections by 1/sqrt(2·layers)
-        let proj_std = 0.02 / (2.0 * config.layers as f32).sqrt();
-        for l in 0..config.layers {
-            let p = |s: &str| format!("block{l}.{s}");
-            add(p("ln1.weight"), &[d], vec![1.0; d])?;
-            add(p("ln1.bias"), &[d], vec![0.0; d])?;
-            add(p("attn.qkv.weight"), &[d, 3 * d], g(&mut rng, 3 * d * d))?;
-            add(p("attn.qkv.bias"), &[3 * d], vec![0.0; 3 * d])?;
-            add(
-                p("attn.proj.weight"),
-                &[d, d],
-                normal(&mut rng, d * d, proj_std),
-            )?;
-            add(p("attn.proj.bias"), &[d], vec![0.0; d])?;
-            add(p("ln2.weight"), &[d], vec![1.0; d])?;
-            add(p("ln2.bias"), &[d], vec![0.0; d])?;
-            add(p("mlp.fc.weight"), &[d, h], g(&mut rng, d * h))?;
-            add(p("mlp.fc.bias"), &[h], vec![0.0; h])?;
-            add(
-                p("mlp.proj.weight"),
-                &[h, d],
-                normal(&mut rng, h * d, proj_std),
-            )?;
-            add(p("mlp.proj.bias"), &[d], vec![0.0; d])?;
-        }
-        add("ln_f.weight".into(), &[d], vec![1.0; d])?;
-        add("ln_f.bias".into(), &[d], vec![0.0; d])?;
-        add(
-            "head.weight".into(),
-            &[d, config.actions],
-            g(&mut rng, d * config.actions),
-        )?;
-        add(
-            "head.bias".into(),
-            &[config.actions],
-            vec![0.0; config.actions],
-        )?;
+        encoder.map(&mut index)?;
+        transformer.map(&mut index)?;
         Ok(Self {
             config,
+            encoder,
+            transformer,
             params,
-            buffers,
-            device: dev,
+            device: Device::Cpu,
         })
-    }
-
-    fn p(&self, name: &str) -> &Tensor {
-        self.params
-            .get(name)
-            .unwrap_or_else(|| panic!("parameter {name} is created by Model::new"))
-            .as_tensor()
     }
 
     /// Trainable parameters by name (sorted).
@@ -422,8 +387,12 @@ impl Model {
     }
 
     /// Batch-norm running statistics by name (sorted).
-    pub fn running_stats(&self) -> &BTreeMap<String, Vec<f32>> {
-        &self.buffers
+    pub fn running_stats(&self) -> BTreeMap<String, Vec<f32>> {
+        self.encoder
+            .running_stats()
+            .into_iter()
+            .map(|(k, v)| (k, v.clone()))
+            .collect()
     }
 
     /// Number of trainable values.
@@ -435,39 +404,21 @@ impl Model {
         &self.device
     }
 
-    fn linear(&self, x: &Tensor, name: &str) -> Result<Tensor> {
-        crate::dense::linear(
-            x,
-            self.p(&format!("{name}.weight")),
-            self.p(&format!("{name}.bias")),
-        )
-    }
-
-    fn dropout(&self, x: &Tensor, p: f32, mode: &mut Mode) -> Result<Tensor> {
-        match mode.rng() {
-            Some(rng) if p > 0.0 => {
-                let m = dropout_mask(rng, x.elem_count(), p);
-                x.mul(&Tensor::from_vec(m, x.shape(), x.device())?)
-            }
-            _ => Ok(x.clone()),
-        }
-    }
-
     /// Encodes `n` observations `[n, rows, columns, channels]` (channels-last) into state
     /// embeddings `[n, d]`. In training mode also returns each layer's batch statistics.
     pub fn encode(&self, states: &Tensor, mode: &mut Mode) -> Result<(Tensor, Vec<BatchStats>)> {
-        encode_with(&self.config, &self.params, &self.buffers, states, mode)
+        self.encoder.forward(&self.config, states, mode)
     }
 
     /// The encoder's sizes, for the fused op.
     pub fn encoder_shape(&self) -> crate::encoder::EncoderShape {
-        encoder_shape(&self.config)
+        crate::layers::encoder_shape(&self.config)
     }
 
     /// Folds one training batch's statistics into the running averages (PyTorch's rule,
     /// unbiased variance).
     pub fn update_running_stats(&mut self, stats: &[BatchStats]) {
-        fold_running_stats(self.config.batch_norm_momentum, &mut self.buffers, stats);
+        self.encoder.update_running_stats(&self.config, stats);
     }
 
     /// Action logits `[b, k, actions]` at the state tokens, from state embeddings
@@ -475,7 +426,6 @@ impl Model {
     pub fn logits(&self, emb: &Tensor, steps: &Steps, mode: &mut Mode) -> Result<Tensor> {
         let c = &self.config;
         let (b, k, d) = (steps.b, steps.k, c.d_model);
-        let dev = &self.device;
         if k > c.context || emb.dims() != [b * k, d] {
             candle_core::bail!(
                 "logits: {b}x{k} steps (context {}) with embeddings {:?}",
@@ -483,79 +433,7 @@ impl Model {
                 emb.dims()
             );
         }
-        let ts: Vec<u32> = steps
-            .timestep
-            .iter()
-            .map(|t| (*t).min(c.max_timestep as u32 - 1))
-            .collect();
-        let time = self
-            .p("embed.timestep")
-            .index_select(&Tensor::from_vec(ts, b * k, dev)?, 0)?;
-        let s = (emb + &time)?;
-        let a = (self
-            .p("embed.action")
-            .index_select(&Tensor::from_vec(steps.action_in.clone(), b * k, dev)?, 0)?
-            + &time)?;
-        let mut tokens = Vec::with_capacity(3);
-        if c.return_token {
-            let rtg = Tensor::from_vec(steps.rtg.clone(), (b * k, 1), dev)?;
-            tokens.push((self.linear(&rtg, "embed.rtg")? + &time)?);
-        }
-        let per_step = c.tokens_per_step();
-        tokens.extend([s, a]);
-        let t = per_step * k;
-        let x = Tensor::stack(&tokens, 1)?.reshape((b, t, d))?;
-        let x = layer_norm_rows(
-            &x,
-            self.p("embed.ln.weight"),
-            self.p("embed.ln.bias"),
-            LAYER_NORM_EPS,
-        )?;
-        let mut x = self.dropout(&x, c.dropout, mode)?;
-        // causal attention that also skips padding keys (left padding)
-        let valid: Vec<bool> = (0..b * t)
-            .map(|i| steps.valid[(i / t) * k + (i % t) / per_step])
-            .collect();
-        let h = c.heads;
-        for l in 0..c.layers {
-            let p = |s: &str| format!("block{l}.{s}");
-            let y = layer_norm_rows(
-                &x,
-                self.p(&p("ln1.weight")),
-                self.p(&p("ln1.bias")),
-                LAYER_NORM_EPS,
-            )?;
-            let qkv = self.linear(&y, &p("attn.qkv"))?;
-            let drop = match mode.rng() {
-                Some(rng) if c.dropout > 0.0 => Some(dropout_mask(rng, b * h * t * t, c.dropout)),
-                _ => None,
-            };
-            let y = crate::dense::attention(&qkv, h, valid.clone(), drop)?;
-            let y = self.dropout(&self.linear(&y, &p("attn.proj"))?, c.dropout, mode)?;
-            x = (x + y)?;
-            let y = layer_norm_rows(
-                &x,
-                self.p(&p("ln2.weight")),
-                self.p(&p("ln2.bias")),
-                LAYER_NORM_EPS,
-            )?;
-            let y = self.linear(
-                &crate::dense::gelu(&self.linear(&y, &p("mlp.fc"))?)?,
-                &p("mlp.proj"),
-            )?;
-            x = (x + self.dropout(&y, c.dropout, mode)?)?;
-        }
-        let x = layer_norm_rows(
-            &x,
-            self.p("ln_f.weight"),
-            self.p("ln_f.bias"),
-            LAYER_NORM_EPS,
-        )?;
-        let states = x
-            .reshape((b, k, per_step, d))?
-            .narrow(2, c.state_token(), 1)?
-            .squeeze(2)?;
-        self.linear(&states, "head")
+        self.transformer.forward(c, emb, steps, mode)
     }
 
     /// Encodes the valid slots' observations and scatters them into `[b·k, d]` (zeros at
@@ -575,12 +453,12 @@ impl Model {
 
     /// Parameters and running statistics as named tensors (what a checkpoint holds).
     pub fn tensors(&self) -> Result<std::collections::HashMap<String, Tensor>> {
-        tensor_map(&self.params, &self.buffers)
+        tensor_map(&self.params, &self.encoder.running_stats())
     }
 
     /// Saves parameters and running statistics as safetensors, atomically.
     pub fn save(&self, path: &Path) -> std::result::Result<(), ModelError> {
-        save_tensors(&self.params, &self.buffers, path)
+        save_tensors(&self.params, &self.encoder.running_stats(), path)
     }
 
     /// A model of this configuration from named tensors (as [`Model::tensors`] gives);
@@ -591,7 +469,7 @@ impl Model {
         file: &str,
     ) -> std::result::Result<Self, ModelError> {
         let mut m = Self::new(config, 0)?;
-        fill_tensors(&m.params, &mut m.buffers, map, file)?;
+        fill_tensors(&m.params, m.encoder.running_stats_mut(), map, file)?;
         Ok(m)
     }
 
@@ -599,7 +477,7 @@ impl Model {
     /// must be present with the expected shape.
     pub fn load(config: ModelConfig, path: &Path) -> std::result::Result<Self, ModelError> {
         let mut m = Self::new(config, 0)?;
-        load_tensors(&m.params, &mut m.buffers, path)?;
+        load_tensors(&m.params, m.encoder.running_stats_mut(), path)?;
         Ok(m)
     }
 
@@ -616,208 +494,6 @@ impl Model {
         })?;
         Self::from_tensors(config, map, file)
     }
-}
-
-/// Registers one parameter: name, shape, initial values.
-pub(crate) type AddParam<'a> = dyn FnMut(String, &[usize], Vec<f32>) -> Result<()> + 'a;
-
-/// Creates the encoder's parameters (`encoder.*`, PyTorch's default initialisation) and
-/// batch-norm buffers; shared by the Decision Transformer and the Q / policy networks.
-pub(crate) fn init_encoder(
-    config: &ModelConfig,
-    rng: &mut ChaCha20Rng,
-    add: &mut AddParam,
-    buffers: &mut BTreeMap<String, Vec<f32>>,
-) -> Result<()> {
-    let (k, mut cin) = (config.kernel, config.grid[0]);
-    for (i, &o) in config.conv_channels.iter().enumerate() {
-        let fan_in = (k * k * cin) as f32;
-        add(
-            format!("encoder.conv{i}.weight"),
-            &[k, k, cin, o],
-            uniform(rng, k * k * cin * o, 1.0 / fan_in.sqrt()),
-        )?;
-        add(format!("encoder.bn{i}.weight"), &[o], vec![1.0; o])?;
-        add(format!("encoder.bn{i}.bias"), &[o], vec![0.0; o])?;
-        buffers.insert(format!("encoder.bn{i}.running_mean"), vec![0.0; o]);
-        buffers.insert(format!("encoder.bn{i}.running_var"), vec![1.0; o]);
-        cin = o;
-    }
-    let (fh, fw, fc) = config.feature_map();
-    let (flat, d) = (fh * fw * fc, config.d_model);
-    let b = 1.0 / (flat as f32).sqrt();
-    add(
-        "encoder.proj.weight".into(),
-        &[flat, d],
-        uniform(rng, flat * d, b),
-    )?;
-    add("encoder.proj.bias".into(), &[d], uniform(rng, d, b))?;
-    Ok(())
-}
-
-/// The encoder's forward pass over parameters named `encoder.*` (see [`Model::encode`]).
-pub(crate) fn encode_with(
-    config: &ModelConfig,
-    params: &BTreeMap<String, Var>,
-    buffers: &BTreeMap<String, Vec<f32>>,
-    states: &Tensor,
-    mode: &mut Mode,
-) -> Result<(Tensor, Vec<BatchStats>)> {
-    let c = config;
-    let p = |name: &str| params[name].as_tensor();
-    let n = states.dims()[0];
-    let mut modes = Vec::new();
-    let mut parts = Vec::new();
-    for (i, &o) in c.conv_channels.iter().enumerate() {
-        modes.push(match mode.rng() {
-            Some(rng) => BatchNormMode::Train {
-                keep: dropout_mask(rng, n * o, c.spatial_dropout),
-            },
-            None => BatchNormMode::Eval {
-                mean: buffers[&format!("encoder.bn{i}.running_mean")].clone(),
-                var: buffers[&format!("encoder.bn{i}.running_var")].clone(),
-            },
-        });
-        for name in ["conv{i}.weight", "bn{i}.weight", "bn{i}.bias"] {
-            parts.push(
-                p(&format!("encoder.{}", name.replace("{i}", &i.to_string()))).flatten_all()?,
-            );
-        }
-    }
-    for name in ["encoder.proj.weight", "encoder.proj.bias"] {
-        parts.push(p(name).flatten_all()?);
-    }
-    let packed = Tensor::cat(&parts, 0)?;
-    crate::encoder::encode(states, &packed, &encoder_shape(c), modes)
-}
-
-/// The encoder's sizes, for the fused op.
-pub(crate) fn encoder_shape(c: &ModelConfig) -> crate::encoder::EncoderShape {
-    crate::encoder::EncoderShape {
-        input: (c.grid[1], c.grid[2], c.grid[0]),
-        channels: c.conv_channels.clone(),
-        kernel: c.kernel,
-        stride: c.stride,
-        padding: c.padding,
-        d: c.d_model,
-        eps: c.batch_norm_eps,
-    }
-}
-
-/// Folds one training batch's statistics into the running averages (PyTorch's rule,
-/// unbiased variance).
-pub(crate) fn fold_running_stats(
-    momentum: f32,
-    buffers: &mut BTreeMap<String, Vec<f32>>,
-    stats: &[BatchStats],
-) {
-    let m = momentum;
-    for (i, s) in stats.iter().enumerate() {
-        let unbias = if s.rows > 1 {
-            s.rows as f32 / (s.rows - 1) as f32
-        } else {
-            1.0
-        };
-        let rm = buffers
-            .get_mut(&format!("encoder.bn{i}.running_mean"))
-            .expect("buffer");
-        for (r, v) in rm.iter_mut().zip(&s.mean) {
-            *r = (1.0 - m) * *r + m * v;
-        }
-        let rv = buffers
-            .get_mut(&format!("encoder.bn{i}.running_var"))
-            .expect("buffer");
-        for (r, v) in rv.iter_mut().zip(&s.var) {
-            *r = (1.0 - m) * *r + m * v * unbias;
-        }
-    }
-}
-
-/// Saves parameters and buffers as safetensors, atomically.
-pub(crate) fn save_tensors(
-    params: &BTreeMap<String, Var>,
-    buffers: &BTreeMap<String, Vec<f32>>,
-    path: &Path,
-) -> std::result::Result<(), ModelError> {
-    let map = tensor_map(params, buffers)?;
-    crate::sealed::save(&map, path).map_err(|message| ModelError::Checkpoint {
-        file: path.display().to_string(),
-        message,
-    })
-}
-
-/// Parameters and buffers as one map of tensors (what a safetensors file holds).
-pub(crate) fn tensor_map(
-    params: &BTreeMap<String, Var>,
-    buffers: &BTreeMap<String, Vec<f32>>,
-) -> Result<std::collections::HashMap<String, Tensor>> {
-    let mut map: std::collections::HashMap<String, Tensor> = params
-        .iter()
-        .map(|(k, v)| (k.clone(), v.as_tensor().clone()))
-        .collect();
-    for (k, v) in buffers {
-        map.insert(
-            k.clone(),
-            Tensor::from_vec(v.clone(), v.len(), &Device::Cpu)?,
-        );
-    }
-    Ok(map)
-}
-
-/// Fills `params` and `buffers` from a checkpoint written by [`save_tensors`]; every
-/// tensor must be present with the expected shape, and no other.
-pub(crate) fn load_tensors(
-    params: &BTreeMap<String, Var>,
-    buffers: &mut BTreeMap<String, Vec<f32>>,
-    path: &Path,
-) -> std::result::Result<(), ModelError> {
-    let file = path.display().to_string();
-    let map = crate::sealed::load(path).map_err(|message| ModelError::Checkpoint {
-        file: file.clone(),
-        message,
-    })?;
-    fill_tensors(params, buffers, map, &file)
-}
-
-/// Fills `params` and `buffers` from a map of tensors read from `file` (for errors).
-pub(crate) fn fill_tensors(
-    params: &BTreeMap<String, Var>,
-    buffers: &mut BTreeMap<String, Vec<f32>>,
-    mut map: std::collections::HashMap<String, Tensor>,
-    file: &str,
-) -> std::result::Result<(), ModelError> {
-    let err = |message: String| ModelError::Checkpoint {
-        file: file.to_string(),
-        message,
-    };
-    for (name, var) in params {
-        let t = map
-            .remove(name)
-            .ok_or_else(|| err(format!("tensor {name} is missing")))?;
-        if t.dims() != var.dims() || t.dtype() != DType::F32 {
-            return Err(err(format!("tensor {name} is {:?} {:?}, expected f32 {:?} (was it saved with another model config?)", t.dtype(), t.dims(), var.dims())));
-        }
-        var.set(&t)?;
-    }
-    for (name, buf) in buffers.iter_mut() {
-        let t = map
-            .remove(name)
-            .ok_or_else(|| err(format!("tensor {name} is missing")))?;
-        if t.dims() != [buf.len()] {
-            return Err(err(format!(
-                "tensor {name} is {:?}, expected [{}]",
-                t.dims(),
-                buf.len()
-            )));
-        }
-        *buf = t.to_vec1()?;
-    }
-    if let Some(extra) = map.keys().next() {
-        return Err(err(format!(
-            "unexpected tensor {extra} (saved with another model config?)"
-        )));
-    }
-    Ok(())
 }
 
 /// Masked, weighted cross-entropy (eqs. 6 and 7): −Σ w_t log p(a_t) / M over the valid

@@ -6,13 +6,10 @@
 //! evaluation-mode forward pass used for targets, roll-outs and playing, and also carries
 //! Polyak-averaged target weights.
 
-use crate::infer::{flatten, FrozenEncoder};
-use crate::model::{argmax, sample_index};
-use crate::model::{
-    encode_with, fill_tensors, fold_running_stats, init_encoder, load_tensors, save_tensors,
-    tensor_map, ModelError,
-};
+use crate::layers::{values, FrozenEncoder, Linear, StateEncoder, Visit};
+use crate::model::{argmax, sample_index, ModelError};
 use crate::norm::BatchStats;
+use crate::tensors::{fill_tensors, load_tensors, save_tensors, tensor_map};
 use crate::{Mode, ModelConfig};
 use candle_core::{Device, Result, Tensor, Var};
 use rand::{Rng, SeedableRng};
@@ -92,43 +89,76 @@ impl ActionNetConfig {
     }
 }
 
+/// The MLP on the state embedding (`head.*`): `head.fc` to `hidden` units, ReLU, and
+/// `head.out` with one output per action.
+#[derive(Clone)]
+pub struct ActionHead<P> {
+    pub fc: Linear<P>,
+    pub out: Linear<P>,
+}
+
+impl<P> ActionHead<P> {
+    pub fn map<Q>(&self, f: &mut Visit<P, Q>) -> Result<ActionHead<Q>> {
+        Ok(ActionHead {
+            fc: self.fc.map("head.fc", f)?,
+            out: self.out.map("head.out", f)?,
+        })
+    }
+}
+
+impl ActionHead<Var> {
+    fn forward(&self, emb: &Tensor) -> Result<Tensor> {
+        self.out.forward(&self.fc.forward(emb)?.relu()?)
+    }
+}
+
+impl ActionHead<Vec<f32>> {
+    fn forward(&self, emb: &[f32]) -> Vec<f32> {
+        let mut h = self.fc.forward(emb);
+        h.iter_mut().for_each(|v| *v = v.max(0.0));
+        self.out.forward(&h)
+    }
+}
+
 /// Encoder + MLP with one output per action, trainable.
 #[derive(Clone)]
 pub struct ActionNet {
     pub config: ActionNetConfig,
-    encoder: ModelConfig,
+    /// The encoder's sizes, as the shared encoder code takes them.
+    encoder_config: ModelConfig,
+    encoder: StateEncoder<Var>,
+    head: ActionHead<Var>,
+    /// The same `Var`s by checkpoint name, sorted: what the optimizer steps through and a
+    /// checkpoint holds.
     params: BTreeMap<String, Var>,
-    buffers: BTreeMap<String, Vec<f32>>,
 }
 
 impl ActionNet {
-    /// A freshly initialised network (PyTorch's default initialisation), from `seed`.
+    /// A freshly initialised network (PyTorch's default initialisation), from `seed`: the
+    /// encoder's values are drawn first, then `head.fc`'s and `head.out`'s.
     pub fn new(config: ActionNetConfig, seed: u64) -> std::result::Result<Self, ModelError> {
         config.validate()?;
-        let encoder = config.encoder();
+        let encoder_config = config.encoder();
         let mut rng = ChaCha20Rng::seed_from_u64(seed);
+        let encoder = StateEncoder::init(&encoder_config, &mut rng)?;
+        let head = ActionHead {
+            fc: Linear::uniform(&mut rng, config.embedding, config.hidden)?,
+            out: Linear::uniform(&mut rng, config.hidden, config.actions)?,
+        };
         let mut params = BTreeMap::new();
-        let mut buffers = BTreeMap::new();
-        let mut add = |name: String, shape: &[usize], v: Vec<f32>| -> Result<()> {
-            params.insert(name, Var::from_vec(v, shape, &Device::Cpu)?);
+        let mut index = |name: String, v: &Var| -> Result<()> {
+            let twice = params.insert(name.clone(), v.clone()).is_some();
+            assert!(!twice, "two parameters are named {name}");
             Ok(())
         };
-        init_encoder(&encoder, &mut rng, &mut add, &mut buffers)?;
-        for (name, i, o) in [
-            ("head.fc", config.embedding, config.hidden),
-            ("head.out", config.hidden, config.actions),
-        ] {
-            let b = 1.0 / (i as f32).sqrt();
-            let mut u = |n: usize| -> Vec<f32> { (0..n).map(|_| rng.gen_range(-b..b)).collect() };
-            let (w, bias) = (u(i * o), u(o));
-            add(format!("{name}.weight"), &[i, o], w)?;
-            add(format!("{name}.bias"), &[o], bias)?;
-        }
+        encoder.map(&mut index)?;
+        head.map(&mut index)?;
         Ok(Self {
             config,
+            encoder_config,
             encoder,
+            head,
             params,
-            buffers,
         })
     }
 
@@ -140,31 +170,33 @@ impl ActionNet {
     /// Outputs `[n, actions]` of `n` channels-last observations `[n, H, W, C]`, with the
     /// batch statistics in training mode.
     pub fn forward(&self, states: &Tensor, mode: &mut Mode) -> Result<(Tensor, Vec<BatchStats>)> {
-        let (emb, stats) = encode_with(&self.encoder, &self.params, &self.buffers, states, mode)?;
-        let p = |n: &str| self.params[n].as_tensor();
-        let h = crate::dense::linear(&emb, p("head.fc.weight"), p("head.fc.bias"))?.relu()?;
-        let out = crate::dense::linear(&h, p("head.out.weight"), p("head.out.bias"))?;
-        Ok((out, stats))
+        let (emb, stats) = self.encoder.forward(&self.encoder_config, states, mode)?;
+        Ok((self.head.forward(&emb)?, stats))
     }
 
     /// Folds a training batch's statistics into the batch-norm running averages.
     pub fn update_running_stats(&mut self, stats: &[BatchStats]) {
-        fold_running_stats(self.config.batch_norm_momentum, &mut self.buffers, stats);
+        self.encoder
+            .update_running_stats(&self.encoder_config, stats);
     }
 
     /// The evaluation-mode copy of the current weights.
     pub fn frozen(&self) -> Result<FrozenActionNet> {
-        FrozenActionNet::new(&self.config, flatten(&self.params)?, self.buffers.clone())
+        Ok(FrozenActionNet::new(
+            &self.config,
+            self.encoder.map(&mut |_, v| values(v))?,
+            self.head.map(&mut |_, v| values(v))?,
+        ))
     }
 
     /// Saves weights and batch-norm statistics as safetensors, atomically.
     pub fn save(&self, path: &Path) -> std::result::Result<(), ModelError> {
-        save_tensors(&self.params, &self.buffers, path)
+        save_tensors(&self.params, &self.encoder.running_stats(), path)
     }
 
     /// Weights and batch-norm statistics as named tensors (for checkpoints).
     pub fn tensors(&self) -> Result<std::collections::HashMap<String, Tensor>> {
-        tensor_map(&self.params, &self.buffers)
+        tensor_map(&self.params, &self.encoder.running_stats())
     }
 
     /// A network of this configuration from [`ActionNet::tensors`] read from `file`.
@@ -174,14 +206,14 @@ impl ActionNet {
         file: &str,
     ) -> std::result::Result<Self, ModelError> {
         let mut m = Self::new(config, 0)?;
-        fill_tensors(&m.params, &mut m.buffers, map, file)?;
+        fill_tensors(&m.params, m.encoder.running_stats_mut(), map, file)?;
         Ok(m)
     }
 
     /// Loads a checkpoint written by [`ActionNet::save`] for this configuration.
     pub fn load(config: ActionNetConfig, path: &Path) -> std::result::Result<Self, ModelError> {
         let mut m = Self::new(config, 0)?;
-        load_tensors(&m.params, &mut m.buffers, path)?;
+        load_tensors(&m.params, m.encoder.running_stats_mut(), path)?;
         Ok(m)
     }
 }
@@ -191,78 +223,81 @@ impl ActionNet {
 pub struct FrozenActionNet {
     pub config: ActionNetConfig,
     encoder_config: ModelConfig,
-    p: BTreeMap<String, Vec<f32>>,
-    buffers: BTreeMap<String, Vec<f32>>,
+    /// The encoder's weights one by one (what tracking mixes) …
+    weights: StateEncoder<Vec<f32>>,
+    /// … and packed (what the forward pass reads).
     encoder: FrozenEncoder,
+    head: ActionHead<Vec<f32>>,
 }
 
 impl FrozenActionNet {
     fn new(
         config: &ActionNetConfig,
-        p: BTreeMap<String, Vec<f32>>,
-        buffers: BTreeMap<String, Vec<f32>>,
-    ) -> Result<Self> {
+        weights: StateEncoder<Vec<f32>>,
+        head: ActionHead<Vec<f32>>,
+    ) -> Self {
         let encoder_config = config.encoder();
-        Ok(Self {
-            encoder: FrozenEncoder::new(&encoder_config, &p, &buffers),
+        Self {
+            encoder: weights.pack(&encoder_config),
             config: config.clone(),
             encoder_config,
-            p,
-            buffers,
-        })
+            weights,
+            head,
+        }
     }
 
     /// Outputs `[n, actions]` (row-major) of channels-last observations `[n, H, W, C]`.
     pub fn forward(&self, hwc: &[f32]) -> Result<Vec<f32>> {
-        let c = &self.config;
-        let emb = self.encoder.embed(hwc)?;
-        let mut h = crate::dense::linear_rows(
-            &emb,
-            &self.p["head.fc.weight"],
-            &self.p["head.fc.bias"],
-            c.embedding,
-            c.hidden,
-        );
-        h.iter_mut().for_each(|v| *v = v.max(0.0));
-        Ok(crate::dense::linear_rows(
-            &h,
-            &self.p["head.out.weight"],
-            &self.p["head.out.bias"],
-            c.hidden,
-            c.actions,
-        ))
+        Ok(self.head.forward(&self.encoder.embed(hwc)?))
     }
 
     /// Polyak averaging towards `online`: θ ← τ·θ_online + (1 − τ)·θ (τ = 1: a copy),
     /// weights and batch-norm statistics alike.
     pub fn track(&mut self, online: &ActionNet, tau: f32) -> Result<()> {
-        let fresh = flatten(&online.params)?;
-        let mix = |dst: &mut Vec<f32>, src: &[f32]| {
-            dst.iter_mut()
+        let mix = |dst: &[f32], src: &[f32]| -> Vec<f32> {
+            dst.iter()
                 .zip(src)
-                .for_each(|(d, s)| *d = tau * s + (1.0 - tau) * *d)
+                .map(|(d, s)| tau * s + (1.0 - tau) * *d)
+                .collect()
         };
-        for (k, v) in self.p.iter_mut() {
-            mix(v, &fresh[k]);
+        let mut towards = |name: String, old: &Vec<f32>| -> Result<Vec<f32>> {
+            Ok(mix(old, &values(&online.params[&name])?))
+        };
+        self.weights = self.weights.map(&mut towards)?;
+        self.head = self.head.map(&mut towards)?;
+        for ((_, dst), (_, src)) in self
+            .weights
+            .running_stats_mut()
+            .into_iter()
+            .zip(online.encoder.running_stats())
+        {
+            *dst = mix(dst, src);
         }
-        for (k, v) in self.buffers.iter_mut() {
-            mix(v, &online.buffers[k]);
-        }
-        self.encoder = FrozenEncoder::new(&self.encoder_config, &self.p, &self.buffers);
+        self.encoder = self.weights.pack(&self.encoder_config);
         Ok(())
     }
 
     /// The weights as an [`ActionNet`] (to checkpoint a target network).
     pub fn to_net(&self) -> std::result::Result<ActionNet, ModelError> {
         let mut net = ActionNet::new(self.config.clone(), 0)?;
+        let mut mine = BTreeMap::new();
+        let mut index = |name: String, v: &Vec<f32>| -> Result<()> {
+            mine.insert(name, v.clone());
+            Ok(())
+        };
+        self.weights.map(&mut index)?;
+        self.head.map(&mut index)?;
         for (k, v) in &net.params {
-            v.set(&Tensor::from_vec(
-                self.p[k].clone(),
-                v.dims(),
-                &Device::Cpu,
-            )?)?;
+            v.set(&Tensor::from_vec(mine[k].clone(), v.dims(), &Device::Cpu)?)?;
         }
-        net.buffers = self.buffers.clone();
+        for ((_, dst), (_, src)) in net
+            .encoder
+            .running_stats_mut()
+            .into_iter()
+            .zip(self.weights.running_stats())
+        {
+            *dst = src.clone();
+        }
         Ok(net)
     }
 }
@@ -427,6 +462,25 @@ mod tests {
     }
 
     #[test]
+    fn checkpoint_names_are_those_networks_were_saved_with() {
+        let net = ActionNet::new(small(), 0).unwrap();
+        let mut names: Vec<String> = net.tensors().unwrap().into_keys().collect();
+        names.sort();
+        let mut want: Vec<String> = ["head.fc", "head.out", "encoder.proj"]
+            .iter()
+            .flat_map(|l| [format!("{l}.weight"), format!("{l}.bias")])
+            .collect();
+        for i in 0..2 {
+            want.push(format!("encoder.conv{i}.weight"));
+            for part in ["weight", "bias", "running_mean", "running_var"] {
+                want.push(format!("encoder.bn{i}.{part}"));
+            }
+        }
+        want.sort();
+        assert_eq!(names, want);
+    }
+
+    #[test]
     fn tracking_interpolates_and_a_full_step_copies() {
         let a = ActionNet::new(small(), 1).unwrap();
         let b = ActionNet::new(small(), 2).unwrap();
@@ -439,9 +493,9 @@ mod tests {
         );
         let mut h = a.frozen().unwrap();
         h.track(&b, 0.5).unwrap();
-        let w = "head.out.bias";
-        let (pa, pb) = (&a.frozen().unwrap().p[w], &b.frozen().unwrap().p[w]);
-        for ((m, x), y) in h.p[w].iter().zip(pa).zip(pb) {
+        let (fa, fb) = (a.frozen().unwrap(), b.frozen().unwrap());
+        let (pa, pb) = (&fa.head.out.bias, &fb.head.out.bias);
+        for ((m, x), y) in h.head.out.bias.iter().zip(pa).zip(pb) {
             assert!((m - 0.5 * (x + y)).abs() < 1e-6);
         }
         let back = h.to_net().unwrap().frozen().unwrap();

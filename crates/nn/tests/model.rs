@@ -1,5 +1,6 @@
 //! Properties of the Decision Transformer: causality, padding, batch-norm modes,
-//! gradients reaching every parameter, the loss on a hand-computed case, save → load.
+//! gradients reaching every parameter, the loss on a hand-computed case, save → load,
+//! the checkpoint names.
 
 use candle_core::{Device, Tensor};
 use rand::{Rng, SeedableRng};
@@ -233,6 +234,63 @@ fn save_then_load_gives_identical_logits() {
         "{e}"
     );
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn checkpoint_names_and_shapes_are_those_models_were_saved_with() {
+    // saved checkpoints load by these names: they must never change
+    let cfg = ModelConfig {
+        layers: 2,
+        ..small()
+    };
+    let mut want: Vec<(String, Vec<usize>)> = Vec::new();
+    let mut add = |name: &str, shape: &[usize]| want.push((name.to_string(), shape.to_vec()));
+    for (i, (cin, o)) in [(4, 8), (8, 16)].into_iter().enumerate() {
+        add(&format!("encoder.conv{i}.weight"), &[3, 3, cin, o]);
+        for part in ["weight", "bias", "running_mean", "running_var"] {
+            add(&format!("encoder.bn{i}.{part}"), &[o]);
+        }
+    }
+    // the 12 × 10 grid becomes 6 × 5, then 3 × 3, of 16 channels
+    add("encoder.proj.weight", &[3 * 3 * 16, 32]);
+    add("encoder.proj.bias", &[32]);
+    add("embed.rtg.weight", &[1, 32]);
+    add("embed.rtg.bias", &[32]);
+    add("embed.action", &[6, 32]);
+    add("embed.timestep", &[64, 32]);
+    add("embed.ln.weight", &[32]);
+    add("embed.ln.bias", &[32]);
+    for l in 0..2 {
+        for (part, i, o) in [
+            ("attn.qkv", 32, 96),
+            ("attn.proj", 32, 32),
+            ("mlp.fc", 32, 128),
+            ("mlp.proj", 128, 32),
+        ] {
+            add(&format!("block{l}.{part}.weight"), &[i, o]);
+            add(&format!("block{l}.{part}.bias"), &[o]);
+        }
+        for ln in ["ln1", "ln2"] {
+            add(&format!("block{l}.{ln}.weight"), &[32]);
+            add(&format!("block{l}.{ln}.bias"), &[32]);
+        }
+    }
+    add("ln_f.weight", &[32]);
+    add("ln_f.bias", &[32]);
+    add("head.weight", &[32, 5]);
+    add("head.bias", &[5]);
+    want.sort();
+    let m = Model::new(cfg, 0).unwrap();
+    let mut got: Vec<(String, Vec<usize>)> = m
+        .tensors()
+        .unwrap()
+        .into_iter()
+        .map(|(name, t)| (name, t.dims().to_vec()))
+        .collect();
+    got.sort();
+    assert_eq!(got, want);
+    // the trainable ones are all but the running statistics
+    assert_eq!(m.params().len(), want.len() - 4);
 }
 
 #[test]
