@@ -280,7 +280,7 @@ pub fn entropy(a: EntropyArgs) -> Result<()> {
     };
     let pool = thread_pool(a.threads)?;
     let (report, summary) = pool.install(|| uwdt_study::entropy::measure(&a.teacher, &opts))?;
-    crate::print_summary(&summary);
+    crate::eval_cmd::print_summary(&summary);
     outln!("{}", report.line());
     report.write(&out)?;
     eprintln!("wrote {}", out.display());
