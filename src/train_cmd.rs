@@ -266,7 +266,7 @@ pub struct EntropyArgs {
 pub fn entropy(a: EntropyArgs) -> Result<()> {
     let net = RoadNetwork::roundabout();
     let scenario = load_scenario(&a.scenario, &net)?;
-    uwdt_study::check_episodes(a.episodes)?;
+    crate::check_episodes(a.episodes)?;
     let out = a
         .out
         .clone()

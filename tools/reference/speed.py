@@ -12,7 +12,7 @@ numpy.random.default_rng(r).integers(0, 5); when an episode ends the env is rese
 seed.  Only env.step is timed for the step rate; resets are timed apart.  After the run,
 observe() alone is timed 20 times on the final state.
 
-JSON written to --out (keys read by src/bench.rs: obs.grid.median_steps_per_s and
+JSON written to --out (keys read by src/bench_cmd.rs: obs.grid.median_steps_per_s and
 obs.none.median_steps_per_s):
 
   steps_per_run, runs, loadavg_start, loadavg_end,

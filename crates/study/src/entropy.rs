@@ -108,7 +108,7 @@ impl EntropyReport {
     pub fn write(&self, out: &Path) -> Result<()> {
         let text =
             serde_json::to_string_pretty(self).map_err(StudyError::json("the entropy report"))?;
-        uwdt_store::write_atomic(out, text.as_bytes())?;
+        crate::error::write(out, text.as_bytes())?;
         Ok(())
     }
 }

@@ -83,8 +83,13 @@ pub enum StudyError {
     Render(#[from] uwdt_render::RenderError),
     #[error(transparent)]
     Figure(#[from] uwdt_report::FigureError),
-    #[error("cannot start the worker threads")]
-    Threads(#[from] rayon::ThreadPoolBuildError),
+    /// A file the study writes could not be written (the store's error, naming the file
+    /// or its temporary, is the source).
+    #[error("cannot write {}", path.display())]
+    Write {
+        path: PathBuf,
+        source: uwdt_store::StoreError,
+    },
 }
 
 impl StudyError {
@@ -124,6 +129,14 @@ impl StudyError {
 }
 
 pub type Result<T, E = StudyError> = std::result::Result<T, E>;
+
+/// Writes `bytes` to `path` atomically (`uwdt_store::write_atomic`).
+pub(crate) fn write(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
+    uwdt_store::write_atomic(path, bytes).map_err(|source| StudyError::Write {
+        path: path.to_path_buf(),
+        source,
+    })
+}
 
 /// Reads a JSON file the study wrote (an evaluation, an entropy report, a stage mark).
 pub(crate) fn read_json<T: serde::de::DeserializeOwned>(

@@ -28,7 +28,7 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
         threads
     );
     eprintln!("study configuration:\n{text}");
-    uwdt_store::write_atomic(&root.join("study.toml"), text.as_bytes())?;
+    crate::error::write(&root.join("study.toml"), text.as_bytes())?;
     let net = Arc::new(RoadNetwork::roundabout());
     cfg.scenario.validate(&net)?;
     let mut st = Stages::new(root);
@@ -195,7 +195,7 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
                     };
                     let text =
                         serde_json::to_string(&f).map_err(StudyError::json("an evaluation"))?;
-                    uwdt_store::write_atomic(&dir.join(format!("{group}.json")), text.as_bytes())?;
+                    crate::error::write(&dir.join(format!("{group}.json")), text.as_bytes())?;
                 }
                 Ok(())
             },

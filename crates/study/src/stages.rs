@@ -110,7 +110,7 @@ impl Stages {
             seconds,
         })
         .map_err(StudyError::json("a stage record"))?;
-        uwdt_store::write_atomic(&mark, text.as_bytes())?;
+        crate::error::write(&mark, text.as_bytes())?;
         eprintln!("[{name}] done in {seconds:.0} s");
         self.done.push(StageTime {
             name: name.into(),

@@ -40,6 +40,42 @@ pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TrainError> 
     uwdt_store::write_atomic(path, bytes).map_err(store_error)
 }
 
+/// The fields in which two configurations differ, as `path: saved → now` (at most five).
+fn differing_fields<C: Serialize>(saved: &C, now: &C) -> Vec<String> {
+    fn walk(at: &str, a: &serde_json::Value, b: &serde_json::Value, out: &mut Vec<String>) {
+        match (a, b) {
+            (serde_json::Value::Object(x), serde_json::Value::Object(y)) => {
+                let mut keys: Vec<&String> = x.keys().chain(y.keys()).collect();
+                keys.sort();
+                keys.dedup();
+                for k in keys {
+                    let null = serde_json::Value::Null;
+                    let p = if at.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{at}.{k}")
+                    };
+                    walk(
+                        &p,
+                        x.get(k).unwrap_or(&null),
+                        y.get(k).unwrap_or(&null),
+                        out,
+                    );
+                }
+            }
+            _ if a != b => out.push(format!("{at}: {a} → {b}")),
+            _ => {}
+        }
+    }
+    let (Ok(a), Ok(b)) = (serde_json::to_value(saved), serde_json::to_value(now)) else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    walk("", &a, &b, &mut out);
+    out.truncate(5);
+    out
+}
+
 /// An open run folder.
 pub(crate) struct RunDir {
     pub out: PathBuf,
@@ -113,9 +149,15 @@ impl RunDir {
                 message: format!("not a run configuration of this kind: {e}"),
             })?;
             if &saved != config {
+                let differ = differing_fields(&saved, config);
                 return Err(TrainError::Resume(format!(
-                    "{} was made with other settings; resume with the same arguments",
-                    cfg_file.display()
+                    "{} was made with other settings ({}); resume with the same arguments",
+                    cfg_file.display(),
+                    if differ.is_empty() {
+                        "no field differs as written".to_string()
+                    } else {
+                        differ.join(", ")
+                    }
                 )));
             }
         } else {
@@ -289,4 +331,21 @@ pub(crate) fn write_checkpoint<P: Serialize>(
         std::fs::remove_dir_all(&old).map_err(io(&old))?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod differing_tests {
+    use super::differing_fields;
+
+    #[test]
+    fn a_refused_resume_names_the_fields_that_differ() {
+        let a =
+            serde_json::json!({"sac": {"reward": "normalized", "seed": 0}, "net": {"hidden": 256}});
+        let b = serde_json::json!({"sac": {"reward": "raw", "seed": 0}, "net": {"hidden": 256}});
+        assert_eq!(
+            differing_fields(&a, &b),
+            vec!["sac.reward: \"normalized\" → \"raw\"".to_string()]
+        );
+        assert!(differing_fields(&a, &a).is_empty());
+    }
 }

@@ -86,9 +86,10 @@ pub struct SacConfig {
     /// Written only when not the default, so earlier runs keep their settings' hash.
     #[serde(skip_serializing_if = "TimeLimit::is_bootstrap")]
     pub time_limit: TimeLimit,
-    /// The reward the critic learns from (`docs/baselines.md`). A configuration without
-    /// it was written before the setting existed, when SAC learned the normalised reward.
-    #[serde(default = "SacReward::before_the_setting")]
+    /// The reward the critic learns from (`docs/baselines.md`). In a run folder's
+    /// `config.json` written before the setting existed it is absent and means the
+    /// normalised reward ([`SacRunConfig`]); in a `--config` file, as every field, it
+    /// defaults to the current default.
     pub reward: SacReward,
 }
 
@@ -108,10 +109,6 @@ pub enum SacReward {
 }
 
 impl SacReward {
-    fn before_the_setting() -> Self {
-        SacReward::Normalized
-    }
-
     /// The training reward of one step.
     pub fn of(&self, r: &uwdt_sim::world::StepResult) -> f64 {
         match self {
@@ -230,8 +227,20 @@ pub struct SacRunConfig {
     pub uwdt_version: String,
     pub algorithm: String,
     pub net: ActionNetConfig,
+    #[serde(deserialize_with = "sac_of_a_run")]
     pub sac: SacConfig,
     pub scenario: ScenarioConfig,
+}
+
+/// A run's `[sac]` settings: one recorded before `reward` existed learned the normalised
+/// reward, so it resumes (or is refused) as such, never silently with another reward.
+fn sac_of_a_run<'de, D: serde::Deserializer<'de>>(d: D) -> Result<SacConfig, D::Error> {
+    let mut v = serde_json::Value::deserialize(d)?;
+    if let Some(o) = v.as_object_mut() {
+        o.entry("reward")
+            .or_insert_with(|| serde_json::json!("normalized"));
+    }
+    serde_json::from_value(v).map_err(serde::de::Error::custom)
 }
 
 /// The losses and temperature of one update.
@@ -704,14 +713,26 @@ mod tests {
     use super::*;
 
     #[test]
-    fn new_runs_learn_the_raw_reward_and_older_configurations_keep_theirs() {
+    fn new_runs_learn_the_raw_reward_and_older_runs_keep_theirs() {
         assert_eq!(SacConfig::default().reward, SacReward::Raw);
-        let mut v = serde_json::to_value(SacConfig::default()).unwrap();
-        assert_eq!(v["reward"], "raw");
-        // a configuration written before the setting existed trained on the normalised one
-        v.as_object_mut().unwrap().remove("reward");
-        let old: SacConfig = serde_json::from_value(v).unwrap();
-        assert_eq!(old.reward, SacReward::Normalized);
+        // a --config file that leaves the field out gets the default, like every field
+        let partial: SacConfig = serde_json::from_str(r#"{"env_steps": 500}"#).unwrap();
+        assert_eq!(partial.reward, SacReward::Raw);
+        // a run folder recorded before the setting existed trained on the normalised one
+        let run = SacRunConfig {
+            uwdt_version: "0.1.0".into(),
+            algorithm: "sac".into(),
+            net: ActionNetConfig::default(),
+            sac: SacConfig::default(),
+            scenario: ScenarioConfig::default(),
+        };
+        let mut v = serde_json::to_value(&run).unwrap();
+        assert_eq!(v["sac"]["reward"], "raw");
+        let back: SacRunConfig = serde_json::from_value(v.clone()).unwrap();
+        assert_eq!(back, run);
+        v["sac"].as_object_mut().unwrap().remove("reward");
+        let old: SacRunConfig = serde_json::from_value(v).unwrap();
+        assert_eq!(old.sac.reward, SacReward::Normalized);
     }
 
     #[test]

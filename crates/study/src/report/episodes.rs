@@ -58,7 +58,7 @@ pub fn gifs(
                 },
             )?;
             let name = format!("{src}_{kind}.gif");
-            uwdt_store::write_atomic(&fig.join(&name), &gif.bytes)?;
+            crate::error::write(&fig.join(&name), &gif.bytes)?;
             cells.push(format!("![{m} {kind}](figures/{name})"));
         }
         let _ = writeln!(md, "| {m} | {} |", cells.join(" | "));

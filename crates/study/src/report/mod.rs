@@ -116,13 +116,13 @@ pub fn write(
     md.push_str(&cfg.to_toml()?);
     md.push_str("```\n");
     let report = root.join("report.md");
-    uwdt_store::write_atomic(&report, md.as_bytes())?;
+    crate::error::write(&report, md.as_bytes())?;
     let summary: Vec<EvalSummary> = METHODS
         .iter()
         .zip(&evals)
         .map(|((m, _), e)| EvalSummary::of(m, cfg.eval_seed, None, &e[MIXED].episodes))
         .collect();
     let text = serde_json::to_string_pretty(&summary).map_err(StudyError::json("the summary"))?;
-    uwdt_store::write_atomic(&root.join("summary.json"), text.as_bytes())?;
+    crate::error::write(&root.join("summary.json"), text.as_bytes())?;
     Ok(report)
 }
