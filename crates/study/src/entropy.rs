@@ -1,33 +1,15 @@
 //! The teacher's entropy under deployment (eq. 8): it plays greedily, and the entropy of
 //! every decision gives the range, the distribution and the episodes' metrics that
-//! `RUN/entropy.json` holds and the UWDT student's weights are made from.
+//! `RUN/entropy.json` holds ([`EntropyReport`], `uwdt-train`'s) and the UWDT student's
+//! weights are made from.
 
 use crate::error::{Result, StudyError};
-use serde::{Deserialize, Serialize};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 use uwdt_eval::{evaluate, EvalOptions, EvalSummary};
 use uwdt_sim::scenario::{Density, ScenarioConfig};
 use uwdt_sim::RoadNetwork;
-
-/// `RUN/entropy.json`.
-#[derive(Serialize, Deserialize)]
-pub struct EntropyReport {
-    pub teacher: PathBuf,
-    pub episodes: usize,
-    pub seed: u64,
-    pub steps: usize,
-    pub h_min: f64,
-    pub h_max: f64,
-    pub mean: f64,
-    pub std: f64,
-    /// 1, 5, 25, 50, 75, 95, 99 % quantiles.
-    pub quantiles: Vec<(f64, f64)>,
-    /// Histogram over [0, ln 5] in 50 bins.
-    pub histogram_edges: Vec<f64>,
-    pub histogram_counts: Vec<usize>,
-    pub summary: serde_json::Value,
-}
+pub use uwdt_train::teacher::EntropyReport;
 
 /// What to play the teacher on.
 pub struct EntropyOptions {
@@ -93,22 +75,4 @@ pub fn measure(teacher: &Path, o: &EntropyOptions) -> Result<(EntropyReport, Eva
         summary: serde_json::to_value(&summary).map_err(StudyError::json("the summary"))?,
     };
     Ok((report, summary))
-}
-
-impl EntropyReport {
-    /// The one-line result.
-    pub fn line(&self) -> String {
-        format!(
-            "teacher entropy over {} decisions: H_min {:.5}  H_max {:.5}  mean {:.4} ± {:.4} (nats)",
-            self.steps, self.h_min, self.h_max, self.mean, self.std
-        )
-    }
-
-    /// Writes the report to `out` atomically.
-    pub fn write(&self, out: &Path) -> Result<()> {
-        let text =
-            serde_json::to_string_pretty(self).map_err(StudyError::json("the entropy report"))?;
-        crate::error::write(out, text.as_bytes())?;
-        Ok(())
-    }
 }

@@ -57,16 +57,6 @@ pub enum StudyError {
         dir: PathBuf,
         source: uwdt_dataset::DatasetError,
     },
-    #[error("cannot load the teacher {}", run.display())]
-    Teacher {
-        run: PathBuf,
-        source: Box<uwdt_train::TrainError>,
-    },
-    #[error("teacher entropy range from {}", file.display())]
-    EntropyRange {
-        file: PathBuf,
-        source: uwdt_train::WeightError,
-    },
     #[error(transparent)]
     Store(#[from] uwdt_store::StoreError),
     #[error(transparent)]

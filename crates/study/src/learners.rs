@@ -2,17 +2,14 @@
 //! SAC — the entries that `uwdt train` and the study's stages share. Each assembles the run
 //! configuration from its settings and its data, shows progress, and calls `uwdt-train`.
 
-use crate::entropy::EntropyReport;
-use crate::error::{read_json, Result, StudyError};
+use crate::error::{Result, StudyError};
 use crate::progress::TrainBar;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use uwdt_dataset::Dataset;
 use uwdt_train::settings::{check_plays_simulator, BaselineFile, TrainFile};
 use uwdt_train::trainer::{DataInfo, TeacherInfo};
-use uwdt_train::{
-    EntropyRange, EntropyWeights, Objective, RunConfig, Sequences, StudentConfig, Teacher,
-};
+use uwdt_train::{Objective, RunConfig, Sequences, StudentConfig, Teacher};
 
 /// Which sequence learner to train.
 pub enum Learner {
@@ -149,52 +146,17 @@ pub fn train_sequence(
     Ok(summary)
 }
 
-/// The frozen teacher of a UWDT student: its model and the entropy weights its
-/// `entropy.json` gives with the student's settings.
+/// The frozen teacher of a UWDT student (`uwdt_train::teacher::load_teacher`), announced.
 pub fn load_teacher(run: &Path, student: &StudentConfig) -> Result<(Teacher, TeacherInfo)> {
-    let model = uwdt_train::open_run(run)
-        .and_then(|r| r.sequence_model().map(|(_, m)| m))
-        .map_err(|source| StudyError::Teacher {
-            run: run.to_path_buf(),
-            source: Box::new(source),
-        })?;
-    let ef = run.join("entropy.json");
-    if !ef.exists() {
-        return Err(StudyError::Config(format!(
-            "cannot read {}: run `uwdt entropy --teacher {}` first",
-            ef.display(),
-            run.display()
-        )));
-    }
-    let report: EntropyReport = read_json(&ef, "an entropy report")?;
-    let range = EntropyRange {
-        h_min: report.h_min,
-        h_max: report.h_max,
-    };
-    let weights = EntropyWeights::new(&range, student.r, student.w_max, student.h_floor).map_err(
-        |source| StudyError::EntropyRange {
-            file: ef.clone(),
-            source,
-        },
-    )?;
+    let (t, info) = uwdt_train::teacher::load_teacher(run, student)?;
     eprintln!(
         "teacher {}: H_min {:.4}, H_max {:.4} → β = {:.4}",
         run.display(),
-        range.h_min,
-        range.h_max,
-        weights.beta
+        info.range.h_min,
+        info.range.h_max,
+        info.weights.beta
     );
-    Ok((
-        Teacher {
-            model,
-            weights: weights.clone(),
-        },
-        TeacherInfo {
-            run: run.to_path_buf(),
-            range,
-            weights,
-        },
-    ))
+    Ok((t, info))
 }
 
 /// Trains CQL from a dataset into `out`.

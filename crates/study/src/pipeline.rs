@@ -96,7 +96,7 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
                 },
             )?;
             eprintln!("{}", report.line());
-            report.write(&entropy_file)
+            Ok(report.write(&entropy_file)?)
         },
         |_| {
             read_json::<EntropyReport>(&entropy_file, "an entropy report")?;

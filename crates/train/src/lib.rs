@@ -7,7 +7,8 @@
 //! ([`trainer`]). The value-based baselines learn from one-step [`transitions`]: discrete
 //! CQL offline on the dataset ([`cql`]) and discrete SAC online in the simulator
 //! ([`sac`]). A finished run folder is opened, typed, and turned into a policy by
-//! [`run`]. The networks themselves are `uwdt-nn`'s.
+//! [`run`]; a student's teacher (its run and `entropy.json`) by [`teacher`]. The networks
+//! themselves are `uwdt-nn`'s.
 
 pub mod cql;
 pub mod optim;
@@ -16,6 +17,7 @@ mod run_dir;
 pub mod sac;
 pub mod sequence;
 pub mod settings;
+pub mod teacher;
 pub mod trainer;
 pub mod transitions;
 pub mod weights;
