@@ -351,7 +351,9 @@ fn the_policy_sees_what_training_saw() {
                 start: t + 1 - len,
                 len,
             };
-            let b = seqs.batch(&[w], len, 20.0, token, cfg.actions).unwrap();
+            let b = seqs
+                .batch(&[w], len, 20.0, token, cfg.actions, None)
+                .unwrap();
             let (e, _) = model
                 .embed_slots(&b.states, &b.slots, &mut Mode::Eval)
                 .unwrap();

@@ -11,7 +11,7 @@ use std::sync::Arc;
 use uwdt_dataset::{Dataset, EpisodeData};
 use uwdt_nn::encoder::to_channels_last;
 use uwdt_nn::{ActionToken, ModelConfig, Steps};
-use uwdt_sim::observation::{GridConfig, OccupancyGrid};
+use uwdt_sim::observation::{GridConfig, OccupancyGrid, Pose};
 use uwdt_sim::RoadNetwork;
 
 /// Discounted returns-to-go (eq. 5): R_t = Σ_{k≥t} γ^{k−t} r_k, by the recursion
@@ -250,6 +250,7 @@ impl Sequences {
         rtg_scale: f64,
         token: ActionToken,
         actions: usize,
+        jitter: Option<(f64, u64)>,
     ) -> Result<Batch, TrainError> {
         let b = windows.len();
         let n = b * k;
@@ -293,7 +294,14 @@ impl Sequences {
             .for_each_init(
                 || vec![0f32; len],
                 |chw, (out, &(seq, t))| {
-                    self.episode(seq).observation(&self.net, &self.grid, t, chw);
+                    let ep = self.episode(seq);
+                    match jitter {
+                        None => ep.observation(&self.net, &self.grid, t, chw),
+                        Some((metres, seed)) => {
+                            let poses = jittered(ep.poses_at(t), metres, seed, seq);
+                            self.grid.observe_poses(&self.net, &poses, chw);
+                        }
+                    }
                     to_channels_last(chw, c, h * wd, out);
                 },
             );
@@ -305,6 +313,30 @@ impl Sequences {
             targets,
         })
     }
+}
+
+/// `poses` with every vehicle but the ego (the first) moved along its heading by an offset
+/// uniform in ±`metres`, the same for that vehicle at every step of episode `seq` under
+/// `seed` (so a window's motion stays consistent, and the draw does not depend on threads).
+fn jittered(poses: &[Pose], metres: f64, seed: u64, seq: usize) -> Vec<Pose> {
+    let mut rng = ChaCha20Rng::seed_from_u64(uwdt_policy::episode_seed(seed, seq));
+    poses
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            if i == 0 {
+                return *p;
+            }
+            let d = rng.gen_range(-metres..=metres);
+            Pose {
+                position: [
+                    p.position[0] + d * p.heading.cos(),
+                    p.position[1] + d * p.heading.sin(),
+                ],
+                ..*p
+            }
+        })
+        .collect()
 }
 
 /// A training or validation batch.
@@ -366,6 +398,35 @@ mod tests {
         assert_eq!(class_weights_of(&[3, 1, 0], 0.0), vec![1.0; 3]);
         let half = class_weights_of(&[3, 1, 0], 0.5);
         assert!(half[1] > 1.0 && half[1] < w[1]);
+    }
+
+    #[test]
+    fn jitter_moves_background_vehicles_along_their_heading_within_its_bound() {
+        let poses: Vec<Pose> = (0..6)
+            .map(|i| Pose {
+                position: [i as f64 * 10.0, -3.0],
+                heading: 0.3 * i as f64,
+                speed: 8.0,
+            })
+            .collect();
+        let a = jittered(&poses, 1.0, 7, 3);
+        assert_eq!(a, jittered(&poses, 1.0, 7, 3));
+        assert_eq!(a[0], poses[0], "the ego is never moved");
+        let mut moved = 0;
+        for (p, q) in poses.iter().zip(&a).skip(1) {
+            let (dx, dy) = (q.position[0] - p.position[0], q.position[1] - p.position[1]);
+            let along = dx * p.heading.cos() + dy * p.heading.sin();
+            assert!(along.abs() <= 1.0 + 1e-12);
+            assert!((dx * p.heading.sin() - dy * p.heading.cos()).abs() < 1e-12);
+            assert_eq!((q.heading, q.speed), (p.heading, p.speed));
+            moved += usize::from(along != 0.0);
+        }
+        assert!(moved > 0);
+        assert_ne!(
+            a,
+            jittered(&poses, 1.0, 7, 4),
+            "another episode, other offsets"
+        );
     }
 
     #[test]

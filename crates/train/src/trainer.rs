@@ -61,6 +61,14 @@ pub struct TrainConfig {
     pub soft_labels: f64,
     #[serde(skip_serializing_if = "is_half")]
     pub soft_mix: f64,
+    /// Augmentation of the training grids: every background vehicle of a training window
+    /// is moved along its heading by an offset drawn uniformly in ±`jitter` metres (one
+    /// offset per vehicle for the whole window, from the epoch's seed), below the grid's
+    /// 2 m cell — the perturbation under which the expert keeps its labels (`uwdt expert
+    /// consistency --jitter`). 0 (the paper) trains on the recorded grids. Written only when
+    /// not 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub jitter: f64,
 }
 
 fn is_zero(x: &f64) -> bool {
@@ -89,6 +97,7 @@ impl Default for TrainConfig {
             class_balance: 0.0,
             soft_labels: 0.0,
             soft_mix: 0.5,
+            jitter: 0.0,
         }
     }
 }
@@ -131,6 +140,9 @@ impl TrainConfig {
         }
         if !(0.0..1.0).contains(&self.validation_fraction) {
             return bad("validation_fraction", "must be in [0, 1)");
+        }
+        if !(0.0..=2.0).contains(&self.jitter) {
+            return bad("jitter", "must be in [0, 2] metres");
         }
         if !(0.0..=2.0).contains(&self.class_balance) {
             return bad("class_balance", "must be in [0, 2]");
@@ -373,6 +385,7 @@ pub fn evaluate_loss(
             rtg_scale,
             model.config.action_token,
             model.config.actions,
+            None,
         )?;
         let (emb, _) = model.embed_slots(&batch.states, &batch.slots, &mut Mode::Eval)?;
         let logits = model.logits(&emb, &batch.steps, &mut Mode::Eval)?;
@@ -490,12 +503,14 @@ pub fn train(
         let windows = seqs.epoch_windows(k, &mut data_rng);
         let (mut loss_sum, mut n_steps) = (0f64, 0usize);
         for chunk in windows.chunks(tc.batch_size) {
+            let jitter = (tc.jitter > 0.0).then_some((tc.jitter, epoch_seed));
             let batch = seqs.batch(
                 chunk,
                 k,
                 tc.rtg_scale,
                 config.model.action_token,
                 config.model.actions,
+                jitter,
             )?;
             let (weights, h_mean, w_top) = match teacher {
                 Some(t) => {
