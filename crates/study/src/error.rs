@@ -58,8 +58,6 @@ pub enum StudyError {
         source: uwdt_dataset::DatasetError,
     },
     #[error(transparent)]
-    Store(#[from] uwdt_store::StoreError),
-    #[error(transparent)]
     Scenario(#[from] uwdt_sim::scenario::ScenarioError),
     #[error(transparent)]
     Expert(#[from] uwdt_expert::MctsConfigError),
