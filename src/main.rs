@@ -83,6 +83,8 @@ enum Command {
     Entropy(train_cmd::EntropyArgs),
     /// The whole study: dataset → teacher → entropy → UWDT → baselines → evaluation → report.md (resumable).
     Pipeline(pipeline_cmd::PipelineArgs),
+    /// UWDT against DT over training seeds, with the weighting's ablation (r × w_max): per-seed rows, means across seeds, paired differences (resumable).
+    Seeds(pipeline_cmd::SeedsArgs),
 }
 
 /// Options shared by commands that sample scenarios.
@@ -162,6 +164,7 @@ fn main() -> ExitCode {
         Command::Train(c) => train_cmd::run(c),
         Command::Entropy(a) => train_cmd::entropy(a),
         Command::Pipeline(a) => pipeline_cmd::run(a),
+        Command::Seeds(a) => pipeline_cmd::seeds(a),
         Command::Config => {
             out!(
                 "{}",

@@ -1,10 +1,11 @@
-//! `uwdt pipeline`: the whole study from one command (`uwdt_study::run`).
+//! `uwdt pipeline`: the whole study from one command (`uwdt_study::run`); `uwdt seeds`:
+//! the multi-seed UWDT-against-DT study with the weighting's ablation (`uwdt_study::seeds`).
 
 use crate::{files, thread_pool};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use std::path::PathBuf;
-use uwdt_study::{Preset, StudyConfig};
+use uwdt_study::{Preset, SeedsConfig, StudyConfig};
 
 #[derive(Args)]
 pub struct PipelineArgs {
@@ -57,5 +58,48 @@ pub fn run(a: PipelineArgs) -> Result<()> {
         .unwrap_or_else(|| PathBuf::from("runs").join(cfg.preset.name()));
     let pool = thread_pool(a.threads)?;
     pool.install(|| uwdt_study::run(&cfg, &root))?;
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct SeedsArgs {
+    /// Scale: the pipeline preset whose dataset, training and entropy settings it takes
+    /// (`quick` or `paper`).
+    #[arg(long, default_value = "paper", value_parser = Preset::NAMES)]
+    preset: String,
+    /// The whole multi-seed configuration instead of a preset (TOML: edit the `seeds.toml`
+    /// a run writes, or `--print-config`; every field is required).
+    #[arg(long, conflicts_with = "preset")]
+    config: Option<PathBuf>,
+    /// Output folder (default: runs/seeds-<preset>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print the configuration (of --preset or --config) as TOML and exit.
+    #[arg(long)]
+    print_config: bool,
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+pub fn seeds(a: SeedsArgs) -> Result<()> {
+    let cfg = match &a.config {
+        Some(p) => files::read_toml(p, "multi-seed study configuration")?,
+        None => SeedsConfig::of(Preset::parse(&a.preset).expect("clap checked the name")),
+    };
+    if a.print_config {
+        out!("{}", cfg.to_toml()?);
+        return Ok(());
+    }
+    cfg.validate().with_context(|| match &a.config {
+        Some(p) => format!("in {}", p.display()),
+        None => "in the preset's configuration".into(),
+    })?;
+    let root = a
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(format!("seeds-{}", cfg.preset.name())));
+    let pool = thread_pool(a.threads)?;
+    pool.install(|| uwdt_study::seeds::run(&cfg, &root))?;
     Ok(())
 }

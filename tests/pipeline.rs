@@ -119,3 +119,87 @@ fn a_tiny_study_runs_every_stage_and_then_skips_them() {
     assert_eq!(o3.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o3.stderr).contains("study-config.toml"));
 }
+
+#[test]
+fn a_tiny_multi_seed_study_pairs_every_student_with_its_seeds_dt() {
+    let dir = common::scratch("pipeline", "seeds");
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("seeds.toml");
+    let printed = ok(uwdt(&["seeds", "--preset", "quick", "--print-config"]));
+    let mut v: toml::Value = String::from_utf8(printed.stdout).unwrap().parse().unwrap();
+    let int = toml::Value::Integer;
+    let float = toml::Value::Float;
+    for (path, x) in [
+        (&["dataset_episodes"][..], int(6)),
+        (&["entropy_episodes"], int(3)),
+        (&["eval_episodes"], int(4)),
+        (&["train_seeds"], toml::Value::Array(vec![int(3), int(5)])),
+        (&["ratios"], toml::Value::Array(vec![float(2.0)])),
+        (
+            &["ceilings"],
+            toml::Value::Array(vec![float(1.5), float(3.0)]),
+        ),
+        (&["expert", "budget"], int(4)),
+        (
+            &["sequence", "model", "conv_channels"],
+            toml::Value::Array(vec![int(8), int(8), int(16)]),
+        ),
+        (&["sequence", "model", "d_model"], int(16)),
+        (&["sequence", "model", "context"], int(8)),
+        (&["sequence", "model", "layers"], int(2)),
+        (&["sequence", "train", "epochs"], int(1)),
+        (&["sequence", "train", "batch_size"], int(4)),
+        (&["sequence", "train", "validation_fraction"], float(0.2)),
+    ] {
+        set(&mut v, path, x);
+    }
+    std::fs::write(&cfg, toml::to_string(&v).unwrap()).unwrap();
+    let out = dir.join("run");
+    let (c, o) = (cfg.to_str().unwrap(), out.to_str().unwrap());
+    ok(uwdt(&["seeds", "--config", c, "--out", o]));
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for needle in [
+        "## Mean over training seeds",
+        "| UWDT r = 2, w_max = 3 |",
+        "| UWDT r = 2, w_max = 1.5 | 5 |",
+        "| DT | 3 |",
+        "Of the 2 UWDT cells",
+        "## Teachers' deployment entropy",
+        "- wall time of all 15 stages",
+    ] {
+        assert!(
+            report.contains(needle),
+            "report lacks {needle:?}:\n{report}"
+        );
+    }
+    // each seed's students learn from that seed's teacher, with the cell's weights
+    let run: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("seed-5/uwdt-r2-w3/config.json")).unwrap(),
+    )
+    .unwrap();
+    let u = &run["objective"]["uwdt"];
+    assert!(
+        u["teacher"]["run"]
+            .as_str()
+            .unwrap()
+            .ends_with("seed-5/teacher"),
+        "{run}"
+    );
+    assert_eq!(u["student"]["w_max"], 3.0);
+    assert_eq!(u["student"]["r"], 2.0);
+    assert_eq!(run["train"]["seed"], 5);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary.as_array().unwrap().len(), 2 * 3);
+    // again: nothing is recomputed
+    let again = ok(uwdt(&["seeds", "--config", c, "--out", o]));
+    let e = String::from_utf8_lossy(&again.stderr);
+    assert_eq!(e.matches("skipped").count(), 15, "{e}");
+    // a grid value out of range is named before anything runs
+    set(&mut v, &["ratios"], toml::Value::Array(vec![float(0.5)]));
+    std::fs::write(&cfg, toml::to_string(&v).unwrap()).unwrap();
+    let bad = uwdt(&["seeds", "--config", c, "--out", o]);
+    assert_eq!(bad.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&bad.stderr);
+    assert!(e.contains("`ratios`") && e.contains("seeds.toml"), "{e}");
+}

@@ -17,11 +17,13 @@ pub mod methods;
 pub mod pipeline;
 pub mod progress;
 mod report;
+pub mod seeds;
 pub mod stages;
 
 pub use config::{Preset, StudyConfig};
 pub use error::StudyError;
 pub use pipeline::run;
+pub use seeds::SeedsConfig;
 
 /// An episode count within [1, `uwdt_dataset::MAX_EPISODES`] (results are kept per
 /// episode).

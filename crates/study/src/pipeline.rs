@@ -32,34 +32,8 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
     let net = Arc::new(RoadNetwork::roundabout());
     cfg.scenario.validate(&net)?;
     let mut st = Stages::new(root);
-    // dataset
-    let spec = uwdt_dataset::DatasetSpec {
-        seed: cfg.dataset_seed,
-        episodes: cfg.dataset_episodes,
-        shard_size: 100,
-        scenario: cfg.scenario.clone(),
-        expert: cfg.expert.clone(),
-        dart_epsilon: cfg.dataset_dart_epsilon,
-        dart_noise: cfg.dataset_dart_noise,
-        behaviour: None,
-    };
-    spec.validate()?;
-    let h_data = hash_of(&spec);
-    let data = st.run(
-        "data",
-        &h_data,
-        true,
-        |dir, _| {
-            let bar = crate::progress::bar(spec.n_shards() as u64, "shards");
-            uwdt_dataset::generate(dir, &spec, None, &net, &|| bar.inc(1))?;
-            bar.finish_and_clear();
-            Ok(())
-        },
-        |dir| {
-            uwdt_dataset::Dataset::open(dir)?;
-            Ok(())
-        },
-    )?;
+    let spec = dataset_spec(cfg);
+    let (data, h_data) = dataset_stage(&mut st, &spec, &net)?;
     // the teacher = the DT baseline
     let sequence = |learner: Learner, dir: &Path, resume: bool| -> Result<()> {
         learners::train_sequence(&learner, cfg.sequence.clone(), &data, &[], dir, resume)?;
@@ -73,35 +47,14 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
         |dir, resume| sequence(Learner::Dt, dir, resume),
         verify_run,
     )?;
-    let h_entropy = hash_of(&(
+    let h_entropy = entropy_stage(
+        &mut st,
         "entropy",
+        &teacher,
         &h_teacher,
         cfg.entropy_episodes,
         cfg.entropy_seed,
-    ));
-    let entropy_file = teacher.join("entropy.json");
-    st.run(
-        "entropy",
-        &h_entropy,
-        false,
-        |dir, _| {
-            std::fs::create_dir_all(dir).map_err(StudyError::io("cannot create", dir))?;
-            let (report, _) = crate::entropy::measure(
-                &teacher,
-                &EntropyOptions {
-                    episodes: cfg.entropy_episodes,
-                    seed: cfg.entropy_seed,
-                    density: None,
-                    scenario: cfg.scenario.clone(),
-                },
-            )?;
-            eprintln!("{}", report.line());
-            Ok(report.write(&entropy_file)?)
-        },
-        |_| {
-            read_json::<EntropyReport>(&entropy_file, "an entropy report")?;
-            Ok(())
-        },
+        &cfg.scenario,
     )?;
     let h_uwdt = hash_of(&("uwdt", &h_entropy, &cfg.sequence));
     let student = Learner::Uwdt {
@@ -166,46 +119,18 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
             cfg.eval_seed,
             &cfg.scenario,
         ));
-        let stage = format!("eval/{src}");
-        st.run(
-            &stage,
+        let factory = || method_policy(root, src, &cfg.expert);
+        eval_stage(
+            &mut st,
+            &format!("eval/{src}"),
             &h_eval,
-            false,
-            |dir, _| {
-                std::fs::create_dir_all(dir).map_err(StudyError::io("cannot create", dir))?;
-                let factory = method_policy(root, src, &cfg.expert)?;
-                for (gi, (group, density)) in GROUPS.iter().enumerate() {
-                    let opts = EvalOptions {
-                        episodes: cfg.eval_episodes_per_density,
-                        seed: cfg.eval_seed + gi as u64,
-                        density: *density,
-                        scenario: cfg.scenario.clone(),
-                    };
-                    let bar = crate::progress::bar(
-                        opts.episodes as u64,
-                        &format!("episodes {label} {group}"),
-                    );
-                    let eps = evaluate(&opts, &net, factory.as_ref(), &|_| bar.inc(1))?;
-                    bar.finish_and_clear();
-                    let f = EvalFile {
-                        method: label.to_string(),
-                        group: group.to_string(),
-                        seed: opts.seed,
-                        episodes: eps,
-                    };
-                    let text =
-                        serde_json::to_string(&f).map_err(StudyError::json("an evaluation"))?;
-                    crate::error::write(&dir.join(format!("{group}.json")), text.as_bytes())?;
-                }
-                Ok(())
-            },
-            |dir| {
-                for (group, _) in GROUPS {
-                    let f = dir.join(format!("{group}.json"));
-                    read_json::<EvalFile>(&f, "an evaluation file")?;
-                }
-                Ok(())
-            },
+            label,
+            factory,
+            &GROUPS,
+            cfg.eval_episodes_per_density,
+            cfg.eval_seed,
+            &cfg.scenario,
+            &net,
         )?;
     }
     let report = crate::report::write(root, cfg, &st, &net, threads)?;
@@ -215,4 +140,144 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
         report.display()
     );
     Ok(report)
+}
+
+/// The expert dataset `cfg` asks for.
+fn dataset_spec(cfg: &StudyConfig) -> uwdt_dataset::DatasetSpec {
+    uwdt_dataset::DatasetSpec {
+        seed: cfg.dataset_seed,
+        episodes: cfg.dataset_episodes,
+        shard_size: 100,
+        scenario: cfg.scenario.clone(),
+        expert: cfg.expert.clone(),
+        dart_epsilon: cfg.dataset_dart_epsilon,
+        dart_noise: cfg.dataset_dart_noise,
+        behaviour: None,
+    }
+}
+
+/// The stage `data`: the expert's dataset; returns its folder and hash.
+pub(crate) fn dataset_stage(
+    st: &mut Stages,
+    spec: &uwdt_dataset::DatasetSpec,
+    net: &Arc<RoadNetwork>,
+) -> Result<(PathBuf, String)> {
+    spec.validate()?;
+    let h_data = hash_of(spec);
+    let data = st.run(
+        "data",
+        &h_data,
+        true,
+        |dir, _| {
+            let bar = crate::progress::bar(spec.n_shards() as u64, "shards");
+            uwdt_dataset::generate(dir, spec, None, net, &|| bar.inc(1))?;
+            bar.finish_and_clear();
+            Ok(())
+        },
+        |dir| {
+            uwdt_dataset::Dataset::open(dir)?;
+            Ok(())
+        },
+    )?;
+    Ok((data, h_data))
+}
+
+/// The stage `name`: the teacher's deployment entropy, written to `teacher/entropy.json`;
+/// returns the stage's hash.
+pub(crate) fn entropy_stage(
+    st: &mut Stages,
+    name: &str,
+    teacher: &Path,
+    h_teacher: &str,
+    episodes: usize,
+    seed: u64,
+    scenario: &uwdt_sim::scenario::ScenarioConfig,
+) -> Result<String> {
+    let h_entropy = hash_of(&("entropy", h_teacher, episodes, seed));
+    let entropy_file = teacher.join("entropy.json");
+    st.run(
+        name,
+        &h_entropy,
+        false,
+        |dir, _| {
+            std::fs::create_dir_all(dir).map_err(StudyError::io("cannot create", dir))?;
+            let (report, _) = crate::entropy::measure(
+                teacher,
+                &EntropyOptions {
+                    episodes,
+                    seed,
+                    density: None,
+                    scenario: scenario.clone(),
+                },
+            )?;
+            eprintln!("{}", report.line());
+            Ok(report.write(&entropy_file)?)
+        },
+        |_| {
+            read_json::<EntropyReport>(&entropy_file, "an entropy report")?;
+            Ok(())
+        },
+    )?;
+    Ok(h_entropy)
+}
+
+/// The stage `name`: the policy of `factory` played in each of `groups` (group i on seed
+/// `seed + i`, i its index in [`GROUPS`]), one `<group>.json` each.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn eval_stage(
+    st: &mut Stages,
+    name: &str,
+    hash: &str,
+    label: &str,
+    factory: impl FnOnce() -> Result<Box<dyn uwdt_policy::PolicyFactory>>,
+    groups: &[(&str, Option<uwdt_sim::scenario::Density>)],
+    episodes: usize,
+    seed: u64,
+    scenario: &uwdt_sim::scenario::ScenarioConfig,
+    net: &Arc<RoadNetwork>,
+) -> Result<()> {
+    st.run(
+        name,
+        hash,
+        false,
+        |dir, _| {
+            std::fs::create_dir_all(dir).map_err(StudyError::io("cannot create", dir))?;
+            let factory = factory()?;
+            for (group, density) in groups {
+                let gi = GROUPS
+                    .iter()
+                    .position(|(g, _)| g == group)
+                    .expect("a group of GROUPS");
+                let opts = EvalOptions {
+                    episodes,
+                    seed: seed + gi as u64,
+                    density: *density,
+                    scenario: scenario.clone(),
+                };
+                let bar = crate::progress::bar(
+                    opts.episodes as u64,
+                    &format!("episodes {label} {group}"),
+                );
+                let eps = evaluate(&opts, net, factory.as_ref(), &|_| bar.inc(1))?;
+                bar.finish_and_clear();
+                let f = EvalFile {
+                    method: label.to_string(),
+                    group: group.to_string(),
+                    seed: opts.seed,
+                    episodes: eps,
+                };
+                let text = serde_json::to_string(&f).map_err(StudyError::json("an evaluation"))?;
+                crate::error::write(&dir.join(format!("{group}.json")), text.as_bytes())?;
+            }
+            Ok(())
+        },
+        |dir| {
+            for (group, _) in groups {
+                let f = dir.join(format!("{group}.json"));
+                read_json::<EvalFile>(&f, "an evaluation file")?;
+            }
+            Ok(())
+        },
+    )?;
+    Ok(())
 }

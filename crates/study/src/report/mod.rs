@@ -17,7 +17,7 @@ use uwdt_eval::EvalSummary;
 use uwdt_sim::RoadNetwork;
 
 /// The machine and the versions a report was made with.
-fn environment(threads: usize) -> Vec<(&'static str, String)> {
+pub(crate) fn environment(threads: usize) -> Vec<(&'static str, String)> {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
         .and_then(|t| {

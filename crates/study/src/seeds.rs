@@ -1,0 +1,565 @@
+//! The multi-seed study (`uwdt seeds`): is UWDT better than DT, over training seeds, and
+//! when do the entropy weights matter? One expert dataset; for every training seed a DT
+//! (the teacher), its deployment entropy, and a UWDT student for every cell of the
+//! weighting's ablation grid (r × w_max); every network played on the same mixed-group
+//! episodes. The report gives per-seed rows, the mean over seeds with a confidence
+//! interval across seeds, and the paired UWDT − DT difference, seed by seed.
+//!
+//! Folder layout (stage folders as in the pipeline, so a run resumes and never
+//! overwrites): `data/`, `seed-S/teacher/` (+ `entropy.json`), `seed-S/uwdt-rR-wW/`,
+//! `eval/seed-S/<network>/mixed.json`, `report.md`, `summary.json`, `seeds.toml`.
+
+use crate::config::{Preset, StudyConfig};
+use crate::error::{read_json, Result, StudyError};
+use crate::learners::{self, Learner};
+use crate::methods::{verify_run, EvalFile, GROUPS, MIXED};
+use crate::pipeline::{dataset_stage, entropy_stage, eval_stage};
+use crate::stages::{hash_of, Stages};
+use serde::{Deserialize, Serialize};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use uwdt_eval::study::paired_difference;
+use uwdt_eval::{GroupSummary, Stat, Wilson};
+use uwdt_expert::MctsConfig;
+use uwdt_sim::scenario::ScenarioConfig;
+use uwdt_sim::RoadNetwork;
+use uwdt_train::settings::TrainFile;
+
+/// Everything the multi-seed study is made from (`seeds.toml` beside its report).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SeedsConfig {
+    /// The scale it starts from: the pipeline preset whose dataset, training and entropy
+    /// settings it takes.
+    pub preset: Preset,
+    pub expert: MctsConfig,
+    pub dataset_episodes: usize,
+    pub dataset_seed: u64,
+    /// DT and UWDT settings; `train.seed` is replaced by each training seed, and the
+    /// student's `r` and `w_max` by each cell of the ablation.
+    pub sequence: TrainFile,
+    /// Training seeds (network initialisation, train / validation split, batch order,
+    /// dropout): each gets its own DT and its own students.
+    pub train_seeds: Vec<u64>,
+    /// The weighting's ablation grid: every `r` (desired largest / smallest weight ratio)
+    /// with every `w_max` (the weight ceiling). The paper's cell is r = 1.3, w_max = 1.5.
+    pub ratios: Vec<f64>,
+    pub ceilings: Vec<f64>,
+    pub entropy_episodes: usize,
+    pub entropy_seed: u64,
+    /// Mixed-group evaluation episodes per network, on seed `eval_seed + 3` (the
+    /// pipeline's mixed group: with the same dataset and settings, seed 0's DT row is the
+    /// pipeline's DT).
+    pub eval_episodes: usize,
+    pub eval_seed: u64,
+    pub scenario: ScenarioConfig,
+}
+
+impl SeedsConfig {
+    /// The pipeline preset's settings, three training seeds, the ablation r ∈ {1.3, 2, 4}
+    /// × w_max ∈ {1.5, 3}, 500 evaluation episodes.
+    pub fn of(preset: Preset) -> Self {
+        let s = StudyConfig::of(preset);
+        Self {
+            preset,
+            expert: s.expert,
+            dataset_episodes: s.dataset_episodes,
+            dataset_seed: s.dataset_seed,
+            sequence: s.sequence,
+            train_seeds: vec![0, 1, 2],
+            ratios: vec![1.3, 2.0, 4.0],
+            ceilings: vec![1.5, 3.0],
+            entropy_episodes: s.entropy_episodes,
+            entropy_seed: s.entropy_seed,
+            eval_episodes: 500,
+            eval_seed: s.eval_seed,
+            scenario: s.scenario,
+        }
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        self.expert.validate()?;
+        self.sequence
+            .model
+            .validate()
+            .map_err(uwdt_train::TrainError::from)?;
+        uwdt_train::settings::check_plays_simulator(
+            self.sequence.model.grid,
+            self.sequence.model.actions,
+        )?;
+        self.sequence.train.validate()?;
+        for (field, n) in [
+            ("dataset_episodes", self.dataset_episodes),
+            ("entropy_episodes", self.entropy_episodes),
+            ("eval_episodes", self.eval_episodes),
+        ] {
+            crate::check_episodes(n)
+                .map_err(|e| StudyError::Config(format!("field `{field}`: {e}")))?;
+        }
+        let field = |name: &str, what: &str| {
+            Err(StudyError::Config(format!(
+                "field `{name}`: expected {what}"
+            )))
+        };
+        if self.train_seeds.is_empty() {
+            return field("train_seeds", "at least one training seed");
+        }
+        let mut seeds = self.train_seeds.clone();
+        seeds.sort_unstable();
+        seeds.dedup();
+        if seeds.len() != self.train_seeds.len() {
+            return field("train_seeds", "distinct seeds");
+        }
+        for (name, xs) in [("ratios", &self.ratios), ("ceilings", &self.ceilings)] {
+            if xs.is_empty() || xs.iter().any(|x| !(x.is_finite() && *x > 1.0)) {
+                return field(name, "a non-empty list of numbers above 1");
+            }
+            let mut names: Vec<String> = xs.iter().map(|x| number(*x)).collect();
+            names.sort();
+            names.dedup();
+            if names.len() != xs.len() {
+                return field(name, "distinct values");
+            }
+        }
+        Ok(())
+    }
+
+    pub fn to_toml(&self) -> Result<String> {
+        toml::to_string(self).map_err(StudyError::toml("the multi-seed study configuration"))
+    }
+
+    /// The ablation's cells, in report order (r outer, w_max inner).
+    fn cells(&self) -> Vec<(f64, f64)> {
+        self.ratios
+            .iter()
+            .flat_map(|r| self.ceilings.iter().map(move |w| (*r, *w)))
+            .collect()
+    }
+}
+
+/// A number as a folder name and label (shortest form: 1.3, 2, 4).
+fn number(x: f64) -> String {
+    format!("{x}")
+}
+
+fn cell_name(r: f64, w: f64) -> String {
+    format!("uwdt-r{}-w{}", number(r), number(w))
+}
+
+/// Runs (or resumes) the multi-seed study in `root`; returns the report's path.
+pub fn run(cfg: &SeedsConfig, root: &Path) -> Result<PathBuf> {
+    let t_all = std::time::Instant::now();
+    cfg.validate()?;
+    std::fs::create_dir_all(root).map_err(StudyError::io("cannot create", root))?;
+    let threads = rayon::current_num_threads();
+    let text = cfg.to_toml()?;
+    let cells = cfg.cells();
+    eprintln!(
+        "uwdt seeds: {} training seeds × (DT + {} UWDT cells) into {} | {} threads",
+        cfg.train_seeds.len(),
+        cells.len(),
+        root.display(),
+        threads
+    );
+    crate::error::write(&root.join("seeds.toml"), text.as_bytes())?;
+    let net = Arc::new(RoadNetwork::roundabout());
+    cfg.scenario.validate(&net)?;
+    let mut st = Stages::new(root);
+    let spec = uwdt_dataset::DatasetSpec {
+        seed: cfg.dataset_seed,
+        episodes: cfg.dataset_episodes,
+        shard_size: 100,
+        scenario: cfg.scenario.clone(),
+        expert: cfg.expert.clone(),
+        dart_epsilon: 0.0,
+        dart_noise: uwdt_dataset::DartNoise::Uniform,
+        behaviour: None,
+    };
+    let (data, h_data) = dataset_stage(&mut st, &spec, &net)?;
+    let eval = |st: &mut Stages, seed: u64, name: &str, label: &str, run: &Path, h: &str| {
+        let h_eval = hash_of(&(
+            "eval-mixed",
+            h,
+            cfg.eval_episodes,
+            cfg.eval_seed,
+            &cfg.scenario,
+        ));
+        let factory = || -> Result<Box<dyn uwdt_policy::PolicyFactory>> {
+            Ok(uwdt_train::open_run(run)?.policy(&uwdt_train::PlayOptions::default())?)
+        };
+        eval_stage(
+            st,
+            &format!("eval/seed-{seed}/{name}"),
+            &h_eval,
+            label,
+            factory,
+            &GROUPS[MIXED..=MIXED],
+            cfg.eval_episodes,
+            cfg.eval_seed,
+            &cfg.scenario,
+            &net,
+        )
+    };
+    for &seed in &cfg.train_seeds {
+        let mut file = cfg.sequence.clone();
+        file.train.seed = seed;
+        // the pipeline's teacher hash: seed 0 with the pipeline's settings is its DT
+        let h_teacher = hash_of(&("dt", &h_data, &file));
+        let teacher = st.run(
+            &format!("seed-{seed}/teacher"),
+            &h_teacher,
+            true,
+            |dir, resume| {
+                learners::train_sequence(&Learner::Dt, file.clone(), &data, &[], dir, resume)?;
+                Ok(())
+            },
+            verify_run,
+        )?;
+        eval(&mut st, seed, "dt", "DT", &teacher, &h_teacher)?;
+        let h_entropy = entropy_stage(
+            &mut st,
+            &format!("seed-{seed}/entropy"),
+            &teacher,
+            &h_teacher,
+            cfg.entropy_episodes,
+            cfg.entropy_seed,
+            &cfg.scenario,
+        )?;
+        for &(r, w) in &cells {
+            let mut f = file.clone();
+            f.student.r = r;
+            f.student.w_max = w;
+            let name = cell_name(r, w);
+            let h = hash_of(&("uwdt", &h_entropy, &f));
+            let student = Learner::Uwdt {
+                teacher: teacher.clone(),
+            };
+            let dir = st.run(
+                &format!("seed-{seed}/{name}"),
+                &h,
+                true,
+                |dir, resume| {
+                    learners::train_sequence(&student, f.clone(), &data, &[], dir, resume)?;
+                    Ok(())
+                },
+                verify_run,
+            )?;
+            eval(
+                &mut st,
+                seed,
+                &name,
+                &format!("UWDT r = {}, w_max = {}", number(r), number(w)),
+                &dir,
+                &h,
+            )?;
+        }
+    }
+    let report = write_report(root, cfg, &st, threads)?;
+    eprintln!(
+        "uwdt seeds finished in {:.0} s: {}",
+        t_all.elapsed().as_secs_f64(),
+        report.display()
+    );
+    Ok(report)
+}
+
+/// One network's mixed-group outcome.
+#[derive(Serialize)]
+struct Row {
+    network: String,
+    seed: u64,
+    episodes: usize,
+    collision_rate: f64,
+    exit_rate: f64,
+    success_rate: f64,
+    mean_speed: Option<f64>,
+    /// UWDT − DT of the same seed on the same episodes (None for DT).
+    paired_collision: Option<f64>,
+    paired_exit: Option<f64>,
+}
+
+/// Mean over seeds with Student's t interval across seeds (n − 1 degrees of freedom).
+fn across(xs: &[f64]) -> String {
+    match Stat::of(xs) {
+        Some(s) if xs.len() > 1 => format!(
+            "{:.1} [{:.1}, {:.1}]",
+            100.0 * s.mean,
+            100.0 * s.ci95[0],
+            100.0 * s.ci95[1]
+        ),
+        Some(s) => format!("{:.1} (one seed)", 100.0 * s.mean),
+        None => "–".into(),
+    }
+}
+
+fn across_signed(xs: &[f64]) -> (String, Option<Stat>) {
+    match Stat::of(xs) {
+        Some(s) if xs.len() > 1 => (
+            format!(
+                "{:+.1} [{:+.1}, {:+.1}]",
+                100.0 * s.mean,
+                100.0 * s.ci95[0],
+                100.0 * s.ci95[1]
+            ),
+            Some(s),
+        ),
+        Some(s) => (format!("{:+.1} (one seed)", 100.0 * s.mean), None),
+        None => ("–".into(), None),
+    }
+}
+
+fn wilson(k: usize, n: usize) -> String {
+    Wilson::of(k, n).map_or("–".into(), |w| {
+        format!(
+            "{:.1} [{:.1}, {:.1}]",
+            100.0 * w.mean,
+            100.0 * w.ci95[0],
+            100.0 * w.ci95[1]
+        )
+    })
+}
+
+fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> Result<PathBuf> {
+    let read = |seed: u64, name: &str| -> Result<EvalFile> {
+        let f = root
+            .join("eval")
+            .join(format!("seed-{seed}"))
+            .join(name)
+            .join("mixed.json");
+        read_json(&f, "an evaluation file")
+    };
+    let cells = cfg.cells();
+    let mut networks: Vec<(String, String)> = vec![("dt".into(), "DT".into())];
+    networks.extend(cells.iter().map(|&(r, w)| {
+        (
+            cell_name(r, w),
+            format!("UWDT r = {}, w_max = {}", number(r), number(w)),
+        )
+    }));
+    let mut rows: Vec<Row> = Vec::new();
+    for &seed in &cfg.train_seeds {
+        let dt = read(seed, "dt")?;
+        for (name, label) in &networks {
+            let e = if name == "dt" {
+                None
+            } else {
+                Some(read(seed, name)?)
+            };
+            let eps = &e.as_ref().unwrap_or(&dt).episodes;
+            let g = GroupSummary::of(&eps.iter().collect::<Vec<_>>());
+            let n = eps.len();
+            let count = |f: fn(&uwdt_eval::EpisodeRecord) -> bool| {
+                eps.iter().filter(|x| f(x)).count() as f64 / n as f64
+            };
+            let (pc, px) = match &e {
+                Some(e) => (
+                    Some(paired_difference(&e.episodes, &dt.episodes, |x| {
+                        f64::from(u8::from(x.crashed))
+                    })?),
+                    Some(paired_difference(&e.episodes, &dt.episodes, |x| {
+                        f64::from(u8::from(x.arrived))
+                    })?),
+                ),
+                None => (None, None),
+            };
+            rows.push(Row {
+                network: label.clone(),
+                seed,
+                episodes: n,
+                collision_rate: count(|x| x.crashed),
+                exit_rate: count(|x| x.arrived),
+                success_rate: count(|x| x.arrived && !x.crashed),
+                mean_speed: g.mean_speed.map(|s| s.mean),
+                paired_collision: pc.map(|s| s.mean),
+                paired_exit: px.map(|s| s.mean),
+            });
+        }
+    }
+    let mut md = String::new();
+    let _ = writeln!(
+        md,
+        "# uwdt multi-seed study — UWDT against DT, and the weighting's ablation\n\nPreset `{}` ({} expert episodes); training seeds {:?}; every network played on the same {} mixed-group episodes (seed {}). Rates in per cent; [95 % interval]: Wilson for one network's rate, Student t across seeds for a mean over seeds, paired by episode for a difference.\n",
+        cfg.preset.name(),
+        cfg.dataset_episodes,
+        cfg.train_seeds,
+        cfg.eval_episodes,
+        cfg.eval_seed + MIXED as u64
+    );
+    md.push_str("## Environment and wall time\n\n");
+    for (k, v) in crate::report::environment(threads) {
+        let _ = writeln!(md, "- {k}: {v}");
+    }
+    let total: f64 = st.done.iter().map(|s| s.seconds).sum();
+    let reused = st.done.iter().filter(|s| s.reused).count();
+    let _ = writeln!(
+        md,
+        "- wall time of all {} stages: {total:.0} s ({:.1} h){}\n",
+        st.done.len(),
+        total / 3600.0,
+        if reused > 0 {
+            format!(", {reused} of them from an earlier run (their recorded times)")
+        } else {
+            String::new()
+        }
+    );
+    md.push_str("| stage | wall time [s] |\n|---|---|\n");
+    for s in &st.done {
+        let _ = writeln!(md, "| {} | {:.0} |", s.name, s.seconds);
+    }
+    md.push_str("\n## Mean over training seeds\n\n| network | collisions | reach-exit | success | UWDT − DT collisions (paired, pp) | UWDT − DT reach-exit (paired, pp) |\n|---|---|---|---|---|---|\n");
+    let mut verdicts = Vec::new();
+    for (_, label) in &networks {
+        let of = |f: fn(&Row) -> Option<f64>| -> Vec<f64> {
+            rows.iter()
+                .filter(|r| &r.network == label)
+                .filter_map(f)
+                .collect()
+        };
+        let (dc, dcs) = across_signed(&of(|r| r.paired_collision));
+        let (dx, _) = across_signed(&of(|r| r.paired_exit));
+        let _ = writeln!(
+            md,
+            "| {label} | {} | {} | {} | {dc} | {dx} |",
+            across(&of(|r| Some(r.collision_rate))),
+            across(&of(|r| Some(r.exit_rate))),
+            across(&of(|r| Some(r.success_rate))),
+        );
+        if let Some(s) = dcs {
+            verdicts.push((label.clone(), s));
+        }
+    }
+    md.push_str("\nThe paper (one run, 80 episodes): DT 6.0 % collisions / 94.0 % reach-exit, UWDT 1.25 % / 98.75 %.\n\n");
+    md.push_str("### What this says\n\n");
+    let better: Vec<_> = verdicts.iter().filter(|(_, s)| s.ci95[1] < 0.0).collect();
+    let worse: Vec<_> = verdicts.iter().filter(|(_, s)| s.ci95[0] > 0.0).collect();
+    if verdicts.is_empty() {
+        md.push_str("With one training seed there is no interval across seeds; see the per-seed paired intervals below.\n");
+    } else {
+        let _ = writeln!(
+            md,
+            "Of the {} UWDT cells, {} collide less than DT with an across-seed interval of the paired difference below zero{}, {} collide more{}, and {} are indistinguishable from DT at {} seeds.",
+            verdicts.len(),
+            better.len(),
+            list(&better),
+            worse.len(),
+            list(&worse),
+            verdicts.len() - better.len() - worse.len(),
+            cfg.train_seeds.len()
+        );
+    }
+    md.push_str("\n## Per seed\n\n| network | seed | collisions | reach-exit | success | mean speed [m/s] | UWDT − DT collisions (paired, pp) | UWDT − DT reach-exit (paired, pp) |\n|---|---|---|---|---|---|---|---|\n");
+    for &seed in &cfg.train_seeds {
+        let dt = read(seed, "dt")?;
+        for (name, label) in &networks {
+            let r = rows
+                .iter()
+                .find(|r| &r.network == label && r.seed == seed)
+                .expect("a row per network and seed");
+            let n = r.episodes;
+            let k = |x: f64| (x * n as f64).round() as usize;
+            let paired = |f: fn(&uwdt_eval::EpisodeRecord) -> f64| -> Result<String> {
+                if name == "dt" {
+                    return Ok("–".into());
+                }
+                let e = read(seed, name)?;
+                let s = paired_difference(&e.episodes, &dt.episodes, f)?;
+                Ok(format!(
+                    "{:+.1} [{:+.1}, {:+.1}]",
+                    100.0 * s.mean,
+                    100.0 * s.ci95[0],
+                    100.0 * s.ci95[1]
+                ))
+            };
+            let _ = writeln!(
+                md,
+                "| {label} | {seed} | {} | {} | {} | {} | {} | {} |",
+                wilson(k(r.collision_rate), n),
+                wilson(k(r.exit_rate), n),
+                wilson(k(r.success_rate), n),
+                r.mean_speed.map_or("–".into(), |v| format!("{v:.2}")),
+                paired(|x| f64::from(u8::from(x.crashed)))?,
+                paired(|x| f64::from(u8::from(x.arrived)))?,
+            );
+        }
+    }
+    md.push_str("\n## Teachers' deployment entropy\n\n| seed | H_min | H_max | mean ± std (nats) |\n|---|---|---|---|\n");
+    for &seed in &cfg.train_seeds {
+        let f = root
+            .join(format!("seed-{seed}"))
+            .join("teacher")
+            .join("entropy.json");
+        let e: crate::entropy::EntropyReport = read_json(&f, "an entropy report")?;
+        let _ = writeln!(
+            md,
+            "| {seed} | {:.3} | {:.3} | {:.3} ± {:.3} |",
+            e.h_min, e.h_max, e.mean, e.std
+        );
+    }
+    md.push_str("\n## Configuration\n\n```toml\n");
+    md.push_str(&cfg.to_toml()?);
+    md.push_str("```\n");
+    let report = root.join("report.md");
+    crate::error::write(&report, md.as_bytes())?;
+    let text = serde_json::to_string_pretty(&rows).map_err(StudyError::json("the summary"))?;
+    crate::error::write(&root.join("summary.json"), text.as_bytes())?;
+    Ok(report)
+}
+
+fn list(xs: &[&(String, Stat)]) -> String {
+    if xs.is_empty() {
+        return String::new();
+    }
+    let items: Vec<String> = xs
+        .iter()
+        .map(|(l, s)| format!("{l}: {:+.1} pp", 100.0 * s.mean))
+        .collect();
+    format!(" ({})", items.join("; "))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_default_grid_is_the_issues_ablation() {
+        let c = SeedsConfig::of(Preset::Paper);
+        c.validate().unwrap();
+        assert_eq!(c.train_seeds.len(), 3);
+        let names: Vec<String> = c.cells().iter().map(|&(r, w)| cell_name(r, w)).collect();
+        assert_eq!(
+            names,
+            [
+                "uwdt-r1.3-w1.5",
+                "uwdt-r1.3-w3",
+                "uwdt-r2-w1.5",
+                "uwdt-r2-w3",
+                "uwdt-r4-w1.5",
+                "uwdt-r4-w3"
+            ]
+        );
+    }
+
+    #[test]
+    fn bad_grids_name_their_field() {
+        let mut c = SeedsConfig::of(Preset::Quick);
+        c.ratios = vec![1.3, 0.5];
+        assert!(c.validate().unwrap_err().to_string().contains("`ratios`"));
+        let mut c = SeedsConfig::of(Preset::Quick);
+        c.train_seeds = vec![1, 1];
+        assert!(c
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("`train_seeds`"));
+        let mut c = SeedsConfig::of(Preset::Quick);
+        c.ceilings = vec![];
+        assert!(c.validate().unwrap_err().to_string().contains("`ceilings`"));
+    }
+
+    #[test]
+    fn a_mean_over_one_seed_says_so() {
+        assert_eq!(across(&[0.25]), "25.0 (one seed)");
+        assert!(across(&[0.2, 0.3]).starts_with("25.0 ["));
+    }
+}
