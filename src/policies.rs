@@ -1,6 +1,6 @@
 //! Policy names accepted on the command line, and the expert's options.
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use clap::Args;
 use std::path::Path;
 use uwdt_expert::{
@@ -149,8 +149,43 @@ pub fn run_policy(run: &Path, opts: &DtOpts) -> Result<Box<dyn PolicyFactory>> {
     Ok(uwdt_train::open_run(run)?.policy(&play)?)
 }
 
-/// The policy a `--policy` argument names: a scripted policy, `mcts`, or a run folder.
+/// `ensemble:RUN,RUN,...`: sequence runs deciding together (the mean of their
+/// distributions).
+fn ensemble_policy(list: &str, opts: &DtOpts) -> Result<Box<dyn PolicyFactory>> {
+    let play = uwdt_train::PlayOptions {
+        sample: opts.sample,
+        target_return: opts.target_return,
+    };
+    let mut members = Vec::new();
+    for run in list.split(',') {
+        let dir = Path::new(run);
+        if !dir.join("config.json").is_file() {
+            bail!(
+                "--policy ensemble:{list}: {run:?} is not a training run folder (with config.json)"
+            );
+        }
+        let m = uwdt_train::open_run(dir)?
+            .sequence_policy(&play)
+            .with_context(|| format!("--policy ensemble:{list}: member {run}"))?;
+        members.push(m);
+    }
+    match uwdt_nn::EnsembleFactory::new(members) {
+        Some(f) => Ok(Box::new(f)),
+        None => {
+            bail!("--policy ensemble: expected ensemble:RUN,RUN,... (DT, UWDT or BC run folders)")
+        }
+    }
+}
+
+/// The policy a `--policy` argument names: a scripted policy, `mcts`, a run folder, or an
+/// ensemble of run folders (`ensemble:RUN,RUN,...`).
 pub fn parse(name: &str, mcts: &MctsOpts, dt: &DtOpts) -> Result<Box<dyn PolicyFactory>> {
+    if let Some(list) = name.strip_prefix("ensemble:") {
+        if mcts.any_set() {
+            bail!("the MCTS options apply only to --policy mcts");
+        }
+        return ensemble_policy(list, dt);
+    }
     let path = Path::new(name);
     if path.join("config.json").is_file() {
         if mcts.any_set() {
@@ -170,7 +205,7 @@ pub fn parse(name: &str, mcts: &MctsOpts, dt: &DtOpts) -> Result<Box<dyn PolicyF
     match ScriptedKind::parse(name) {
         Some(k) => Ok(Box::new(ScriptedPolicy::new(k))),
         None => {
-            bail!("unknown policy {name:?}: expected one of idle, faster, slower, random, mcts, or a training run folder (with config.json)")
+            bail!("unknown policy {name:?}: expected one of idle, faster, slower, random, mcts, a training run folder (with config.json), or ensemble:RUN,RUN,...")
         }
     }
 }

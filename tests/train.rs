@@ -278,6 +278,36 @@ fn the_teacher_gives_an_entropy_report_and_trains_a_student_and_both_play() {
         "5",
     ]);
     assert_eq!(o.status.code(), Some(2));
+    // an ensemble of one plays exactly like its member; of two, it plays
+    let play = |policy: &str| {
+        let j = tmp("ensemble.json");
+        ok(uwdt(&[
+            "eval",
+            "--policy",
+            policy,
+            "--episodes",
+            "3",
+            "--seed",
+            "5",
+            "--json",
+            j.to_str().unwrap(),
+        ]));
+        let v: serde_json::Value = serde_json::from_slice(&bytes(&j)).unwrap();
+        v["overall"].clone()
+    };
+    let (t, s) = (teacher.to_str().unwrap(), student.to_str().unwrap());
+    assert_eq!(play(&format!("ensemble:{t}")), play(t));
+    let both = play(&format!("ensemble:{t},{s}"));
+    assert_eq!(both["episodes"], 3);
+    let o = uwdt(&[
+        "eval",
+        "--policy",
+        &format!("ensemble:{t},nowhere"),
+        "--episodes",
+        "1",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("\"nowhere\" is not a training run folder"));
 }
 
 #[test]

@@ -33,5 +33,5 @@ pub mod qnet;
 pub mod sealed;
 mod tensors;
 pub mod timing;
-pub use policy::{DtPolicy, DtPolicyFactory, PlaySettings};
+pub use policy::{DtPolicy, DtPolicyFactory, EnsembleFactory, PlaySettings};
 pub use qnet::{ActionNet, ActionNetConfig, ActionNetPolicyFactory, FrozenActionNet, Outputs};

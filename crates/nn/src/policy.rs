@@ -234,3 +234,170 @@ impl Policy for DtPolicy {
         self.rtg = (self.rtg - reward) / self.settings.gamma;
     }
 }
+
+/// Several checkpoints deciding together (e.g. DTs of different training seeds): each
+/// decision takes the mean of the members' action distributions; every member keeps its
+/// own context and records the ensemble's action, not its own.
+pub struct EnsembleFactory {
+    name: String,
+    members: Vec<DtPolicyFactory>,
+}
+
+impl EnsembleFactory {
+    /// `None` without members.
+    pub fn new(members: Vec<DtPolicyFactory>) -> Option<Self> {
+        if members.is_empty() {
+            return None;
+        }
+        let names: Vec<&str> = members.iter().map(|m| m.name.as_str()).collect();
+        Some(Self {
+            name: format!("ensemble({})", names.join(", ")),
+            members,
+        })
+    }
+}
+
+impl PolicyFactory for EnsembleFactory {
+    fn name(&self) -> String {
+        self.name.clone()
+    }
+
+    fn build(&self) -> Box<dyn Policy> {
+        Box::new(EnsemblePolicy {
+            members: self
+                .members
+                .iter()
+                .map(|f| DtPolicy::new(f.model.clone(), f.settings.clone()))
+                .collect(),
+            rng: ChaCha20Rng::seed_from_u64(0),
+        })
+    }
+}
+
+/// One episode's player of an [`EnsembleFactory`].
+pub struct EnsemblePolicy {
+    members: Vec<DtPolicy>,
+    rng: ChaCha20Rng,
+}
+
+impl Policy for EnsemblePolicy {
+    fn begin_episode(&mut self, seed: u64) {
+        for m in &mut self.members {
+            m.begin_episode(seed);
+        }
+        self.rng = ChaCha20Rng::seed_from_u64(seed ^ 0xE45E_4B1E);
+    }
+
+    fn observation(&self) -> ObservationKind {
+        ObservationKind::Grid
+    }
+
+    fn decide(&mut self, _world: &World, observation: Option<&Observation>) -> Decision {
+        let obs = observation.expect("the runner computes the grid this policy asks for");
+        self.decide_observation(obs)
+            .expect("decision transformer forward pass")
+    }
+
+    fn decide_observation(&mut self, observation: &Observation) -> Option<Decision> {
+        let mut p = vec![0f64; MetaAction::ALL.len()];
+        let n = self.members.len() as f64;
+        for m in &mut self.members {
+            let (q, _) = m.distribution(&observation.data).ok()?;
+            for (a, b) in p.iter_mut().zip(q) {
+                *a += b / n;
+            }
+        }
+        let a = if self.members[0].settings.sample {
+            crate::model::sample_index(&p, self.rng.gen())
+        } else {
+            crate::model::argmax(&p)
+        };
+        for m in &mut self.members {
+            m.record_action(a);
+        }
+        let h = -p
+            .iter()
+            .filter(|x| **x > 0.0)
+            .map(|x| x * x.ln())
+            .sum::<f64>();
+        Some(Decision {
+            action: MetaAction::from_id(a).expect("actions = 5"),
+            entropy: Some(h),
+            probabilities: p.as_slice().try_into().ok(),
+        })
+    }
+
+    fn observe_reward(&mut self, reward: f64) {
+        for m in &mut self.members {
+            m.observe_reward(reward);
+        }
+    }
+}
+
+#[cfg(test)]
+mod ensemble_tests {
+    use super::*;
+
+    fn factory(seed: u64) -> DtPolicyFactory {
+        let cfg = crate::ModelConfig {
+            conv_channels: vec![4, 4],
+            d_model: 8,
+            layers: 1,
+            context: 4,
+            ..Default::default()
+        };
+        let model = Model::new(cfg, seed).unwrap();
+        let settings = PlaySettings {
+            target_return: 10.0,
+            rtg_scale: 10.0,
+            gamma: 0.99,
+            sample: false,
+        };
+        DtPolicyFactory::new(format!("m{seed}"), model, settings).unwrap()
+    }
+
+    #[test]
+    fn an_ensemble_of_one_plays_like_its_member_and_two_average() {
+        let grid = OccupancyGrid::new(GridConfig::default()).shape();
+        let n: usize = grid.iter().product();
+        let obs: Vec<Observation> = (0..3)
+            .map(|t| Observation {
+                shape: grid.to_vec(),
+                data: (0..n)
+                    .map(|i| ((i * 7 + t) % 11) as f32 / 11.0 - 0.5)
+                    .collect(),
+            })
+            .collect();
+        let play = |p: &mut dyn Policy| -> Vec<[f64; 5]> {
+            p.begin_episode(3);
+            obs.iter()
+                .map(|o| {
+                    let d = p.decide_observation(o).unwrap();
+                    p.observe_reward(0.5);
+                    d.probabilities.unwrap()
+                })
+                .collect()
+        };
+        let single = play(factory(1).build().as_mut());
+        let one = play(
+            EnsembleFactory::new(vec![factory(1)])
+                .unwrap()
+                .build()
+                .as_mut(),
+        );
+        for (a, b) in single.iter().zip(&one) {
+            for (x, y) in a.iter().zip(b) {
+                assert!((x - y).abs() < 1e-12);
+            }
+        }
+        let other = play(factory(2).build().as_mut());
+        let two = EnsembleFactory::new(vec![factory(1), factory(2)]).unwrap();
+        assert_eq!(two.name(), "ensemble(m1, m2)");
+        let both = play(two.build().as_mut());
+        // the first decision of both members sees the same context: the mean of theirs
+        for ((x, y), z) in single[0].iter().zip(&other[0]).zip(&both[0]) {
+            assert!(((x + y) / 2.0 - z).abs() < 1e-9);
+        }
+        assert!(EnsembleFactory::new(vec![]).is_none());
+    }
+}

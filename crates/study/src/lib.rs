@@ -5,7 +5,8 @@
 //! ([`entropy`]), the study's configuration and presets ([`config`]), stage folders that
 //! resume and never overwrite ([`stages`]), the methods and evaluation groups compared
 //! ([`methods`]), the whole pipeline ([`pipeline::run`]) and its report ([`report`]:
-//! tables, figures, episodes). The CLI (`uwdt train`, `uwdt entropy`, `uwdt pipeline`)
+//! tables, figures, episodes), and the multi-seed study of UWDT against DT with the
+//! weighting's ablation ([`seeds::run`]). The CLI (`uwdt train`, `uwdt entropy`, `uwdt pipeline`, `uwdt seeds`)
 //! only parses its arguments and calls these; long jobs show a progress bar on stderr
 //! ([`progress`]).
 

@@ -118,24 +118,23 @@ impl Run {
         Ok((cfg, model))
     }
 
+    /// A sequence run's player (DT, UWDT, BC) with its return target.
+    pub fn sequence_policy(&self, opts: &PlayOptions) -> Result<DtPolicyFactory, TrainError> {
+        let (cfg, model) = self.sequence_model()?;
+        let settings = PlaySettings {
+            target_return: opts.target_return.unwrap_or(cfg.target_return),
+            rtg_scale: cfg.train.rtg_scale,
+            gamma: cfg.train.gamma,
+            sample: opts.sample,
+        };
+        Ok(DtPolicyFactory::new(self.name(), model, settings)?)
+    }
+
     /// The policy the run plays: a sequence model with its return target, CQL greedy in Q,
     /// or SAC's actor.
     pub fn policy(&self, opts: &PlayOptions) -> Result<Box<dyn PolicyFactory>, TrainError> {
         let (net_cfg, outputs) = match &self.kind {
-            RunKind::Sequence(_) => {
-                let (cfg, model) = self.sequence_model()?;
-                let settings = PlaySettings {
-                    target_return: opts.target_return.unwrap_or(cfg.target_return),
-                    rtg_scale: cfg.train.rtg_scale,
-                    gamma: cfg.train.gamma,
-                    sample: opts.sample,
-                };
-                return Ok(Box::new(DtPolicyFactory::new(
-                    self.name(),
-                    model,
-                    settings,
-                )?));
-            }
+            RunKind::Sequence(_) => return Ok(Box::new(self.sequence_policy(opts)?)),
             RunKind::Cql(c) => {
                 if opts.sample || opts.target_return.is_some() {
                     return Err(TrainError::Config(
