@@ -9,9 +9,9 @@ use uwdt_study::{Preset, SeedsConfig, StudyConfig};
 
 #[derive(Args)]
 pub struct PipelineArgs {
-    /// Scale of the study: `quick` (small data and short training: every table and figure
-    /// in minutes, not the paper's numbers) or `paper` (5,400 expert episodes, Table III's
-    /// training, 100 episodes per density).
+    /// Scale of the study: `quick` (1,000 expert episodes and short training: every table
+    /// and figure in about ten minutes, not the paper's scale) or `paper` (5,400 expert
+    /// episodes, Table III's training, 100 episodes per density).
     #[arg(long, default_value = "quick", value_parser = Preset::NAMES)]
     preset: String,
     /// The whole study configuration instead of a preset (TOML: edit the `study.toml` a

@@ -72,6 +72,8 @@ fn a_tiny_study_runs_every_stage_and_then_skips_them() {
         "| CQL | 3 |",
         "Table II",
         "Paired comparison — UWDT − DT",
+        "Do the learners learn? Against the scripted `faster` policy",
+        "| scripted faster | 3 |",
         "figures/fig3_profiles.png",
         "figures/teacher_entropy.png",
         "budget = 4",
@@ -97,7 +99,7 @@ fn a_tiny_study_runs_every_stage_and_then_skips_them() {
     // the same command again: every stage is skipped, nothing is recomputed
     let again = ok(uwdt(&["pipeline", "--config", c, "--out", o]));
     let e = String::from_utf8_lossy(&again.stderr);
-    assert_eq!(e.matches("skipped").count(), 13, "{e}");
+    assert_eq!(e.matches("skipped").count(), 14, "{e}");
     assert!(!e.contains("] running"), "{e}");
     assert_eq!(
         eval,

@@ -10,7 +10,8 @@ use uwdt_train::settings::{check_plays_simulator, BaselineFile, TrainFile};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Preset {
-    /// Small data and short training: every table and figure in minutes (not the paper's numbers).
+    /// 1,000 expert episodes and short training: every table and figure in about ten
+    /// minutes (not the paper's scale).
     Quick,
     /// The paper's scale: 5,400 expert episodes, Table III's training, 100 episodes per density.
     Paper,
@@ -74,7 +75,10 @@ impl StudyConfig {
                 baselines.sac.env_steps = 3000;
                 baselines.sac.learning_starts = 500;
                 baselines.sac.log_every = 50;
-                (300, 100, 50)
+                // 1,000 episodes: where the learners beat the scripted `faster` policy
+                // (300 were too few, `docs/method.md`); 500 episodes per group so that a
+                // collision rate's interval is about ±4 points
+                (1000, 400, 500)
             }
         };
         Self {

@@ -8,9 +8,11 @@ use uwdt_eval::EpisodeRecord;
 use uwdt_expert::MctsConfig;
 use uwdt_sim::scenario::Density;
 
-/// The methods compared, in table order: (label, stage folder — or `mcts`, the expert).
-pub const METHODS: [(&str, &str); 6] = [
+/// The methods compared, in table order: (label, stage folder — or `mcts`, the expert, or
+/// `faster`, the scripted policy the learners must beat: FASTER at every step).
+pub const METHODS: [(&str, &str); 7] = [
     ("MCTS expert", "mcts"),
+    ("scripted faster", "faster"),
     ("CQL", "cql"),
     ("SAC", "sac"),
     ("BC Transformer", "bc"),
@@ -45,7 +47,8 @@ pub fn verify_run(dir: &Path) -> Result<()> {
     Ok(())
 }
 
-/// The policy of a method: the MCTS expert, or the run folder of its training stage.
+/// The policy of a method: the MCTS expert, the scripted `faster` policy, or the run
+/// folder of its training stage.
 pub fn method_policy(
     root: &Path,
     src: &str,
@@ -53,6 +56,10 @@ pub fn method_policy(
 ) -> Result<Box<dyn uwdt_policy::PolicyFactory>> {
     if src == "mcts" {
         Ok(Box::new(uwdt_expert::MctsPolicy::new(expert.clone())?))
+    } else if src == "faster" {
+        Ok(Box::new(uwdt_policy::ScriptedPolicy::new(
+            uwdt_policy::ScriptedKind::Faster,
+        )))
     } else {
         Ok(uwdt_train::open_run(&root.join(src))?.policy(&uwdt_train::PlayOptions::default())?)
     }

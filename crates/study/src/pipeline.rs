@@ -100,6 +100,7 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
     // evaluation: every method on the same seeds
     let upstream = [
         ("mcts", hash_of(&spec.expert)),
+        ("faster", hash_of(&"scripted faster")),
         ("cql", h_cql),
         ("sac", h_sac),
         ("bc", h_bc),

@@ -50,7 +50,7 @@ pub(crate) fn environment(threads: usize) -> Vec<(&'static str, String)> {
 fn header(md: &mut String, cfg: &StudyConfig, st: &Stages, threads: usize) {
     let _ = writeln!(md, "# uwdt study report — preset `{:?}`\n", cfg.preset);
     if cfg.preset == Preset::Quick {
-        md.push_str("**Quick preset**: a small dataset and short training so that every table and figure is produced in minutes on a laptop. These numbers show that the pipeline works; they are *not* the paper-scale results (`uwdt pipeline --preset paper`).\n\n");
+        md.push_str("**Quick preset**: 1,000 expert episodes and short training (12 epochs at η = 3e-4), so that every table and figure is produced in about ten minutes on a laptop. These are *not* the paper-scale results (`uwdt pipeline --preset paper`).\n\n");
     }
     let _ = writeln!(
         md,
@@ -105,6 +105,7 @@ pub fn write(
     let mut md = String::new();
     header(&mut md, cfg, st, threads);
     tables::table_one(&mut md, &evals);
+    tables::against_faster(&mut md, &evals)?;
     tables::table_two(&mut md, &evals);
     tables::collision_kinds(&mut md, &evals);
     tables::paired(&mut md, &evals)?;

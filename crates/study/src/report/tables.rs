@@ -2,7 +2,7 @@
 //! collisions by kind and the paired UWDT − DT comparison.
 
 use crate::error::Result;
-use crate::methods::{EvalFile, GROUPS, METHODS};
+use crate::methods::{EvalFile, GROUPS, METHODS, MIXED};
 use std::fmt::Write as _;
 use uwdt_eval::study::paired_difference;
 use uwdt_eval::{EpisodeRecord, GroupSummary};
@@ -134,6 +134,58 @@ pub fn collision_kinds(md: &mut String, evals: &[Vec<EvalFile>]) {
         );
     }
     md.push('\n');
+}
+
+/// Whether the learners learned: each sequence model's mixed-group collision rate, its
+/// upper 95 % bound against the scripted `faster` policy's rate on the same episodes, and
+/// the paired difference.
+pub fn against_faster(md: &mut String, evals: &[Vec<EvalFile>]) -> Result<()> {
+    let idx = |src: &str| METHODS.iter().position(|(_, s)| *s == src).expect("method");
+    let faster = &evals[idx("faster")][MIXED].episodes;
+    let f = GroupSummary::of(&faster.iter().collect::<Vec<_>>());
+    let Some(fw) = f.collision_rate else {
+        return Ok(());
+    };
+    let _ = writeln!(
+        md,
+        "## Do the learners learn? Against the scripted `faster` policy (mixed group)\n\nThe scripted policy that presses FASTER at every step collides in {:.1} % [{:.1}, {:.1}] of these {} episodes (0.350 over 2,000 episodes in the README). A sequence model that has learned only the expert's most frequent action drives exactly like it.\n\n| method | collisions [95 % CI] | upper bound below `faster`'s rate | − `faster`, paired (pp) | SLOWER or lane-change decisions |\n|---|---|---|---|---|",
+        100.0 * fw.mean,
+        100.0 * fw.ci95[0],
+        100.0 * fw.ci95[1],
+        faster.len()
+    );
+    for src in ["bc", "teacher", "uwdt"] {
+        let i = idx(src);
+        let eps = &evals[i][MIXED].episodes;
+        let g = GroupSummary::of(&eps.iter().collect::<Vec<_>>());
+        let Some(w) = g.collision_rate else { continue };
+        let d = paired_difference(eps, faster, |e| f64::from(u8::from(e.crashed)))?;
+        let (mut n, mut other) = (0usize, 0usize);
+        for e in eps {
+            for s in &e.steps {
+                n += 1;
+                other += usize::from(!matches!(
+                    uwdt_sim::MetaAction::from_id(s.action),
+                    Some(uwdt_sim::MetaAction::Faster | uwdt_sim::MetaAction::Idle)
+                ));
+            }
+        }
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} ({:.3} vs {:.3}) | {:+.1} [{:+.1}, {:+.1}] | {:.1} % |",
+            METHODS[i].0,
+            rate(Some(w)),
+            if w.ci95[1] < fw.mean { "yes" } else { "no" },
+            w.ci95[1],
+            fw.mean,
+            100.0 * d.mean,
+            100.0 * d.ci95[0],
+            100.0 * d.ci95[1],
+            100.0 * other as f64 / n.max(1) as f64
+        );
+    }
+    md.push('\n');
+    Ok(())
 }
 
 /// UWDT − DT on the same seeds, per group, with paired intervals.
