@@ -270,13 +270,16 @@ struct Row {
     network: String,
     seed: u64,
     episodes: usize,
+    collisions: usize,
+    exits: usize,
+    successes: usize,
     collision_rate: f64,
     exit_rate: f64,
     success_rate: f64,
     mean_speed: Option<f64>,
-    /// UWDT − DT of the same seed on the same episodes (None for DT).
-    paired_collision: Option<f64>,
-    paired_exit: Option<f64>,
+    /// UWDT − DT of the same seed on the same episodes, paired by episode (None for DT).
+    paired_collision: Option<Stat>,
+    paired_exit: Option<Stat>,
 }
 
 /// Mean over seeds with Student's t interval across seeds (n − 1 degrees of freedom).
@@ -349,9 +352,14 @@ fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> 
             let eps = &e.as_ref().unwrap_or(&dt).episodes;
             let g = GroupSummary::of(&eps.iter().collect::<Vec<_>>());
             let n = eps.len();
-            let count = |f: fn(&uwdt_eval::EpisodeRecord) -> bool| {
-                eps.iter().filter(|x| f(x)).count() as f64 / n as f64
-            };
+            let count =
+                |f: fn(&uwdt_eval::EpisodeRecord) -> bool| eps.iter().filter(|x| f(x)).count();
+            let (collisions, exits, successes) = (
+                count(|x| x.crashed),
+                count(|x| x.arrived),
+                count(|x| x.success()),
+            );
+            let rate = |k: usize| k as f64 / n as f64;
             let (pc, px) = match &e {
                 Some(e) => (
                     Some(paired_difference(&e.episodes, &dt.episodes, |x| {
@@ -367,12 +375,15 @@ fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> 
                 network: label.clone(),
                 seed,
                 episodes: n,
-                collision_rate: count(|x| x.crashed),
-                exit_rate: count(|x| x.arrived),
-                success_rate: count(|x| x.arrived && !x.crashed),
+                collisions,
+                exits,
+                successes,
+                collision_rate: rate(collisions),
+                exit_rate: rate(exits),
+                success_rate: rate(successes),
                 mean_speed: g.mean_speed.map(|s| s.mean),
-                paired_collision: pc.map(|s| s.mean),
-                paired_exit: px.map(|s| s.mean),
+                paired_collision: pc,
+                paired_exit: px,
             });
         }
     }
@@ -416,8 +427,8 @@ fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> 
                 .filter_map(f)
                 .collect()
         };
-        let (dc, dcs) = across_signed(&of(|r| r.paired_collision));
-        let (dx, _) = across_signed(&of(|r| r.paired_exit));
+        let (dc, dcs) = across_signed(&of(|r| r.paired_collision.map(|s| s.mean)));
+        let (dx, _) = across_signed(&of(|r| r.paired_exit.map(|s| s.mean)));
         let _ = writeln!(
             md,
             "| {label} | {} | {} | {} | {dc} | {dx} |",
@@ -449,39 +460,30 @@ fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> 
         );
     }
     md.push_str("\n## Per seed\n\n| network | seed | collisions | reach-exit | success | mean speed [m/s] | UWDT − DT collisions (paired, pp) | UWDT − DT reach-exit (paired, pp) |\n|---|---|---|---|---|---|---|---|\n");
-    for &seed in &cfg.train_seeds {
-        let dt = read(seed, "dt")?;
-        for (name, label) in &networks {
-            let r = rows
-                .iter()
-                .find(|r| &r.network == label && r.seed == seed)
-                .expect("a row per network and seed");
-            let n = r.episodes;
-            let k = |x: f64| (x * n as f64).round() as usize;
-            let paired = |f: fn(&uwdt_eval::EpisodeRecord) -> f64| -> Result<String> {
-                if name == "dt" {
-                    return Ok("–".into());
-                }
-                let e = read(seed, name)?;
-                let s = paired_difference(&e.episodes, &dt.episodes, f)?;
-                Ok(format!(
-                    "{:+.1} [{:+.1}, {:+.1}]",
-                    100.0 * s.mean,
-                    100.0 * s.ci95[0],
-                    100.0 * s.ci95[1]
-                ))
-            };
-            let _ = writeln!(
-                md,
-                "| {label} | {seed} | {} | {} | {} | {} | {} | {} |",
-                wilson(k(r.collision_rate), n),
-                wilson(k(r.exit_rate), n),
-                wilson(k(r.success_rate), n),
-                r.mean_speed.map_or("–".into(), |v| format!("{v:.2}")),
-                paired(|x| f64::from(u8::from(x.crashed)))?,
-                paired(|x| f64::from(u8::from(x.arrived)))?,
-            );
-        }
+    let paired = |s: Option<Stat>| {
+        s.map_or("–".into(), |s| {
+            format!(
+                "{:+.1} [{:+.1}, {:+.1}]",
+                100.0 * s.mean,
+                100.0 * s.ci95[0],
+                100.0 * s.ci95[1]
+            )
+        })
+    };
+    for r in &rows {
+        let n = r.episodes;
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} | {} | {} | {} | {} |",
+            r.network,
+            r.seed,
+            wilson(r.collisions, n),
+            wilson(r.exits, n),
+            wilson(r.successes, n),
+            r.mean_speed.map_or("–".into(), |v| format!("{v:.2}")),
+            paired(r.paired_collision),
+            paired(r.paired_exit),
+        );
     }
     md.push_str("\n## Teachers' deployment entropy\n\n| seed | H_min | H_max | mean ± std (nats) |\n|---|---|---|---|\n");
     for &seed in &cfg.train_seeds {
