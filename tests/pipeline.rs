@@ -167,6 +167,7 @@ fn a_tiny_multi_seed_study_pairs_every_student_with_its_seeds_dt() {
         "| DT | 3 |",
         "Of the 2 UWDT cells",
         "## Teachers' deployment entropy",
+        "### Collisions by density within the mixed group",
         "- wall time of all 15 stages",
     ] {
         assert!(

@@ -22,7 +22,7 @@ use std::sync::Arc;
 use uwdt_eval::study::paired_difference;
 use uwdt_eval::{GroupSummary, Stat, Wilson};
 use uwdt_expert::MctsConfig;
-use uwdt_sim::scenario::ScenarioConfig;
+use uwdt_sim::scenario::{Density, ScenarioConfig};
 use uwdt_sim::RoadNetwork;
 use uwdt_train::settings::TrainFile;
 
@@ -277,6 +277,8 @@ struct Row {
     exit_rate: f64,
     success_rate: f64,
     mean_speed: Option<f64>,
+    /// Collision rate within the mixed group's low, medium and high density episodes.
+    collision_by_density: [Option<f64>; 3],
     /// UWDT − DT of the same seed on the same episodes, paired by episode (None for DT).
     paired_collision: Option<Stat>,
     paired_exit: Option<Stat>,
@@ -360,6 +362,11 @@ fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> 
                 count(|x| x.success()),
             );
             let rate = |k: usize| k as f64 / n as f64;
+            let by_density = [Density::Low, Density::Medium, Density::High].map(|d| {
+                let of: Vec<_> = eps.iter().filter(|x| x.density == d).collect();
+                (!of.is_empty())
+                    .then(|| of.iter().filter(|x| x.crashed).count() as f64 / of.len() as f64)
+            });
             let (pc, px) = match &e {
                 Some(e) => (
                     Some(paired_difference(&e.episodes, &dt.episodes, |x| {
@@ -382,6 +389,7 @@ fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> 
                 exit_rate: rate(exits),
                 success_rate: rate(successes),
                 mean_speed: g.mean_speed.map(|s| s.mean),
+                collision_by_density: by_density,
                 paired_collision: pc,
                 paired_exit: px,
             });
@@ -439,6 +447,18 @@ fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> 
         if let Some(s) = dcs {
             verdicts.push((label.clone(), s));
         }
+    }
+    md.push_str("\n### Collisions by density within the mixed group (mean over seeds, %)\n\n| network | low (N_interact ≤ 2) | medium (3) | high (4) |\n|---|---|---|---|\n");
+    for (_, label) in &networks {
+        let cell = |d: usize| {
+            let xs: Vec<f64> = rows
+                .iter()
+                .filter(|r| &r.network == label)
+                .filter_map(|r| r.collision_by_density[d])
+                .collect();
+            across(&xs)
+        };
+        let _ = writeln!(md, "| {label} | {} | {} | {} |", cell(0), cell(1), cell(2));
     }
     md.push_str("\nThe paper (one run, 80 episodes): DT 6.0 % collisions / 94.0 % reach-exit, UWDT 1.25 % / 98.75 %.\n\n");
     md.push_str("### What this says\n\n");
