@@ -145,14 +145,32 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
 
 /// The expert dataset `cfg` asks for.
 fn dataset_spec(cfg: &StudyConfig) -> uwdt_dataset::DatasetSpec {
+    let mut spec = expert_dataset(
+        cfg.dataset_seed,
+        cfg.dataset_episodes,
+        &cfg.scenario,
+        &cfg.expert,
+    );
+    spec.dart_epsilon = cfg.dataset_dart_epsilon;
+    spec.dart_noise = cfg.dataset_dart_noise;
+    spec
+}
+
+/// `episodes` expert episodes from `seed`, in shards of 100, as the expert plays them.
+pub(crate) fn expert_dataset(
+    seed: u64,
+    episodes: usize,
+    scenario: &uwdt_sim::scenario::ScenarioConfig,
+    expert: &uwdt_expert::MctsConfig,
+) -> uwdt_dataset::DatasetSpec {
     uwdt_dataset::DatasetSpec {
-        seed: cfg.dataset_seed,
-        episodes: cfg.dataset_episodes,
+        seed,
+        episodes,
         shard_size: 100,
-        scenario: cfg.scenario.clone(),
-        expert: cfg.expert.clone(),
-        dart_epsilon: cfg.dataset_dart_epsilon,
-        dart_noise: cfg.dataset_dart_noise,
+        scenario: scenario.clone(),
+        expert: expert.clone(),
+        dart_epsilon: 0.0,
+        dart_noise: uwdt_dataset::DartNoise::Uniform,
         behaviour: None,
     }
 }

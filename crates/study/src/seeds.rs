@@ -13,7 +13,7 @@ use crate::config::{Preset, StudyConfig};
 use crate::error::{read_json, Result, StudyError};
 use crate::learners::{self, Learner};
 use crate::methods::{verify_run, EvalFile, GROUPS, MIXED};
-use crate::pipeline::{dataset_stage, entropy_stage, eval_stage};
+use crate::pipeline::{dataset_stage, entropy_stage, eval_stage, expert_dataset};
 use crate::stages::{hash_of, Stages};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -162,20 +162,16 @@ pub fn run(cfg: &SeedsConfig, root: &Path) -> Result<PathBuf> {
         root.display(),
         threads
     );
-    crate::error::write(&root.join("seeds.toml"), text.as_bytes())?;
     let net = Arc::new(RoadNetwork::roundabout());
     cfg.scenario.validate(&net)?;
+    crate::error::write(&root.join("seeds.toml"), text.as_bytes())?;
     let mut st = Stages::new(root);
-    let spec = uwdt_dataset::DatasetSpec {
-        seed: cfg.dataset_seed,
-        episodes: cfg.dataset_episodes,
-        shard_size: 100,
-        scenario: cfg.scenario.clone(),
-        expert: cfg.expert.clone(),
-        dart_epsilon: 0.0,
-        dart_noise: uwdt_dataset::DartNoise::Uniform,
-        behaviour: None,
-    };
+    let spec = expert_dataset(
+        cfg.dataset_seed,
+        cfg.dataset_episodes,
+        &cfg.scenario,
+        &cfg.expert,
+    );
     let (data, h_data) = dataset_stage(&mut st, &spec, &net)?;
     let eval = |st: &mut Stages, seed: u64, name: &str, label: &str, run: &Path, h: &str| {
         let h_eval = hash_of(&(
