@@ -63,9 +63,10 @@ pub fn run(a: PipelineArgs) -> Result<()> {
 
 #[derive(Args)]
 pub struct SeedsArgs {
-    /// Scale: the pipeline preset whose dataset, training and entropy settings it takes
-    /// (`quick` or `paper`).
-    #[arg(long, default_value = "paper", value_parser = Preset::NAMES)]
+    /// Scale: the pipeline preset whose dataset, training and entropy settings it takes:
+    /// `quick` (1,000 episodes, about an hour on 2 cores) or `paper` (5,400 episodes,
+    /// Table III's training: about 11 hours).
+    #[arg(long, default_value = "quick", value_parser = Preset::NAMES)]
     preset: String,
     /// The whole multi-seed configuration instead of a preset (TOML: edit the `seeds.toml`
     /// a run writes, or `--print-config`; every field is required).

@@ -75,9 +75,10 @@ impl StudyConfig {
                 baselines.sac.env_steps = 3000;
                 baselines.sac.learning_starts = 500;
                 baselines.sac.log_every = 50;
-                // 1,000 episodes: where the learners beat the scripted `faster` policy
-                // (300 were too few, `docs/method.md`); 500 episodes per group so that a
-                // collision rate's interval is about ±4 points
+                // 1,000 episodes: where the DT (training seed 0) beats the scripted `faster`
+                // policy on the same episodes (300 were too few; other seeds by a thinner
+                // margin, `docs/method.md`); 500 episodes per group so that a collision
+                // rate's interval is about ±4 points
                 (1000, 400, 500)
             }
         };
@@ -109,6 +110,15 @@ impl StudyConfig {
         check_plays_simulator(self.sequence.model.grid, self.sequence.model.actions)?;
         self.sequence.train.validate()?;
         self.baselines.validate()?;
+        if self
+            .eval_seed
+            .checked_add(crate::methods::GROUPS.len() as u64)
+            .is_none()
+        {
+            return Err(StudyError::Config(
+                "field `eval_seed`: expected a seed below 2^64 − 4 (group i plays seed eval_seed + i)".into(),
+            ));
+        }
         for (field, n) in [
             ("dataset_episodes", self.dataset_episodes),
             ("entropy_episodes", self.entropy_episodes),

@@ -102,6 +102,9 @@ impl SeedsConfig {
                 "field `{name}`: expected {what}"
             )))
         };
+        if self.eval_seed.checked_add(GROUPS.len() as u64).is_none() {
+            return field("eval_seed", "a seed below 2^64 − 4");
+        }
         if self.train_seeds.is_empty() {
             return field("train_seeds", "at least one training seed");
         }
@@ -280,45 +283,41 @@ struct Row {
     paired_exit: Option<Stat>,
 }
 
-/// Mean over seeds with Student's t interval across seeds (n − 1 degrees of freedom).
-fn across(xs: &[f64]) -> String {
-    match Stat::of(xs) {
-        Some(s) if xs.len() > 1 => format!(
-            "{:.1} [{:.1}, {:.1}]",
-            100.0 * s.mean,
-            100.0 * s.ci95[0],
-            100.0 * s.ci95[1]
-        ),
-        Some(s) => format!("{:.1} (one seed)", 100.0 * s.mean),
-        None => "–".into(),
+/// A fraction in per cent (signed with `+` when `signed`).
+fn value(x: f64, signed: bool) -> String {
+    if signed {
+        format!("{:+.1}", 100.0 * x)
+    } else {
+        format!("{:.1}", 100.0 * x)
     }
 }
 
-fn across_signed(xs: &[f64]) -> (String, Option<Stat>) {
+/// `mean [lo, hi]` in per cent.
+fn pct(mean: f64, ci: [f64; 2], signed: bool) -> String {
+    format!(
+        "{} [{}, {}]",
+        value(mean, signed),
+        value(ci[0], signed),
+        value(ci[1], signed)
+    )
+}
+
+/// Mean over seeds with Student's t interval across seeds (n − 1 degrees of freedom); the
+/// statistic when there are at least two seeds.
+fn across(xs: &[f64], signed: bool) -> (String, Option<Stat>) {
     match Stat::of(xs) {
-        Some(s) if xs.len() > 1 => (
-            format!(
-                "{:+.1} [{:+.1}, {:+.1}]",
-                100.0 * s.mean,
-                100.0 * s.ci95[0],
-                100.0 * s.ci95[1]
-            ),
+        Some(s) if xs.len() > 1 && s.std == 0.0 => (
+            format!("{} (the same on every seed)", value(s.mean, signed)),
             Some(s),
         ),
-        Some(s) => (format!("{:+.1} (one seed)", 100.0 * s.mean), None),
+        Some(s) if xs.len() > 1 => (pct(s.mean, s.ci95, signed), Some(s)),
+        Some(s) => (format!("{} (one seed)", value(s.mean, signed)), None),
         None => ("–".into(), None),
     }
 }
 
 fn wilson(k: usize, n: usize) -> String {
-    Wilson::of(k, n).map_or("–".into(), |w| {
-        format!(
-            "{:.1} [{:.1}, {:.1}]",
-            100.0 * w.mean,
-            100.0 * w.ci95[0],
-            100.0 * w.ci95[1]
-        )
-    })
+    Wilson::of(k, n).map_or("–".into(), |w| pct(w.mean, w.ci95, false))
 }
 
 fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> Result<PathBuf> {
@@ -358,19 +357,23 @@ fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> 
                 count(|x| x.success()),
             );
             let rate = |k: usize| k as f64 / n as f64;
-            let by_density = [Density::Low, Density::Medium, Density::High].map(|d| {
+            let by_density = Density::ALL.map(|d| {
                 let of: Vec<_> = eps.iter().filter(|x| x.density == d).collect();
                 (!of.is_empty())
                     .then(|| of.iter().filter(|x| x.crashed).count() as f64 / of.len() as f64)
             });
+            let pair = |e: &EvalFile, f: fn(&uwdt_eval::EpisodeRecord) -> f64| {
+                paired_difference(&e.episodes, &dt.episodes, f).map_err(|err| {
+                    StudyError::Config(format!(
+                        "cannot pair eval/seed-{seed}/{name} with eval/seed-{seed}/dt in {}: {err}",
+                        root.display()
+                    ))
+                })
+            };
             let (pc, px) = match &e {
                 Some(e) => (
-                    Some(paired_difference(&e.episodes, &dt.episodes, |x| {
-                        f64::from(u8::from(x.crashed))
-                    })?),
-                    Some(paired_difference(&e.episodes, &dt.episodes, |x| {
-                        f64::from(u8::from(x.arrived))
-                    })?),
+                    Some(pair(e, |x| f64::from(u8::from(x.crashed)))?),
+                    Some(pair(e, |x| f64::from(u8::from(x.arrived)))?),
                 ),
                 None => (None, None),
             };
@@ -394,7 +397,7 @@ fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> 
     let mut md = String::new();
     let _ = writeln!(
         md,
-        "# uwdt multi-seed study — UWDT against DT, and the weighting's ablation\n\nPreset `{}` ({} expert episodes); training seeds {:?}; every network played on the same {} mixed-group episodes (seed {}). Rates in per cent; [95 % interval]: Wilson for one network's rate, Student t across seeds for a mean over seeds, paired by episode for a difference.\n",
+        "# uwdt multi-seed study — UWDT against DT, and the weighting's ablation\n\nPreset `{}` ({} expert episodes); training seeds {:?}; every network played on the same {} mixed-group episodes (seed {}). Rates in per cent; [95 % interval]: Wilson for one network's rate, paired by episode for one seed's difference, Student t across seeds for a mean over seeds. Every seed plays the same episodes, so an interval across seeds measures how much training seeds differ on these episodes; it leaves out the episodes' own sampling noise (each seed's Wilson interval, per seed below).\n",
         cfg.preset.name(),
         cfg.dataset_episodes,
         cfg.train_seeds,
@@ -431,14 +434,14 @@ fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> 
                 .filter_map(f)
                 .collect()
         };
-        let (dc, dcs) = across_signed(&of(|r| r.paired_collision.map(|s| s.mean)));
-        let (dx, _) = across_signed(&of(|r| r.paired_exit.map(|s| s.mean)));
+        let (dc, dcs) = across(&of(|r| r.paired_collision.map(|s| s.mean)), true);
+        let (dx, _) = across(&of(|r| r.paired_exit.map(|s| s.mean)), true);
         let _ = writeln!(
             md,
             "| {label} | {} | {} | {} | {dc} | {dx} |",
-            across(&of(|r| Some(r.collision_rate))),
-            across(&of(|r| Some(r.exit_rate))),
-            across(&of(|r| Some(r.success_rate))),
+            across(&of(|r| Some(r.collision_rate)), false).0,
+            across(&of(|r| Some(r.exit_rate)), false).0,
+            across(&of(|r| Some(r.success_rate)), false).0,
         );
         if let Some(s) = dcs {
             verdicts.push((label.clone(), s));
@@ -452,7 +455,7 @@ fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> 
                 .filter(|r| &r.network == label)
                 .filter_map(|r| r.collision_by_density[d])
                 .collect();
-            across(&xs)
+            across(&xs, false).0
         };
         let _ = writeln!(md, "| {label} | {} | {} | {} |", cell(0), cell(1), cell(2));
     }
@@ -465,7 +468,7 @@ fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> 
     } else {
         let _ = writeln!(
             md,
-            "Of the {} UWDT cells, {} collide less than DT with an across-seed interval of the paired difference below zero{}, {} collide more{}, and {} are indistinguishable from DT at {} seeds.",
+            "Of the {} UWDT cells, {} collide less than DT (the across-seed interval of the paired difference below zero){}, {} collide more (above zero){}, and for {} the interval spans zero: not distinguishable from DT at {} seeds (which does not rule out an effect as large as the interval's ends).",
             verdicts.len(),
             better.len(),
             list(&better),
@@ -476,16 +479,7 @@ fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> 
         );
     }
     md.push_str("\n## Per seed\n\n| network | seed | collisions | reach-exit | success | mean speed [m/s] | UWDT − DT collisions (paired, pp) | UWDT − DT reach-exit (paired, pp) |\n|---|---|---|---|---|---|---|---|\n");
-    let paired = |s: Option<Stat>| {
-        s.map_or("–".into(), |s| {
-            format!(
-                "{:+.1} [{:+.1}, {:+.1}]",
-                100.0 * s.mean,
-                100.0 * s.ci95[0],
-                100.0 * s.ci95[1]
-            )
-        })
-    };
+    let paired = |s: Option<Stat>| s.map_or("–".into(), |s| pct(s.mean, s.ci95, true));
     for r in &rows {
         let n = r.episodes;
         let _ = writeln!(
@@ -577,7 +571,11 @@ mod tests {
 
     #[test]
     fn a_mean_over_one_seed_says_so() {
-        assert_eq!(across(&[0.25]), "25.0 (one seed)");
-        assert!(across(&[0.2, 0.3]).starts_with("25.0 ["));
+        assert_eq!(across(&[0.25], false).0, "25.0 (one seed)");
+        assert!(across(&[0.2, 0.3], false).0.starts_with("25.0 ["));
+        assert_eq!(
+            across(&[0.2, 0.2], true).0,
+            "+20.0 (the same on every seed)"
+        );
     }
 }

@@ -50,7 +50,11 @@ pub(crate) fn environment(threads: usize) -> Vec<(&'static str, String)> {
 fn header(md: &mut String, cfg: &StudyConfig, st: &Stages, threads: usize) {
     let _ = writeln!(md, "# uwdt study report — preset `{:?}`\n", cfg.preset);
     if cfg.preset == Preset::Quick {
-        md.push_str("**Quick preset**: 1,000 expert episodes and short training (12 epochs at η = 3e-4), so that every table and figure is produced in about ten minutes on a laptop. These are *not* the paper-scale results (`uwdt pipeline --preset paper`).\n\n");
+        let _ = writeln!(
+            md,
+            "**Quick preset**: {} expert episodes and short training ({} epochs at η = {}), so that every table and figure is produced in minutes on a laptop. These are *not* the paper-scale results (`uwdt pipeline --preset paper`).\n",
+            cfg.dataset_episodes, cfg.sequence.train.epochs, cfg.sequence.train.learning_rate
+        );
     }
     let _ = writeln!(
         md,

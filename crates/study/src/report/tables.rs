@@ -148,7 +148,7 @@ pub fn against_faster(md: &mut String, evals: &[Vec<EvalFile>]) -> Result<()> {
     };
     let _ = writeln!(
         md,
-        "## Do the learners learn? Against the scripted `faster` policy (mixed group)\n\nThe scripted policy that presses FASTER at every step collides in {:.1} % [{:.1}, {:.1}] of these {} episodes (0.350 over 2,000 episodes in the README). A sequence model that has learned only the expert's most frequent action drives exactly like it.\n\n| method | collisions [95 % CI] | upper bound below `faster`'s rate | − `faster`, paired (pp) | SLOWER or lane-change decisions |\n|---|---|---|---|---|",
+        "## Do the learners learn? Against the scripted `faster` policy (mixed group)\n\nThe scripted policy that presses FASTER at every step collides in {:.1} % [{:.1}, {:.1}] of these {} episodes. A sequence model that has learned only the expert's most frequent action drives exactly like it. A method beats it when the paired interval of the difference (same episodes) lies below zero.\n\n| method | collisions [95 % CI] | − `faster`, paired (pp) | beats `faster` | SLOWER or lane-change decisions |\n|---|---|---|---|---|",
         100.0 * fw.mean,
         100.0 * fw.ci95[0],
         100.0 * fw.ci95[1],
@@ -172,15 +172,13 @@ pub fn against_faster(md: &mut String, evals: &[Vec<EvalFile>]) -> Result<()> {
         }
         let _ = writeln!(
             md,
-            "| {} | {} | {} ({:.3} vs {:.3}) | {:+.1} [{:+.1}, {:+.1}] | {:.1} % |",
+            "| {} | {} | {:+.1} [{:+.1}, {:+.1}] | {} | {:.1} % |",
             METHODS[i].0,
             rate(Some(w)),
-            if w.ci95[1] < fw.mean { "yes" } else { "no" },
-            w.ci95[1],
-            fw.mean,
             100.0 * d.mean,
             100.0 * d.ci95[0],
             100.0 * d.ci95[1],
+            if d.ci95[1] < 0.0 { "yes" } else { "no" },
             100.0 * other as f64 / n.max(1) as f64
         );
     }
