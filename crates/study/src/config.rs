@@ -102,36 +102,53 @@ impl StudyConfig {
     /// Every stage's settings, checked before the first stage runs (not hours later, when
     /// the stage comes).
     pub fn validate(&self) -> Result<()> {
-        self.expert.validate()?;
-        self.sequence
-            .model
-            .validate()
-            .map_err(uwdt_train::TrainError::from)?;
-        check_plays_simulator(self.sequence.model.grid, self.sequence.model.actions)?;
-        self.sequence.train.validate()?;
-        self.baselines.validate()?;
-        if self
-            .eval_seed
-            .checked_add(crate::methods::GROUPS.len() as u64)
-            .is_none()
-        {
-            return Err(StudyError::Config(
-                "field `eval_seed`: expected a seed below 2^64 − 4 (group i plays seed eval_seed + i)".into(),
-            ));
-        }
-        for (field, n) in [
-            ("dataset_episodes", self.dataset_episodes),
-            ("entropy_episodes", self.entropy_episodes),
-            ("eval_episodes_per_density", self.eval_episodes_per_density),
-        ] {
-            crate::check_episodes(n)
-                .map_err(|e| StudyError::Config(format!("field `{field}`: {e}")))?;
-        }
-        Ok(())
+        check_common(
+            &self.expert,
+            &self.sequence,
+            self.eval_seed,
+            &[
+                ("dataset_episodes", self.dataset_episodes),
+                ("entropy_episodes", self.entropy_episodes),
+                ("eval_episodes_per_density", self.eval_episodes_per_density),
+            ],
+        )?;
+        Ok(self.baselines.validate()?)
     }
 
     /// The study as TOML, the form `--config` reads.
     pub fn to_toml(&self) -> Result<String> {
         toml::to_string(self).map_err(StudyError::toml("the study configuration"))
     }
+}
+
+/// What the pipeline and the multi-seed study both check: the expert, the sequence
+/// learners' settings, an evaluation seed that leaves room for every group, and episode
+/// counts (each named by its field).
+pub(crate) fn check_common(
+    expert: &MctsConfig,
+    sequence: &TrainFile,
+    eval_seed: u64,
+    counts: &[(&str, usize)],
+) -> Result<()> {
+    expert.validate()?;
+    sequence
+        .model
+        .validate()
+        .map_err(uwdt_train::TrainError::from)?;
+    check_plays_simulator(sequence.model.grid, sequence.model.actions)?;
+    sequence.train.validate()?;
+    if eval_seed
+        .checked_add(crate::methods::GROUPS.len() as u64)
+        .is_none()
+    {
+        return Err(StudyError::Config(
+            "field `eval_seed`: expected a seed below 2^64 − 4 (group i plays seed eval_seed + i)"
+                .into(),
+        ));
+    }
+    for (field, n) in counts {
+        crate::check_episodes(*n)
+            .map_err(|e| StudyError::Config(format!("field `{field}`: {e}")))?;
+    }
+    Ok(())
 }

@@ -35,17 +35,14 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
     let spec = dataset_spec(cfg);
     let (data, h_data) = dataset_stage(&mut st, &spec, &net)?;
     // the teacher = the DT baseline
-    let sequence = |learner: Learner, dir: &Path, resume: bool| -> Result<()> {
-        learners::train_sequence(&learner, cfg.sequence.clone(), &data, &[], dir, resume)?;
-        Ok(())
-    };
     let h_teacher = hash_of(&("dt", &h_data, &cfg.sequence));
-    let teacher = st.run(
+    let teacher = sequence_stage(
+        &mut st,
         "teacher",
         &h_teacher,
-        true,
-        |dir, resume| sequence(Learner::Dt, dir, resume),
-        verify_run,
+        &Learner::Dt,
+        &cfg.sequence,
+        &data,
     )?;
     let h_entropy = entropy_stage(
         &mut st,
@@ -60,21 +57,9 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
     let student = Learner::Uwdt {
         teacher: teacher.clone(),
     };
-    st.run(
-        "uwdt",
-        &h_uwdt,
-        true,
-        |dir, resume| sequence(student, dir, resume),
-        verify_run,
-    )?;
+    sequence_stage(&mut st, "uwdt", &h_uwdt, &student, &cfg.sequence, &data)?;
     let h_bc = hash_of(&("bc", &h_data, &cfg.sequence));
-    st.run(
-        "bc",
-        &h_bc,
-        true,
-        |dir, resume| sequence(Learner::Bc, dir, resume),
-        verify_run,
-    )?;
+    sequence_stage(&mut st, "bc", &h_bc, &Learner::Bc, &cfg.sequence, &data)?;
     let h_cql = hash_of(&("cql", &h_data, &cfg.baselines.net, &cfg.baselines.cql));
     st.run(
         "cql",
@@ -199,6 +184,28 @@ pub(crate) fn dataset_stage(
         },
     )?;
     Ok((data, h_data))
+}
+
+/// The stage `name`: one sequence learner (DT, UWDT, BC) trained on `data`; returns its
+/// run folder.
+pub(crate) fn sequence_stage(
+    st: &mut Stages,
+    name: &str,
+    hash: &str,
+    learner: &Learner,
+    file: &uwdt_train::settings::TrainFile,
+    data: &Path,
+) -> Result<PathBuf> {
+    st.run(
+        name,
+        hash,
+        true,
+        |dir, resume| {
+            learners::train_sequence(learner, file.clone(), data, &[], dir, resume)?;
+            Ok(())
+        },
+        verify_run,
+    )
 }
 
 /// The stage `name`: the teacher's deployment entropy, written to `teacher/entropy.json`;

@@ -11,9 +11,9 @@
 
 use crate::config::{Preset, StudyConfig};
 use crate::error::{read_json, Result, StudyError};
-use crate::learners::{self, Learner};
-use crate::methods::{verify_run, EvalFile, GROUPS, MIXED};
-use crate::pipeline::{dataset_stage, entropy_stage, eval_stage, expert_dataset};
+use crate::learners::Learner;
+use crate::methods::{EvalFile, GROUPS, MIXED};
+use crate::pipeline::{dataset_stage, entropy_stage, eval_stage, expert_dataset, sequence_stage};
 use crate::stages::{hash_of, Stages};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -79,32 +79,21 @@ impl SeedsConfig {
     }
 
     pub fn validate(&self) -> Result<()> {
-        self.expert.validate()?;
-        self.sequence
-            .model
-            .validate()
-            .map_err(uwdt_train::TrainError::from)?;
-        uwdt_train::settings::check_plays_simulator(
-            self.sequence.model.grid,
-            self.sequence.model.actions,
+        crate::config::check_common(
+            &self.expert,
+            &self.sequence,
+            self.eval_seed,
+            &[
+                ("dataset_episodes", self.dataset_episodes),
+                ("entropy_episodes", self.entropy_episodes),
+                ("eval_episodes", self.eval_episodes),
+            ],
         )?;
-        self.sequence.train.validate()?;
-        for (field, n) in [
-            ("dataset_episodes", self.dataset_episodes),
-            ("entropy_episodes", self.entropy_episodes),
-            ("eval_episodes", self.eval_episodes),
-        ] {
-            crate::check_episodes(n)
-                .map_err(|e| StudyError::Config(format!("field `{field}`: {e}")))?;
-        }
         let field = |name: &str, what: &str| {
             Err(StudyError::Config(format!(
                 "field `{name}`: expected {what}"
             )))
         };
-        if self.eval_seed.checked_add(GROUPS.len() as u64).is_none() {
-            return field("eval_seed", "a seed below 2^64 − 4");
-        }
         if self.train_seeds.is_empty() {
             return field("train_seeds", "at least one training seed");
         }
@@ -205,15 +194,13 @@ pub fn run(cfg: &SeedsConfig, root: &Path) -> Result<PathBuf> {
         file.train.seed = seed;
         // the pipeline's teacher hash: seed 0 with the pipeline's settings is its DT
         let h_teacher = hash_of(&("dt", &h_data, &file));
-        let teacher = st.run(
+        let teacher = sequence_stage(
+            &mut st,
             &format!("seed-{seed}/teacher"),
             &h_teacher,
-            true,
-            |dir, resume| {
-                learners::train_sequence(&Learner::Dt, file.clone(), &data, &[], dir, resume)?;
-                Ok(())
-            },
-            verify_run,
+            &Learner::Dt,
+            &file,
+            &data,
         )?;
         eval(&mut st, seed, "dt", "DT", &teacher, &h_teacher)?;
         let h_entropy = entropy_stage(
@@ -234,15 +221,13 @@ pub fn run(cfg: &SeedsConfig, root: &Path) -> Result<PathBuf> {
             let student = Learner::Uwdt {
                 teacher: teacher.clone(),
             };
-            let dir = st.run(
+            let dir = sequence_stage(
+                &mut st,
                 &format!("seed-{seed}/{name}"),
                 &h,
-                true,
-                |dir, resume| {
-                    learners::train_sequence(&student, f.clone(), &data, &[], dir, resume)?;
-                    Ok(())
-                },
-                verify_run,
+                &student,
+                &f,
+                &data,
             )?;
             eval(
                 &mut st,
