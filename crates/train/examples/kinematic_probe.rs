@@ -459,7 +459,14 @@ fn add(
 
 fn main() {
     if let Err(e) = run() {
-        eprintln!("kinematic_probe: {e}");
+        // the chain: a library error names its file, its source says what went wrong
+        let mut msg = e.to_string();
+        let mut cause = e.source();
+        while let Some(c) = cause {
+            msg.push_str(&format!(": {c}"));
+            cause = c.source();
+        }
+        eprintln!("kinematic_probe: {msg}");
         std::process::exit(2);
     }
 }
