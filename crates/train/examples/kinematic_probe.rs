@@ -29,6 +29,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use uwdt_dataset::Dataset;
 use uwdt_policy::{episode_seed, run_episode, Decision, Policy, PolicyFactory};
+use uwdt_sim::math::wrap_to_pi;
 use uwdt_sim::observation::Pose;
 use uwdt_sim::vehicle::speed_to_index;
 use uwdt_sim::{MetaAction, Observation, RoadNetwork, World};
@@ -98,7 +99,30 @@ impl Table {
             ego.heading.sin() as f32,
             (ego.speed / 20.0) as f32,
         ]);
-        let mut others: Vec<(f64, [f32; PER])> = poses[1..]
+        self.write_others(poses, EGO, out, |p, d| {
+            let v = p.velocity();
+            [
+                1.0,
+                (d[0] / 50.0) as f32,
+                (d[1] / 41.0) as f32,
+                ((v[0] - ev[0]) / 20.0) as f32,
+                ((v[1] - ev[1]) / 20.0) as f32,
+            ]
+        });
+    }
+
+    /// Writes one row per other vehicle from `base` on, nearest first: those inside the
+    /// grid's window (or all, with `whole_scene`), at most `max_vehicles`. `row` gets the
+    /// vehicle and its offset from the ego.
+    fn write_others<const W: usize>(
+        &self,
+        poses: &[Pose],
+        base: usize,
+        out: &mut [f32],
+        row: impl Fn(&Pose, [f64; 2]) -> [f32; W],
+    ) {
+        let ego = poses[0];
+        let mut others: Vec<(f64, [f32; W])> = poses[1..]
             .iter()
             .filter_map(|p| {
                 let d = [
@@ -106,23 +130,12 @@ impl Table {
                     p.position[1] - ego.position[1],
                 ];
                 let inside = (-50.0..50.0).contains(&d[0]) && (-41.0..41.0).contains(&d[1]);
-                if !inside && !self.whole_scene {
-                    return None;
-                }
-                let v = p.velocity();
-                let row = [
-                    1.0,
-                    (d[0] / 50.0) as f32,
-                    (d[1] / 41.0) as f32,
-                    ((v[0] - ev[0]) / 20.0) as f32,
-                    ((v[1] - ev[1]) / 20.0) as f32,
-                ];
-                Some((d[0].hypot(d[1]), row))
+                (inside || self.whole_scene).then(|| (d[0].hypot(d[1]), row(p, d)))
             })
             .collect();
         others.sort_by(|a, b| a.0.total_cmp(&b.0));
-        for (k, (_, row)) in others.iter().take(self.max_vehicles).enumerate() {
-            out[EGO + k * PER..EGO + (k + 1) * PER].copy_from_slice(row);
+        for (k, (_, r)) in others.iter().take(self.max_vehicles).enumerate() {
+            out[base + k * W..base + (k + 1) * W].copy_from_slice(r);
         }
     }
 }
@@ -137,42 +150,18 @@ impl Table {
         out[..PER].copy_from_slice(&pe);
         out[PER] = (ego.speed / 20.0) as f32;
         let te = ego.position[1].atan2(ego.position[0]);
-        let mut others: Vec<(f64, [f32; PER + 1])> = poses[1..]
-            .iter()
-            .filter_map(|p| {
-                let d = [
-                    p.position[0] - ego.position[0],
-                    p.position[1] - ego.position[1],
-                ];
-                let inside = (-50.0..50.0).contains(&d[0]) && (-41.0..41.0).contains(&d[1]);
-                if !inside && !self.whole_scene {
-                    return None;
-                }
-                let q = polar(p);
-                let t = p.position[1].atan2(p.position[0]);
-                let mut dt = t - te;
-                while dt > std::f64::consts::PI {
-                    dt -= std::f64::consts::TAU;
-                }
-                while dt < -std::f64::consts::PI {
-                    dt += std::f64::consts::TAU;
-                }
-                let row = [
-                    1.0,
-                    q[0],
-                    q[1],
-                    q[2],
-                    q[3],
-                    (dt / std::f64::consts::PI) as f32,
-                ];
-                Some((d[0].hypot(d[1]), row))
-            })
-            .collect();
-        others.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let base = PER + 1;
-        for (k, (_, row)) in others.iter().take(self.max_vehicles).enumerate() {
-            out[base + k * (PER + 1)..base + (k + 1) * (PER + 1)].copy_from_slice(row);
-        }
+        self.write_others(poses, PER + 1, out, |p, _| {
+            let q = polar(p);
+            let dt = wrap_to_pi(p.position[1].atan2(p.position[0]) - te);
+            [
+                1.0,
+                q[0],
+                q[1],
+                q[2],
+                q[3],
+                (dt / std::f64::consts::PI) as f32,
+            ]
+        });
     }
 }
 
