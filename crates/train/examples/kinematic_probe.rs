@@ -28,7 +28,7 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::Arc;
 use uwdt_dataset::Dataset;
-use uwdt_policy::{episode_seed, run_episode, Decision, Policy, PolicyFactory};
+use uwdt_policy::{Decision, Policy, PolicyFactory};
 use uwdt_sim::math::wrap_to_pi;
 use uwdt_sim::observation::Pose;
 use uwdt_sim::vehicle::speed_to_index;
@@ -372,15 +372,15 @@ fn evaluate(
     episodes: usize,
     seed: u64,
 ) -> Result<(), Box<dyn std::error::Error>> {
-    let records: Vec<_> = (0..episodes)
-        .into_par_iter()
-        .map_init(
-            || factory.build(),
-            |p, i| run_episode(scenario, net, p.as_mut(), i, episode_seed(seed, i), None),
-        )
-        .collect::<Result<_, _>>()?;
+    let opts = uwdt_eval::EvalOptions {
+        episodes,
+        seed,
+        density: None,
+        scenario: scenario.clone(),
+    };
+    let records = uwdt_eval::evaluate(&opts, net, factory, &|_| {})?;
     let m = records.len() as f64;
-    let crashed = records.iter().filter(|r| r.crashed).count() as f64;
+    let crashed = records.iter().filter(|r| r.crashed).count();
     let arrived = records.iter().filter(|r| r.arrived).count() as f64;
     let mut counts = [0usize; 5];
     for r in &records {
@@ -400,12 +400,13 @@ fn evaluate(
         })
         .collect();
     println!("  ego collisions: {}", kinds.join(", "));
-    let p = crashed / m;
-    let half = 1.96 * (p * (1.0 - p) / m).sqrt();
+    let c = uwdt_eval::Wilson::of(crashed, records.len()).ok_or("EVAL_EPISODES: must be >= 1")?;
     println!(
-        "{} episodes (seed {seed}): collisions {:.3} (±{half:.3} normal approx.), exit {:.3}, actions L/I/R/F/S {}",
+        "{} episodes (seed {seed}): collisions {:.3} [{:.3}, {:.3}] (Wilson 95 %), exit {:.3}, actions L/I/R/F/S {}",
         records.len(),
-        p,
+        c.mean,
+        c.ci95[0],
+        c.ci95[1],
         arrived / m,
         counts
             .iter()
@@ -416,8 +417,7 @@ fn evaluate(
     Ok(())
 }
 
-/// Appends an episode's tables and labels.
-/// The ego's target speed is replayed from its executed actions as `act_ego` sets it: a
+/// Appends an episode's tables and labels. The ego's target speed is replayed from its executed actions as `act_ego` sets it: a
 /// speed change moves the index of the closest target speed by one, anything else keeps it.
 fn add(
     table: &Table,
