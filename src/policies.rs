@@ -56,6 +56,11 @@ pub struct MctsOpts {
     /// learners' occupancy-grid window).
     #[arg(long, value_parser = parse_choice::<Visibility>)]
     pub visibility: Option<Visibility>,
+    /// MCTS: with --belief observer, plan K determinised worlds drawn once per decision
+    /// (each with --budget simulations) and average the root's values over them, so every
+    /// action is valued on the same draws; 0 = re-draw in every simulation.
+    #[arg(long)]
+    pub particles: Option<usize>,
     /// MCTS: start from the earlier expert (most visited, random expansion) instead of
     /// the current defaults; other MCTS options still apply on top.
     #[arg(long)]
@@ -101,6 +106,7 @@ impl MctsOpts {
             safety_margin: self.safety_margin.unwrap_or(d.safety_margin),
             margin_penalty: self.margin_penalty.unwrap_or(d.margin_penalty),
             visibility: self.visibility.unwrap_or(d.visibility),
+            particles: self.particles.unwrap_or(d.particles),
         }
     }
 
@@ -119,6 +125,7 @@ impl MctsOpts {
             || self.safety_margin.is_some()
             || self.margin_penalty.is_some()
             || self.visibility.is_some()
+            || self.particles.is_some()
             || self.legacy_expert
     }
 }
@@ -189,7 +196,7 @@ pub fn parse(name: &str, mcts: &MctsOpts, dt: &DtOpts) -> Result<Box<dyn PolicyF
     let path = Path::new(name);
     if path.join("config.json").is_file() {
         if mcts.any_set() {
-            bail!("the MCTS options (--budget, --horizon, --gamma, --exploration, --rollout, --reuse-tree, --progress-weight, --decision, --value-tolerance, --expansion, --belief, --safety-margin, --margin-penalty, --visibility, --legacy-expert) apply only to --policy mcts");
+            bail!("the MCTS options (--budget, --horizon, --gamma, --exploration, --rollout, --reuse-tree, --progress-weight, --decision, --value-tolerance, --expansion, --belief, --safety-margin, --margin-penalty, --visibility, --particles, --legacy-expert) apply only to --policy mcts");
         }
         return run_policy(path, dt);
     }
@@ -200,7 +207,7 @@ pub fn parse(name: &str, mcts: &MctsOpts, dt: &DtOpts) -> Result<Box<dyn PolicyF
         return Ok(Box::new(MctsPolicy::new(mcts.config())?));
     }
     if mcts.any_set() {
-        bail!("the MCTS options (--budget, --horizon, --gamma, --exploration, --rollout, --reuse-tree, --progress-weight, --decision, --value-tolerance, --expansion, --belief, --safety-margin, --margin-penalty, --visibility, --legacy-expert) apply only to --policy mcts");
+        bail!("the MCTS options (--budget, --horizon, --gamma, --exploration, --rollout, --reuse-tree, --progress-weight, --decision, --value-tolerance, --expansion, --belief, --safety-margin, --margin-penalty, --visibility, --particles, --legacy-expert) apply only to --policy mcts");
     }
     match ScriptedKind::parse(name) {
         Some(k) => Ok(Box::new(ScriptedPolicy::new(k))),

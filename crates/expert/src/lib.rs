@@ -142,6 +142,19 @@ pub struct MctsConfig {
     /// the settings of earlier datasets keep their hash).
     #[serde(skip_serializing_if = "Visibility::is_all")]
     pub visibility: Visibility,
+    /// With `belief = "observer"`: how the belief is sampled. 0 (the default) draws the
+    /// hidden variables anew in every simulation of one tree. K > 0 plans by perfect-
+    /// information Monte Carlo: K determinised worlds are drawn once per decision, each is
+    /// planned with `budget` simulations as an exact world, and the root's action values
+    /// are averaged over the K draws — every root action is valued on the same draws
+    /// (common random numbers), so a close call is decided by the mean, not by which
+    /// draws each action happened to meet. Written only when not 0 (earlier hashes stand).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub particles: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 impl Default for MctsConfig {
@@ -162,6 +175,7 @@ impl Default for MctsConfig {
             safety_margin: 0.0,
             margin_penalty: 0.5,
             visibility: Visibility::All,
+            particles: 0,
         }
     }
 }
@@ -184,6 +198,8 @@ impl MctsConfig {
 pub const MAX_BUDGET: usize = 1_000_000;
 /// Longest look-ahead, in decision steps.
 pub const MAX_HORIZON: usize = 1_000;
+/// Most belief draws per decision.
+pub const MAX_PARTICLES: usize = 10_000;
 
 /// A bad planner setting, naming the field.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -224,6 +240,21 @@ impl MctsConfig {
         }
         if !(self.value_tolerance.is_finite() && self.value_tolerance >= 0.0) {
             return bad("value_tolerance", "must be a finite number >= 0");
+        }
+        if self.particles > MAX_PARTICLES {
+            return bad("particles", "must be in [0, 10000] belief draws");
+        }
+        if self.particles > 0 && self.belief != Belief::Observer {
+            return bad(
+                "particles",
+                "belief draws need belief = \"observer\" (0 with belief = \"exact\")",
+            );
+        }
+        if self.particles > 0 && self.reuse_tree {
+            return bad(
+                "particles",
+                "cannot be combined with reuse_tree (each draw plans its own tree)",
+            );
         }
         if self.belief == Belief::Observer {
             if self.destinations.is_empty() {
@@ -343,12 +374,6 @@ impl Mcts {
 
     /// Plans from `world` with `rng`, returns the chosen action and the root statistics.
     pub fn plan(&mut self, world: &World, rng: &mut ChaCha20Rng) -> (MetaAction, RootStats) {
-        if !self.config.reuse_tree || self.root == NONE {
-            self.nodes.clear();
-            self.root = self.push(Node::new(false));
-        }
-        let scale = self.config.value_scale();
-        let mut path: Vec<(u32, usize, f64)> = Vec::with_capacity(self.config.horizon);
         if self.config.belief == Belief::Observer && self.belief.is_none() {
             self.belief = Some(ObserverBelief::new(&world.net, &self.config.destinations));
         }
@@ -360,9 +385,31 @@ impl Mcts {
                 &seen
             }
         };
+        let stats = if self.config.particles == 0 {
+            self.search(world, true, rng)
+        } else {
+            self.search_particles(world, rng)
+        };
+        let best = self.choose(&stats);
+        if self.config.reuse_tree {
+            let child = self.nodes[self.root as usize].child[best];
+            self.root = if child == NONE { NONE } else { child };
+        }
+        (MetaAction::from_id(best).expect("action id"), stats)
+    }
+
+    /// One tree of `budget` simulations from `world` (re-drawing the observer's belief in
+    /// every simulation when `resample`); the root's statistics.
+    fn search(&mut self, world: &World, resample: bool, rng: &mut ChaCha20Rng) -> RootStats {
+        if !self.config.reuse_tree || self.root == NONE {
+            self.nodes.clear();
+            self.root = self.push(Node::new(false));
+        }
+        let scale = self.config.value_scale();
+        let mut path: Vec<(u32, usize, f64)> = Vec::with_capacity(self.config.horizon);
         for _ in 0..self.config.budget {
             let mut w = world.clone();
-            if let Some(b) = &mut self.belief {
+            if let (true, Some(b)) = (resample, &mut self.belief) {
                 b.resample(&mut w, rng);
             }
             let mut node = self.root;
@@ -408,7 +455,41 @@ impl Mcts {
                 stats.values[a] = root.action_return[a] / root.action_visits[a] as f64;
             }
         }
-        let best = match self.config.decision {
+        stats
+    }
+
+    /// Perfect-information Monte Carlo over `particles` belief draws: each draw is planned
+    /// as an exact world; visits are summed and each action's value is its mean over the
+    /// draws that tried it.
+    fn search_particles(&mut self, world: &World, rng: &mut ChaCha20Rng) -> RootStats {
+        let mut total = RootStats::default();
+        let mut draws = [0u32; N_ACTIONS];
+        for _ in 0..self.config.particles {
+            let mut w = world.clone();
+            self.belief
+                .as_mut()
+                .expect("particles > 0 implies the observer belief")
+                .resample(&mut w, rng);
+            let s = self.search(&w, false, rng);
+            for a in 0..N_ACTIONS {
+                if s.visits[a] > 0 {
+                    total.visits[a] += s.visits[a];
+                    total.values[a] += s.values[a];
+                    draws[a] += 1;
+                }
+            }
+        }
+        for a in 0..N_ACTIONS {
+            if draws[a] > 0 {
+                total.values[a] /= draws[a] as f64;
+            }
+        }
+        total
+    }
+
+    /// The root's action by the configured rule.
+    fn choose(&self, stats: &RootStats) -> usize {
+        match self.config.decision {
             // most visited, ties by value, then by lower action id
             DecisionRule::Visits => (0..N_ACTIONS)
                 .max_by(|&a, &b| {
@@ -431,12 +512,7 @@ impl Mcts {
                     })
                     .expect("the best visited action qualifies")
             }
-        };
-        if self.config.reuse_tree {
-            let child = root.child[best];
-            self.root = if child == NONE { NONE } else { child };
         }
-        (MetaAction::from_id(best).expect("action id"), stats)
     }
 
     /// UCB1: an untried action first (in random order), else the best upper bound.
@@ -822,6 +898,61 @@ mod tests {
         })
         .unwrap_err();
         assert_eq!(e.field, "destinations");
+    }
+
+    /// Planning over belief draws: deterministic for a seed, `particles × budget`
+    /// simulations, every root action valued on every draw, and the settings it cannot
+    /// be combined with are named.
+    #[test]
+    fn particles_value_every_action_on_the_same_draws() {
+        let net = Arc::new(RoadNetwork::roundabout());
+        let w = ScenarioConfig::default()
+            .sample(&net, 8, None)
+            .unwrap()
+            .world;
+        let cfg = MctsConfig {
+            budget: 10,
+            belief: Belief::Observer,
+            particles: 4,
+            ..MctsConfig::default()
+        };
+        let plan = |c: &MctsConfig, seed| {
+            let mut p = MctsPolicy::new(c.clone()).unwrap();
+            p.begin_episode(seed);
+            p.plan(&w)
+        };
+        let (a, s) = plan(&cfg, 3);
+        assert_eq!((a, s), plan(&cfg, 3));
+        assert_eq!(s.visits.iter().sum::<u32>(), 40);
+        assert!(s.visits.iter().all(|&v| v >= 4), "{s:?}");
+        // one draw is one exact plan of a determinised world
+        let one = MctsConfig {
+            particles: 1,
+            ..cfg.clone()
+        };
+        assert_eq!(plan(&one, 3).1.visits.iter().sum::<u32>(), 10);
+        assert!(serde_json::to_string(&cfg)
+            .unwrap()
+            .contains("\"particles\":4"));
+        assert!(!serde_json::to_string(&MctsConfig::default())
+            .unwrap()
+            .contains("particles"));
+        for bad in [
+            MctsConfig {
+                belief: Belief::Exact,
+                ..cfg.clone()
+            },
+            MctsConfig {
+                reuse_tree: true,
+                ..cfg.clone()
+            },
+            MctsConfig {
+                particles: MAX_PARTICLES + 1,
+                ..cfg.clone()
+            },
+        ] {
+            assert_eq!(Mcts::new(bad).unwrap_err().field, "particles");
+        }
     }
 
     #[test]
