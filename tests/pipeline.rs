@@ -155,6 +155,15 @@ fn a_tiny_multi_seed_study_pairs_every_student_with_its_seeds_dt() {
     ] {
         set(&mut v, path, x);
     }
+    // one recovery set: the learners train on both datasets
+    let recovery: toml::Value =
+        "episodes = 3\nseed = 9\ndart_epsilon = 0.5\ndart_noise = \"faster\"\n"
+            .parse()
+            .unwrap();
+    v.as_table_mut().unwrap().insert(
+        "dataset_recovery".into(),
+        toml::Value::Array(vec![recovery]),
+    );
     std::fs::write(&cfg, toml::to_string(&v).unwrap()).unwrap();
     let out = dir.join("run");
     let (c, o) = (cfg.to_str().unwrap(), out.to_str().unwrap());
@@ -168,7 +177,8 @@ fn a_tiny_multi_seed_study_pairs_every_student_with_its_seeds_dt() {
         "Of the 2 UWDT cells",
         "## Teachers' deployment entropy",
         "### Collisions by density within the mixed group",
-        "- wall time of all 15 stages",
+        "- wall time of all 16 stages",
+        "3 at DART ε = 0.5 (`--dart-noise faster`, seed 9) — 9 episodes for DT, UWDT and BC",
     ] {
         assert!(
             report.contains(needle),
@@ -191,13 +201,19 @@ fn a_tiny_multi_seed_study_pairs_every_student_with_its_seeds_dt() {
     assert_eq!(u["student"]["w_max"], 3.0);
     assert_eq!(u["student"]["r"], 2.0);
     assert_eq!(run["train"]["seed"], 5);
+    let also = run["data"]["also"]
+        .as_array()
+        .expect("the recovery set is joined");
+    assert_eq!(also.len(), 1, "{run}");
+    assert_eq!(also[0]["episodes"], 3);
+    assert!(also[0]["dir"].as_str().unwrap().ends_with("recovery-0"));
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary.as_array().unwrap().len(), 2 * 3);
     // again: nothing is recomputed
     let again = ok(uwdt(&["seeds", "--config", c, "--out", o]));
     let e = String::from_utf8_lossy(&again.stderr);
-    assert_eq!(e.matches("skipped").count(), 15, "{e}");
+    assert_eq!(e.matches("skipped").count(), 16, "{e}");
     // a grid value out of range is named before anything runs
     set(&mut v, &["ratios"], toml::Value::Array(vec![float(0.5)]));
     std::fs::write(&cfg, toml::to_string(&v).unwrap()).unwrap();

@@ -49,6 +49,10 @@ pub struct StudyConfig {
     /// DART noise of the data collection (see `uwdt generate --dart-epsilon`).
     pub dataset_dart_epsilon: f64,
     pub dataset_dart_noise: uwdt_dataset::DartNoise,
+    /// Extra expert datasets with recovery states, trained on beside the main one by the
+    /// sequence learners (DT, UWDT, BC); none by default (see [`RecoverySet`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub dataset_recovery: Vec<RecoverySet>,
     /// DT teacher (= the DT baseline), UWDT student and BC share these settings.
     pub sequence: TrainFile,
     pub baselines: BaselineFile,
@@ -89,6 +93,7 @@ impl StudyConfig {
             dataset_seed: 0,
             dataset_dart_epsilon: 0.0,
             dataset_dart_noise: uwdt_dataset::DartNoise::Uniform,
+            dataset_recovery: Vec::new(),
             sequence,
             baselines,
             entropy_episodes,
@@ -112,6 +117,7 @@ impl StudyConfig {
                 ("eval_episodes_per_density", self.eval_episodes_per_density),
             ],
         )?;
+        check_recovery(&self.dataset_recovery, self.dataset_seed, &self.expert)?;
         Ok(self.baselines.validate()?)
     }
 
@@ -119,6 +125,79 @@ impl StudyConfig {
     pub fn to_toml(&self) -> Result<String> {
         toml::to_string(self).map_err(StudyError::toml("the study configuration"))
     }
+}
+
+/// An extra expert dataset whose roll-outs execute a noised action with probability
+/// `dart_epsilon` at every step (DART, Laskey et al. 2017) while the label stays the
+/// expert's: it visits the states a learner that departs from the expert reaches, with what
+/// the expert would do there. Offline expert data, recorded by the study's expert on the
+/// study's scenario; in a TOML study file, one `[[dataset_recovery]]` table per set.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecoverySet {
+    pub episodes: usize,
+    /// Run seed of its episodes (distinct from `dataset_seed` and from every other set's,
+    /// so that no two sets play the same scenes).
+    pub seed: u64,
+    pub dart_epsilon: f64,
+    /// `uniform` or `faster` (a behaviour policy cannot be named here).
+    pub dart_noise: uwdt_dataset::DartNoise,
+}
+
+/// The recovery sets' own checks, each error naming the set's field.
+pub(crate) fn check_recovery(
+    sets: &[RecoverySet],
+    dataset_seed: u64,
+    expert: &MctsConfig,
+) -> Result<()> {
+    let mut seeds = vec![dataset_seed];
+    for (i, set) in sets.iter().enumerate() {
+        let bad = |field: &str, what: String| {
+            Err(StudyError::Config(format!(
+                "field `dataset_recovery[{i}].{field}`: expected {what}"
+            )))
+        };
+        crate::check_episodes(set.episodes).map_err(|e| {
+            StudyError::Config(format!("field `dataset_recovery[{i}].episodes`: {e}"))
+        })?;
+        if !(set.dart_epsilon > 0.0 && set.dart_epsilon <= 1.0) {
+            return bad(
+                "dart_epsilon",
+                format!("a probability in (0, 1], got {}", set.dart_epsilon),
+            );
+        }
+        if set.dart_noise == uwdt_dataset::DartNoise::Policy {
+            return bad(
+                "dart_noise",
+                "\"uniform\" or \"faster\" (a study's recovery set names no behaviour policy)"
+                    .into(),
+            );
+        }
+        if seeds.contains(&set.seed) {
+            return bad(
+                "seed",
+                format!(
+                    "a run seed used by no other dataset of the study, got {}",
+                    set.seed
+                ),
+            );
+        }
+        seeds.push(set.seed);
+        recovery_spec(set, &ScenarioConfig::default(), expert).validate()?;
+    }
+    Ok(())
+}
+
+/// The dataset a recovery set asks for.
+pub(crate) fn recovery_spec(
+    set: &RecoverySet,
+    scenario: &ScenarioConfig,
+    expert: &MctsConfig,
+) -> uwdt_dataset::DatasetSpec {
+    let mut spec = crate::pipeline::expert_dataset(set.seed, set.episodes, scenario, expert);
+    spec.dart_epsilon = set.dart_epsilon;
+    spec.dart_noise = set.dart_noise;
+    spec
 }
 
 /// What the pipeline and the multi-seed study both check: the expert, the sequence
@@ -151,4 +230,57 @@ pub(crate) fn check_common(
             .map_err(|e| StudyError::Config(format!("field `{field}`: {e}")))?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn set(seed: u64) -> RecoverySet {
+        RecoverySet {
+            episodes: 10,
+            seed,
+            dart_epsilon: 0.5,
+            dart_noise: uwdt_dataset::DartNoise::Faster,
+        }
+    }
+
+    /// Recovery sets are written only when there are some (earlier study files and
+    /// hashes stand), read back from `[[dataset_recovery]]` tables, and each bad field is
+    /// named with the set's index.
+    #[test]
+    fn recovery_sets_round_trip_and_name_their_bad_fields() {
+        let plain = StudyConfig::of(Preset::Quick);
+        assert!(!plain.to_toml().unwrap().contains("dataset_recovery"));
+        let mut c = plain.clone();
+        c.dataset_recovery = vec![set(5), set(6)];
+        c.validate().unwrap();
+        let back: StudyConfig = toml::from_str(&c.to_toml().unwrap()).unwrap();
+        assert_eq!(back.dataset_recovery, c.dataset_recovery);
+        let cases: [(&dyn Fn(&mut RecoverySet), &str); 4] = [
+            (
+                &|s| s.dart_epsilon = 0.0,
+                "`dataset_recovery[1].dart_epsilon`",
+            ),
+            (
+                &|s| s.dart_noise = uwdt_dataset::DartNoise::Policy,
+                "`dataset_recovery[1].dart_noise`",
+            ),
+            (&|s| s.seed = 5, "`dataset_recovery[1].seed`"),
+            (&|s| s.episodes = 0, "`dataset_recovery[1].episodes`"),
+        ];
+        for (spoil, field) in cases {
+            let mut bad = c.clone();
+            spoil(&mut bad.dataset_recovery[1]);
+            let e = bad.validate().unwrap_err().to_string();
+            assert!(e.contains(field), "{e}");
+        }
+        let mut clash = c.clone();
+        clash.dataset_recovery[0].seed = clash.dataset_seed;
+        assert!(clash
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("`dataset_recovery[0].seed`"));
+    }
 }

@@ -33,7 +33,15 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
     cfg.scenario.validate(&net)?;
     let mut st = Stages::new(root);
     let spec = dataset_spec(cfg);
-    let (data, h_data) = dataset_stage(&mut st, &spec, &net)?;
+    let (data, h_main) = dataset_stage(&mut st, "data", &spec, &net)?;
+    let (also, h_data) = recovery_stages(
+        &mut st,
+        &cfg.dataset_recovery,
+        &cfg.scenario,
+        &cfg.expert,
+        &h_main,
+        &net,
+    )?;
     // the teacher = the DT baseline
     let h_teacher = hash_of(&("dt", &h_data, &cfg.sequence));
     let teacher = sequence_stage(
@@ -43,6 +51,7 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
         &Learner::Dt,
         &cfg.sequence,
         &data,
+        &also,
     )?;
     let h_entropy = entropy_stage(
         &mut st,
@@ -57,10 +66,27 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
     let student = Learner::Uwdt {
         teacher: teacher.clone(),
     };
-    sequence_stage(&mut st, "uwdt", &h_uwdt, &student, &cfg.sequence, &data)?;
+    sequence_stage(
+        &mut st,
+        "uwdt",
+        &h_uwdt,
+        &student,
+        &cfg.sequence,
+        &data,
+        &also,
+    )?;
     let h_bc = hash_of(&("bc", &h_data, &cfg.sequence));
-    sequence_stage(&mut st, "bc", &h_bc, &Learner::Bc, &cfg.sequence, &data)?;
-    let h_cql = hash_of(&("cql", &h_data, &cfg.baselines.net, &cfg.baselines.cql));
+    sequence_stage(
+        &mut st,
+        "bc",
+        &h_bc,
+        &Learner::Bc,
+        &cfg.sequence,
+        &data,
+        &also,
+    )?;
+    // CQL learns from the main dataset's transitions (docs/method.md)
+    let h_cql = hash_of(&("cql", &h_main, &cfg.baselines.net, &cfg.baselines.cql));
     st.run(
         "cql",
         &h_cql,
@@ -160,16 +186,17 @@ pub(crate) fn expert_dataset(
     }
 }
 
-/// The stage `data`: the expert's dataset; returns its folder and hash.
+/// The stage `name` (`data`, `recovery-i`): an expert dataset; returns its folder and hash.
 pub(crate) fn dataset_stage(
     st: &mut Stages,
+    name: &str,
     spec: &uwdt_dataset::DatasetSpec,
     net: &Arc<RoadNetwork>,
 ) -> Result<(PathBuf, String)> {
     spec.validate()?;
     let h_data = hash_of(spec);
     let data = st.run(
-        "data",
+        name,
         &h_data,
         true,
         |dir, _| {
@@ -186,8 +213,35 @@ pub(crate) fn dataset_stage(
     Ok((data, h_data))
 }
 
-/// The stage `name`: one sequence learner (DT, UWDT, BC) trained on `data`; returns its
-/// run folder.
+/// The stages `recovery-0`, `recovery-1`, …: the recovery sets; returns their folders and
+/// the data hash of the sequence learners' stages (the main dataset's alone without sets,
+/// so a study without them keeps its earlier hashes).
+pub(crate) fn recovery_stages(
+    st: &mut Stages,
+    sets: &[crate::config::RecoverySet],
+    scenario: &uwdt_sim::scenario::ScenarioConfig,
+    expert: &uwdt_expert::MctsConfig,
+    h_main: &str,
+    net: &Arc<RoadNetwork>,
+) -> Result<(Vec<PathBuf>, String)> {
+    let mut dirs = Vec::new();
+    let mut hashes = Vec::new();
+    for (i, set) in sets.iter().enumerate() {
+        let spec = crate::config::recovery_spec(set, scenario, expert);
+        let (dir, h) = dataset_stage(st, &format!("recovery-{i}"), &spec, net)?;
+        dirs.push(dir);
+        hashes.push(h);
+    }
+    let h = if hashes.is_empty() {
+        h_main.to_string()
+    } else {
+        hash_of(&(h_main, &hashes))
+    };
+    Ok((dirs, h))
+}
+
+/// The stage `name`: one sequence learner (DT, UWDT, BC) trained on `data` and the
+/// datasets `also`; returns its run folder.
 pub(crate) fn sequence_stage(
     st: &mut Stages,
     name: &str,
@@ -195,13 +249,14 @@ pub(crate) fn sequence_stage(
     learner: &Learner,
     file: &uwdt_train::settings::TrainFile,
     data: &Path,
+    also: &[PathBuf],
 ) -> Result<PathBuf> {
     st.run(
         name,
         hash,
         true,
         |dir, resume| {
-            learners::train_sequence(learner, file.clone(), data, &[], dir, resume)?;
+            learners::train_sequence(learner, file.clone(), data, also, dir, resume)?;
             Ok(())
         },
         verify_run,

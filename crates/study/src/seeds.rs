@@ -13,7 +13,9 @@ use crate::config::{Preset, StudyConfig};
 use crate::error::{read_json, Result, StudyError};
 use crate::learners::Learner;
 use crate::methods::{EvalFile, GROUPS, MIXED};
-use crate::pipeline::{dataset_stage, entropy_stage, eval_stage, expert_dataset, sequence_stage};
+use crate::pipeline::{
+    dataset_stage, entropy_stage, eval_stage, expert_dataset, recovery_stages, sequence_stage,
+};
 use crate::stages::{hash_of, Stages};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -36,6 +38,9 @@ pub struct SeedsConfig {
     pub expert: MctsConfig,
     pub dataset_episodes: usize,
     pub dataset_seed: u64,
+    /// Extra expert datasets with recovery states, as in the pipeline (`study.toml`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub dataset_recovery: Vec<crate::config::RecoverySet>,
     /// DT and UWDT settings; `train.seed` is replaced by each training seed, and the
     /// student's `r` and `w_max` by each cell of the ablation.
     pub sequence: TrainFile,
@@ -66,6 +71,7 @@ impl SeedsConfig {
             expert: s.expert,
             dataset_episodes: s.dataset_episodes,
             dataset_seed: s.dataset_seed,
+            dataset_recovery: s.dataset_recovery,
             sequence: s.sequence,
             train_seeds: vec![0, 1, 2],
             ratios: vec![1.3, 2.0, 4.0],
@@ -89,6 +95,7 @@ impl SeedsConfig {
                 ("eval_episodes", self.eval_episodes),
             ],
         )?;
+        crate::config::check_recovery(&self.dataset_recovery, self.dataset_seed, &self.expert)?;
         let field = |name: &str, what: &str| {
             Err(StudyError::Config(format!(
                 "field `{name}`: expected {what}"
@@ -164,7 +171,15 @@ pub fn run(cfg: &SeedsConfig, root: &Path) -> Result<PathBuf> {
         &cfg.scenario,
         &cfg.expert,
     );
-    let (data, h_data) = dataset_stage(&mut st, &spec, &net)?;
+    let (data, h_main) = dataset_stage(&mut st, "data", &spec, &net)?;
+    let (also, h_data) = recovery_stages(
+        &mut st,
+        &cfg.dataset_recovery,
+        &cfg.scenario,
+        &cfg.expert,
+        &h_main,
+        &net,
+    )?;
     let eval = |st: &mut Stages, seed: u64, name: &str, label: &str, run: &Path, h: &str| {
         let h_eval = hash_of(&(
             "eval-mixed",
@@ -201,6 +216,7 @@ pub fn run(cfg: &SeedsConfig, root: &Path) -> Result<PathBuf> {
             &Learner::Dt,
             &file,
             &data,
+            &also,
         )?;
         eval(&mut st, seed, "dt", "DT", &teacher, &h_teacher)?;
         let h_entropy = entropy_stage(
@@ -228,6 +244,7 @@ pub fn run(cfg: &SeedsConfig, root: &Path) -> Result<PathBuf> {
                 &student,
                 &f,
                 &data,
+                &also,
             )?;
             eval(
                 &mut st,
@@ -388,6 +405,15 @@ fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> 
         cfg.train_seeds,
         cfg.eval_episodes,
         cfg.eval_seed + MIXED as u64
+    );
+    let _ = writeln!(
+        md,
+        "{}\n",
+        crate::report::data_description(
+            cfg.dataset_episodes,
+            cfg.dataset_seed,
+            &cfg.dataset_recovery
+        )
     );
     md.push_str("## Environment and wall time\n\n");
     for (k, v) in crate::report::environment(threads) {

@@ -46,6 +46,38 @@ pub(crate) fn environment(threads: usize) -> Vec<(&'static str, String)> {
     ]
 }
 
+/// What the learners were trained on, in a sentence.
+pub(crate) fn data_description(
+    episodes: usize,
+    seed: u64,
+    recovery: &[crate::config::RecoverySet],
+) -> String {
+    let mut s = format!("Data: {episodes} expert episodes (`generate --seed {seed}`)");
+    if recovery.is_empty() {
+        s.push('.');
+        return s;
+    }
+    let total: usize = episodes + recovery.iter().map(|r| r.episodes).sum::<usize>();
+    let sets: Vec<String> = recovery
+        .iter()
+        .map(|r| {
+            let noise = match r.dart_noise {
+                uwdt_dataset::DartNoise::Faster => "faster",
+                _ => "uniform",
+            };
+            format!(
+                "{} at DART ε = {} (`--dart-noise {noise}`, seed {})",
+                r.episodes, r.dart_epsilon, r.seed
+            )
+        })
+        .collect();
+    s.push_str(&format!(
+        " and recovery sets of the same expert, labels the expert's: {} — {total} episodes for DT, UWDT and BC; CQL learns from the first {episodes}.",
+        sets.join(", ")
+    ));
+    s
+}
+
 /// The header: what the study is, where it ran, how long each stage took.
 fn header(md: &mut String, cfg: &StudyConfig, st: &Stages, threads: usize) {
     let _ = writeln!(md, "# uwdt study report — preset `{:?}`\n", cfg.preset);
@@ -56,6 +88,15 @@ fn header(md: &mut String, cfg: &StudyConfig, st: &Stages, threads: usize) {
             cfg.dataset_episodes, cfg.sequence.train.epochs, cfg.sequence.train.learning_rate
         );
     }
+    let _ = writeln!(
+        md,
+        "{}\n",
+        data_description(
+            cfg.dataset_episodes,
+            cfg.dataset_seed,
+            &cfg.dataset_recovery
+        )
+    );
     let _ = writeln!(
         md,
         "{} evaluation episodes per density group, seeds {}+group, the same for every method.\n",
