@@ -471,17 +471,17 @@ impl Mcts {
                 .expect("particles > 0 implies the observer belief")
                 .resample(&mut w, rng);
             let s = self.search(&w, false, rng);
-            for a in 0..N_ACTIONS {
+            for (a, n) in draws.iter_mut().enumerate() {
                 if s.visits[a] > 0 {
                     total.visits[a] += s.visits[a];
                     total.values[a] += s.values[a];
-                    draws[a] += 1;
+                    *n += 1;
                 }
             }
         }
-        for a in 0..N_ACTIONS {
-            if draws[a] > 0 {
-                total.values[a] /= draws[a] as f64;
+        for (value, &n) in total.values.iter_mut().zip(&draws) {
+            if n > 0 {
+                *value /= n as f64;
             }
         }
         total

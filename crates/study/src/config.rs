@@ -257,21 +257,34 @@ mod tests {
         c.validate().unwrap();
         let back: StudyConfig = toml::from_str(&c.to_toml().unwrap()).unwrap();
         assert_eq!(back.dataset_recovery, c.dataset_recovery);
-        let cases: [(&dyn Fn(&mut RecoverySet), &str); 4] = [
+        let good = set(6);
+        let cases = [
             (
-                &|s| s.dart_epsilon = 0.0,
+                RecoverySet {
+                    dart_epsilon: 0.0,
+                    ..good.clone()
+                },
                 "`dataset_recovery[1].dart_epsilon`",
             ),
             (
-                &|s| s.dart_noise = uwdt_dataset::DartNoise::Policy,
+                RecoverySet {
+                    dart_noise: uwdt_dataset::DartNoise::Policy,
+                    ..good.clone()
+                },
                 "`dataset_recovery[1].dart_noise`",
             ),
-            (&|s| s.seed = 5, "`dataset_recovery[1].seed`"),
-            (&|s| s.episodes = 0, "`dataset_recovery[1].episodes`"),
+            (set(5), "`dataset_recovery[1].seed`"),
+            (
+                RecoverySet {
+                    episodes: 0,
+                    ..good.clone()
+                },
+                "`dataset_recovery[1].episodes`",
+            ),
         ];
-        for (spoil, field) in cases {
+        for (spoilt, field) in cases {
             let mut bad = c.clone();
-            spoil(&mut bad.dataset_recovery[1]);
+            bad.dataset_recovery[1] = spoilt;
             let e = bad.validate().unwrap_err().to_string();
             assert!(e.contains(field), "{e}");
         }
