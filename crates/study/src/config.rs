@@ -67,8 +67,37 @@ impl StudyConfig {
     pub fn of(preset: Preset) -> Self {
         let mut sequence = TrainFile::default();
         let mut baselines = BaselineFile::default();
+        let mut expert = MctsConfig::default();
+        let mut dataset_recovery = Vec::new();
         let (dataset_episodes, entropy_episodes, eval_episodes_per_density) = match preset {
-            Preset::Paper => (5400, 400, 100),
+            Preset::Paper => {
+                // The paper's 5,400 expert episodes, made the most imitable way measured
+                // (docs/method.md, "A teacher that values its belief draws in common"): an
+                // expert that plans on what the grid shows (K = 8 belief draws, grid
+                // visibility), a fifth of the episodes clean and four fifths with its
+                // actions replaced by FASTER at DART rates 0.25 – 1 (labels the expert's).
+                expert = MctsConfig {
+                    belief: uwdt_expert::Belief::Observer,
+                    particles: 8,
+                    visibility: uwdt_expert::Visibility::Grid,
+                    ..MctsConfig::default()
+                };
+                dataset_recovery = [(0.25, 2025), (0.5, 205), (0.75, 2075), (1.0, 21)]
+                    .into_iter()
+                    .map(|(dart_epsilon, seed)| RecoverySet {
+                        episodes: 1080,
+                        seed,
+                        dart_epsilon,
+                        dart_noise: uwdt_dataset::DartNoise::Faster,
+                    })
+                    .collect();
+                // Table III's η = 1e-5 with one window per episode and epoch learns only
+                // FASTER (docs/method.md); 30× the rate and 30 epochs (9,630 updates) is
+                // the recipe measured on this data
+                sequence.train.epochs = 30;
+                sequence.train.learning_rate = 3e-4;
+                (1080, 400, 100)
+            }
             Preset::Quick => {
                 // Table III's learning rate (1e-5) learns nothing in a few hundred updates
                 sequence.train.epochs = 12;
@@ -88,12 +117,12 @@ impl StudyConfig {
         };
         Self {
             preset,
-            expert: MctsConfig::default(),
+            expert,
             dataset_episodes,
             dataset_seed: 0,
             dataset_dart_epsilon: 0.0,
             dataset_dart_noise: uwdt_dataset::DartNoise::Uniform,
-            dataset_recovery: Vec::new(),
+            dataset_recovery,
             sequence,
             baselines,
             entropy_episodes,
