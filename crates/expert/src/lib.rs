@@ -730,10 +730,11 @@ impl Policy for MctsPolicy {
 
 impl PolicyFactory for MctsPolicy {
     fn name(&self) -> String {
-        format!(
-            "mcts-b{}-h{}",
-            self.mcts.config.budget, self.mcts.config.horizon
-        )
+        let c = &self.mcts.config;
+        match c.particles {
+            0 => format!("mcts-b{}-h{}", c.budget, c.horizon),
+            k => format!("mcts-b{}-h{}-k{k}", c.budget, c.horizon),
+        }
     }
 
     fn build(&self) -> Box<dyn Policy> {
