@@ -749,13 +749,18 @@ mod tests {
     use uwdt_sim::scenario::ScenarioConfig;
     use uwdt_sim::RoadNetwork;
 
+    /// The scenario's world of seed `seed` (no density restriction).
+    fn world(seed: u64) -> World {
+        let net = Arc::new(RoadNetwork::roundabout());
+        ScenarioConfig::default()
+            .sample(&net, seed, None)
+            .unwrap()
+            .world
+    }
+
     #[test]
     fn planning_is_deterministic_and_counts_the_budget() {
-        let net = Arc::new(RoadNetwork::roundabout());
-        let w = ScenarioConfig::default()
-            .sample(&net, 3, None)
-            .unwrap()
-            .world;
+        let w = world(3);
         let cfg = MctsConfig {
             budget: 40,
             ..MctsConfig::default()
@@ -815,11 +820,7 @@ mod tests {
     #[test]
     fn effect_classes_merge_only_identical_steps() {
         use crate::consistency::effect_classes;
-        let net = Arc::new(RoadNetwork::roundabout());
-        let mut w = ScenarioConfig::default()
-            .sample(&net, 3, None)
-            .unwrap()
-            .world;
+        let mut w = world(3);
         w.step(MetaAction::Faster);
         w.step(MetaAction::Faster);
         let c = effect_classes(&w);
@@ -837,11 +838,7 @@ mod tests {
     /// setting is left out of the serialised config when off (earlier hashes stand).
     #[test]
     fn grid_visibility_ignores_vehicles_outside_the_window() {
-        let net = Arc::new(RoadNetwork::roundabout());
-        let w = ScenarioConfig::default()
-            .sample(&net, 8, None)
-            .unwrap()
-            .world;
+        let w = world(8);
         assert!(w.vehicles.len() > 2);
         let seen = visible_part(&w);
         let ego = w.vehicles[0].position;
@@ -878,11 +875,7 @@ mod tests {
     /// destination.
     #[test]
     fn observer_belief_plans_and_checks_its_destinations() {
-        let net = Arc::new(RoadNetwork::roundabout());
-        let w = ScenarioConfig::default()
-            .sample(&net, 8, None)
-            .unwrap()
-            .world;
+        let w = world(8);
         let cfg = MctsConfig {
             budget: 20,
             belief: Belief::Observer,
@@ -906,11 +899,7 @@ mod tests {
     /// be combined with are named.
     #[test]
     fn particles_value_every_action_on_the_same_draws() {
-        let net = Arc::new(RoadNetwork::roundabout());
-        let w = ScenarioConfig::default()
-            .sample(&net, 8, None)
-            .unwrap()
-            .world;
+        let w = world(8);
         let cfg = MctsConfig {
             budget: 10,
             belief: Belief::Observer,

@@ -33,15 +33,12 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
     cfg.scenario.validate(&net)?;
     let mut st = Stages::new(root);
     let spec = dataset_spec(cfg);
-    let (data, h_main) = dataset_stage(&mut st, "data", &spec, &net)?;
-    let (also, h_data) = recovery_stages(
-        &mut st,
-        &cfg.dataset_recovery,
-        &cfg.scenario,
-        &cfg.expert,
-        &h_main,
-        &net,
-    )?;
+    let StudyData {
+        main: data,
+        also,
+        h_main,
+        h_data,
+    } = data_stages(&mut st, &spec, &cfg.dataset_recovery, &net)?;
     // the teacher = the DT baseline
     let h_teacher = hash_of(&("dt", &h_data, &cfg.sequence));
     let teacher = sequence_stage(
@@ -187,7 +184,7 @@ pub(crate) fn expert_dataset(
 }
 
 /// The stage `name` (`data`, `recovery-i`): an expert dataset; returns its folder and hash.
-pub(crate) fn dataset_stage(
+fn dataset_stage(
     st: &mut Stages,
     name: &str,
     spec: &uwdt_dataset::DatasetSpec,
@@ -213,31 +210,45 @@ pub(crate) fn dataset_stage(
     Ok((data, h_data))
 }
 
-/// The stages `recovery-0`, `recovery-1`, …: the recovery sets; returns their folders and
-/// the data hash of the sequence learners' stages (the main dataset's alone without sets,
-/// so a study without them keeps its earlier hashes).
-pub(crate) fn recovery_stages(
+/// The study's data: the main dataset and the recovery sets' folders, with their hashes.
+pub(crate) struct StudyData {
+    pub main: PathBuf,
+    pub also: Vec<PathBuf>,
+    /// The main dataset's hash (what CQL depends on).
+    pub h_main: String,
+    /// What the sequence learners' stages depend on: the main dataset's hash alone when
+    /// there are no recovery sets (so a study without them keeps its earlier hashes).
+    pub h_data: String,
+}
+
+/// The stages `data` (`spec`) and `recovery-0`, `recovery-1`, … (`sets`, recorded by
+/// `spec`'s expert on its scenario).
+pub(crate) fn data_stages(
     st: &mut Stages,
+    spec: &uwdt_dataset::DatasetSpec,
     sets: &[crate::config::RecoverySet],
-    scenario: &uwdt_sim::scenario::ScenarioConfig,
-    expert: &uwdt_expert::MctsConfig,
-    h_main: &str,
     net: &Arc<RoadNetwork>,
-) -> Result<(Vec<PathBuf>, String)> {
-    let mut dirs = Vec::new();
+) -> Result<StudyData> {
+    let (main, h_main) = dataset_stage(st, "data", spec, net)?;
+    let mut also = Vec::new();
     let mut hashes = Vec::new();
     for (i, set) in sets.iter().enumerate() {
-        let spec = crate::config::recovery_spec(set, scenario, expert);
-        let (dir, h) = dataset_stage(st, &format!("recovery-{i}"), &spec, net)?;
-        dirs.push(dir);
+        let set_spec = crate::config::recovery_spec(set, &spec.scenario, &spec.expert);
+        let (dir, h) = dataset_stage(st, &format!("recovery-{i}"), &set_spec, net)?;
+        also.push(dir);
         hashes.push(h);
     }
-    let h = if hashes.is_empty() {
-        h_main.to_string()
+    let h_data = if hashes.is_empty() {
+        h_main.clone()
     } else {
-        hash_of(&(h_main, &hashes))
+        hash_of(&(&h_main, &hashes))
     };
-    Ok((dirs, h))
+    Ok(StudyData {
+        main,
+        also,
+        h_main,
+        h_data,
+    })
 }
 
 /// The stage `name`: one sequence learner (DT, UWDT, BC) trained on `data` and the

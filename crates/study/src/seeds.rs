@@ -14,7 +14,7 @@ use crate::error::{read_json, Result, StudyError};
 use crate::learners::Learner;
 use crate::methods::{EvalFile, GROUPS, MIXED};
 use crate::pipeline::{
-    dataset_stage, entropy_stage, eval_stage, expert_dataset, recovery_stages, sequence_stage,
+    data_stages, entropy_stage, eval_stage, expert_dataset, sequence_stage, StudyData,
 };
 use crate::stages::{hash_of, Stages};
 use serde::{Deserialize, Serialize};
@@ -171,15 +171,12 @@ pub fn run(cfg: &SeedsConfig, root: &Path) -> Result<PathBuf> {
         &cfg.scenario,
         &cfg.expert,
     );
-    let (data, h_main) = dataset_stage(&mut st, "data", &spec, &net)?;
-    let (also, h_data) = recovery_stages(
-        &mut st,
-        &cfg.dataset_recovery,
-        &cfg.scenario,
-        &cfg.expert,
-        &h_main,
-        &net,
-    )?;
+    let StudyData {
+        main: data,
+        also,
+        h_data,
+        ..
+    } = data_stages(&mut st, &spec, &cfg.dataset_recovery, &net)?;
     let eval = |st: &mut Stages, seed: u64, name: &str, label: &str, run: &Path, h: &str| {
         let h_eval = hash_of(&(
             "eval-mixed",
