@@ -146,7 +146,7 @@ impl StudyConfig {
                 ("eval_episodes_per_density", self.eval_episodes_per_density),
             ],
         )?;
-        check_recovery(&self.dataset_recovery, self.dataset_seed, &self.expert)?;
+        check_recovery(&self.dataset_recovery, self.dataset_seed)?;
         Ok(self.baselines.validate()?)
     }
 
@@ -174,11 +174,7 @@ pub struct RecoverySet {
 }
 
 /// The recovery sets' own checks, each error naming the set's field.
-pub(crate) fn check_recovery(
-    sets: &[RecoverySet],
-    dataset_seed: u64,
-    expert: &MctsConfig,
-) -> Result<()> {
+pub(crate) fn check_recovery(sets: &[RecoverySet], dataset_seed: u64) -> Result<()> {
     let mut seeds = vec![dataset_seed];
     for (i, set) in sets.iter().enumerate() {
         let bad = |field: &str, what: String| {
@@ -212,21 +208,8 @@ pub(crate) fn check_recovery(
             );
         }
         seeds.push(set.seed);
-        recovery_spec(set, &ScenarioConfig::default(), expert).validate()?;
     }
     Ok(())
-}
-
-/// The dataset a recovery set asks for.
-pub(crate) fn recovery_spec(
-    set: &RecoverySet,
-    scenario: &ScenarioConfig,
-    expert: &MctsConfig,
-) -> uwdt_dataset::DatasetSpec {
-    let mut spec = crate::pipeline::expert_dataset(set.seed, set.episodes, scenario, expert);
-    spec.dart_epsilon = set.dart_epsilon;
-    spec.dart_noise = set.dart_noise;
-    spec
 }
 
 /// What the pipeline and the multi-seed study both check: the expert, the sequence

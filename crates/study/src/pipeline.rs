@@ -233,7 +233,9 @@ pub(crate) fn data_stages(
     let mut also = Vec::new();
     let mut hashes = Vec::new();
     for (i, set) in sets.iter().enumerate() {
-        let set_spec = crate::config::recovery_spec(set, &spec.scenario, &spec.expert);
+        let mut set_spec = expert_dataset(set.seed, set.episodes, &spec.scenario, &spec.expert);
+        set_spec.dart_epsilon = set.dart_epsilon;
+        set_spec.dart_noise = set.dart_noise;
         let (dir, h) = dataset_stage(st, &format!("recovery-{i}"), &set_spec, net)?;
         also.push(dir);
         hashes.push(h);

@@ -95,7 +95,7 @@ impl SeedsConfig {
                 ("eval_episodes", self.eval_episodes),
             ],
         )?;
-        crate::config::check_recovery(&self.dataset_recovery, self.dataset_seed, &self.expert)?;
+        crate::config::check_recovery(&self.dataset_recovery, self.dataset_seed)?;
         let field = |name: &str, what: &str| {
             Err(StudyError::Config(format!(
                 "field `{name}`: expected {what}"
