@@ -63,7 +63,9 @@ pub(crate) fn data_description(
         .map(|r| {
             let noise = match r.dart_noise {
                 uwdt_dataset::DartNoise::Faster => "faster",
-                _ => "uniform",
+                uwdt_dataset::DartNoise::Uniform => "uniform",
+                // refused by `check_recovery`; named rather than mislabelled if it ever passes
+                uwdt_dataset::DartNoise::Policy => "policy",
             };
             format!(
                 "{} at DART ε = {} (`--dart-noise {noise}`, seed {})",
