@@ -96,6 +96,7 @@ fn a_tiny_study_runs_every_stage_and_then_skips_them() {
         assert!(out.join("figures").join(f).is_file(), "{f}");
     }
     let eval = std::fs::read(out.join("eval/uwdt/mixed.json")).unwrap();
+    let described = std::fs::read(out.join("study.toml")).unwrap();
     // the same command again: every stage is skipped, nothing is recomputed
     let again = ok(uwdt(&["pipeline", "--config", c, "--out", o]));
     let e = String::from_utf8_lossy(&again.stderr);
@@ -115,6 +116,8 @@ fn a_tiny_study_runs_every_stage_and_then_skips_them() {
         e.contains("eval/mcts") && e.contains("another configuration"),
         "{e}"
     );
+    // the refused run leaves the finished study's description as it was
+    assert_eq!(described, std::fs::read(out.join("study.toml")).unwrap());
     // a config file with a misspelt field is named
     std::fs::write(&cfg, "preset = \"quick\"\nevall_seed = 3\n").unwrap();
     let o3 = uwdt(&["pipeline", "--config", c, "--out", o]);

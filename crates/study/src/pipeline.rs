@@ -28,7 +28,6 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
         threads
     );
     eprintln!("study configuration:\n{text}");
-    crate::error::write(&root.join("study.toml"), text.as_bytes())?;
     let net = Arc::new(RoadNetwork::roundabout());
     cfg.scenario.validate(&net)?;
     let mut st = Stages::new(root);
@@ -142,6 +141,9 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
             &net,
         )?;
     }
+    // written with the report, not before the stages: a run refused by a stage made from
+    // other settings leaves the folder's description of its finished study as it was
+    crate::error::write(&root.join("study.toml"), text.as_bytes())?;
     let report = crate::report::write(root, cfg, &st, &net, threads)?;
     eprintln!(
         "pipeline finished in {:.0} s: {}",

@@ -163,7 +163,6 @@ pub fn run(cfg: &SeedsConfig, root: &Path) -> Result<PathBuf> {
     );
     let net = Arc::new(RoadNetwork::roundabout());
     cfg.scenario.validate(&net)?;
-    crate::error::write(&root.join("seeds.toml"), text.as_bytes())?;
     let mut st = Stages::new(root);
     let spec = expert_dataset(
         cfg.dataset_seed,
@@ -253,6 +252,8 @@ pub fn run(cfg: &SeedsConfig, root: &Path) -> Result<PathBuf> {
             )?;
         }
     }
+    // with the report (as the pipeline's study.toml): a refused run replaces nothing
+    crate::error::write(&root.join("seeds.toml"), text.as_bytes())?;
     let report = write_report(root, cfg, &st, threads)?;
     eprintln!(
         "uwdt seeds finished in {:.0} s: {}",
