@@ -11,7 +11,8 @@ use uwdt_study::{Preset, SeedsConfig, StudyConfig};
 pub struct PipelineArgs {
     /// Scale of the study: `quick` (1,000 expert episodes and short training: every table
     /// and figure in about ten minutes, not the paper's scale) or `paper` (5,400 expert
-    /// episodes, Table III's training, 100 episodes per density).
+    /// episodes, 4,320 of them with recovery states, 30 epochs, 100 episodes per density:
+    /// about three hours on 2 cores).
     #[arg(long, default_value = "quick", value_parser = Preset::NAMES)]
     preset: String,
     /// The whole study configuration instead of a preset (TOML: edit the `study.toml` a
@@ -48,10 +49,7 @@ pub fn run(a: PipelineArgs) -> Result<()> {
         return Ok(());
     }
     // every stage's settings are checked now, not when the stage comes (hours later)
-    cfg.validate().with_context(|| match &a.config {
-        Some(p) => format!("in {}", p.display()),
-        None => "in the preset's configuration".into(),
-    })?;
+    cfg.validate().with_context(|| source(&a.config))?;
     let root = a
         .out
         .clone()
@@ -61,11 +59,19 @@ pub fn run(a: PipelineArgs) -> Result<()> {
     Ok(())
 }
 
+/// Where a configuration came from, for its errors.
+fn source(config: &Option<PathBuf>) -> String {
+    match config {
+        Some(p) => format!("in {}", p.display()),
+        None => "in the preset's configuration".into(),
+    }
+}
+
 #[derive(Args)]
 pub struct SeedsArgs {
     /// Scale: the pipeline preset whose dataset, training and entropy settings it takes:
-    /// `quick` (1,000 episodes, about an hour on 2 cores) or `paper` (5,400 episodes,
-    /// Table III's training: about 11 hours).
+    /// `quick` (1,000 episodes, about an hour on 2 cores) or `paper` (the pipeline's
+    /// paper data and training: about 11 hours, estimated from its stages).
     #[arg(long, default_value = "quick", value_parser = Preset::NAMES)]
     preset: String,
     /// The whole multi-seed configuration instead of a preset (TOML: edit the `seeds.toml`
@@ -92,10 +98,7 @@ pub fn seeds(a: SeedsArgs) -> Result<()> {
         out!("{}", cfg.to_toml()?);
         return Ok(());
     }
-    cfg.validate().with_context(|| match &a.config {
-        Some(p) => format!("in {}", p.display()),
-        None => "in the preset's configuration".into(),
-    })?;
+    cfg.validate().with_context(|| source(&a.config))?;
     let root = a
         .out
         .clone()
