@@ -480,3 +480,26 @@ fn a_run_folder_in_use_is_refused_naming_its_holder() {
         "{err}"
     );
 }
+
+/// The paper-scale policies committed beside their report still load and play (a change of
+/// the model format or of a run configuration's fields must not strand them).
+#[test]
+fn the_committed_paper_policies_play() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/results/paper/policies");
+    for method in ["dt", "uwdt", "bc", "cql", "sac"] {
+        let j = tmp(&format!("committed-{method}.json"));
+        ok(uwdt(&[
+            "eval",
+            "--policy",
+            root.join(method).to_str().unwrap(),
+            "--episodes",
+            "2",
+            "--seed",
+            "777",
+            "--json",
+            j.to_str().unwrap(),
+        ]));
+        let v: serde_json::Value = serde_json::from_slice(&bytes(&j)).unwrap();
+        assert_eq!(v["overall"]["episodes"], 2, "{method}");
+    }
+}
