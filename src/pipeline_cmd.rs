@@ -16,7 +16,7 @@ pub struct PipelineArgs {
     #[arg(long, default_value = "quick", value_parser = Preset::NAMES)]
     preset: String,
     /// The whole study configuration instead of a preset (TOML: edit the `study.toml` a
-    /// run writes; every field is required).
+    /// finished run writes beside its report, or `--print-config`; every field is required).
     #[arg(long, conflicts_with = "preset")]
     config: Option<PathBuf>,
     /// Output folder (default: runs/<preset>).
@@ -75,7 +75,8 @@ pub struct SeedsArgs {
     #[arg(long, default_value = "quick", value_parser = Preset::NAMES)]
     preset: String,
     /// The whole multi-seed configuration instead of a preset (TOML: edit the `seeds.toml`
-    /// a run writes, or `--print-config`; every field is required).
+    /// a finished run writes beside its report, or `--print-config`; every field is
+    /// required).
     #[arg(long, conflicts_with = "preset")]
     config: Option<PathBuf>,
     /// Output folder (default: runs/seeds-<preset>).
