@@ -18,6 +18,10 @@
 //! With `ROUNDS` > 0 (after `WINDOW`, then `PER_ROUND`, default 1,000), DAgger: each round
 //! the probe drives `PER_ROUND` new episodes, the expert labels every state it visits,
 //! and the probe is retrained from scratch on everything so far.
+//! With `CRITICALITY` c > 0 (after `PER_ROUND`), each state's loss is weighted by
+//! 1 + c · g / mean g over the training states, g = max_a Q(a) − min(Q(IDLE), Q(FASTER),
+//! Q(SLOWER)) from the expert's root values: the states where the speed choice matters
+//! count most.
 
 use candle_core::{DType, Device, Tensor, Var};
 use rand::seq::SliceRandom;
@@ -34,6 +38,7 @@ use uwdt_sim::observation::Pose;
 use uwdt_sim::vehicle::speed_to_index;
 use uwdt_sim::{MetaAction, Observation, RoadNetwork, World};
 use uwdt_train::optim::AdamW;
+use uwdt_train::sequence::value_spread;
 
 const EGO: usize = 5;
 const PER: usize = 5;
@@ -230,7 +235,7 @@ impl PolicyFactory for ProbeFactory {
     }
 }
 
-const NAMES: [&str; 10] = [
+const NAMES: [&str; 11] = [
     "DATA",
     "EPOCHS",
     "EVAL_EPISODES",
@@ -241,6 +246,7 @@ const NAMES: [&str; 10] = [
     "WINDOW",
     "ROUNDS",
     "PER_ROUND",
+    "CRITICALITY",
 ];
 
 /// Positional argument `i`, or its default; a missing or unparsable one is named.
@@ -266,11 +272,25 @@ struct Settings {
     lr: f64,
 }
 
+/// Per-state loss weights 1 + c · gap / mean gap (all 1 when c = 0).
+fn criticality_weights(gaps: &[f64], c: f64) -> Vec<f32> {
+    let mean = gaps.iter().sum::<f64>() / gaps.len().max(1) as f64;
+    gaps.iter()
+        .map(|g| {
+            if c > 0.0 && mean > 0.0 {
+                (1.0 + c * g / mean) as f32
+            } else {
+                1.0
+            }
+        })
+        .collect()
+}
+
 /// Trains the MLP from scratch on `(xs, ys)`, reporting on the validation states.
 fn train(
     set: &Settings,
     d: usize,
-    (xs, ys): (&[f32], &[u32]),
+    (xs, ys, ws): (&[f32], &[u32], &[f32]),
     (vx, vy): (&[f32], &[u32]),
 ) -> Result<Mlp, Box<dyn std::error::Error>> {
     let n = ys.len();
@@ -307,6 +327,15 @@ fn train(
         let picked = logits.gather(&idx, 1)?.squeeze(1)?;
         (lse - picked)?.mean_all()
     };
+    // weighted: Σ w_i nll_i / Σ w_i
+    let weighted_nll = |logits: &Tensor, y: &[u32], w: &[f32]| -> candle_core::Result<Tensor> {
+        let lse = logits.log_sum_exp(1)?;
+        let idx = Tensor::from_vec(y.to_vec(), (y.len(), 1), &dev)?;
+        let picked = logits.gather(&idx, 1)?.squeeze(1)?;
+        let wt = Tensor::from_vec(w.to_vec(), w.len(), &dev)?;
+        let total: f32 = w.iter().sum();
+        ((lse - picked)? * wt)?.sum_all()? / total as f64
+    };
     let mut opt = AdamW::new([0.9, 0.999], 1e-8, 0.0);
     let batch = 256;
     let mut order: Vec<usize> = (0..n).collect();
@@ -318,12 +347,20 @@ fn train(
         for chunk in order.chunks(batch) {
             let mut bx = Vec::with_capacity(chunk.len() * d);
             let mut by = Vec::with_capacity(chunk.len());
+            let mut bw = Vec::with_capacity(chunk.len());
             for &i in chunk {
                 bx.extend_from_slice(&xs[i * d..(i + 1) * d]);
                 by.push(ys[i]);
+                bw.push(ws[i]);
             }
             let x = Tensor::from_vec(bx, (chunk.len(), d), &dev)?;
-            let loss = nll(&forward(&x, &params)?, &by)?;
+            let logits = forward(&x, &params)?;
+            // unweighted: the plain mean, as before the weights existed (same bytes)
+            let loss = if bw.iter().all(|w| *w == 1.0) {
+                nll(&logits, &by)?
+            } else {
+                weighted_nll(&logits, &by, &bw)?
+            };
             total += loss.to_scalar::<f32>()? as f64 * chunk.len() as f64;
             let g = loss.backward()?;
             opt.step(&params, &g, set.lr, 1.0)?;
@@ -425,6 +462,7 @@ fn add(
     ep: &uwdt_dataset::EpisodeData,
     xs: &mut Vec<f32>,
     ys: &mut Vec<u32>,
+    gaps: &mut Vec<f64>,
 ) {
     let speeds = &scenario.ego_target_speeds;
     let mut target = speeds[speed_to_index(speeds, scenario.ego_speed)];
@@ -434,6 +472,7 @@ fn add(
         table.features_with(poses, target, &mut buf);
         xs.extend_from_slice(&buf);
         ys.push(s.action as u32);
+        gaps.push(value_spread(&s.values));
         let step: i64 = match MetaAction::from_id(s.executed as usize) {
             Some(MetaAction::Faster) => 1,
             Some(MetaAction::Slower) => -1,
@@ -443,6 +482,42 @@ fn add(
             let idx = speed_to_index(speeds, poses[0].speed) as i64 + step;
             target = speeds[idx.clamp(0, speeds.len() as i64 - 1) as usize];
         }
+    }
+}
+
+/// Quantiles of the states' criticality, over all training states and by label.
+fn report_gaps(gaps: &[f64], ys: &[u32]) {
+    let q = |mut v: Vec<f64>| -> String {
+        if v.is_empty() {
+            return "-".into();
+        }
+        v.sort_by(f64::total_cmp);
+        let at = |p: f64| v[((v.len() - 1) as f64 * p) as usize];
+        format!(
+            "n {} mean {:.4} | p50 {:.4} p90 {:.4} p99 {:.4} max {:.4}",
+            v.len(),
+            v.iter().sum::<f64>() / v.len() as f64,
+            at(0.5),
+            at(0.9),
+            at(0.99),
+            at(1.0)
+        )
+    };
+    eprintln!(
+        "criticality (best root value - the worst of IDLE, FASTER, SLOWER): all {}",
+        q(gaps.to_vec())
+    );
+    for (a, name) in ["LANE_LEFT", "IDLE", "LANE_RIGHT", "FASTER", "SLOWER"]
+        .iter()
+        .enumerate()
+    {
+        let of: Vec<f64> = gaps
+            .iter()
+            .zip(ys)
+            .filter(|(_, y)| **y == a as u32)
+            .map(|(g, _)| *g)
+            .collect();
+        eprintln!("  labelled {name}: {}", q(of));
     }
 }
 
@@ -472,6 +547,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let window: String = arg(&args, 7, Some("grid".to_string()))?;
     let rounds: usize = arg(&args, 8, Some(0))?;
     let per_round: usize = arg(&args, 9, Some(1000))?;
+    let criticality: f64 = arg(&args, 10, Some(0.0))?;
     let known = ["grid", "all"]
         .iter()
         .flat_map(|w| [String::new(), "-polar".into()].map(|p| format!("{w}{p}")))
@@ -511,13 +587,29 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let d = table.len();
     // Every 20th episode of each dataset is held out (5 %, as the sequence trainers).
     let (mut xs, mut ys, mut vx, mut vy) = (vec![], vec![], vec![], vec![]);
+    let (mut gaps, mut val_gaps) = (vec![], vec![]);
     for ep in sets.iter().flat_map(|s| &s.episodes) {
         if ep.index % 20 == 19 {
-            add(&table, &sets[0].meta.spec.scenario, ep, &mut vx, &mut vy);
+            add(
+                &table,
+                &sets[0].meta.spec.scenario,
+                ep,
+                &mut vx,
+                &mut vy,
+                &mut val_gaps,
+            );
         } else {
-            add(&table, &sets[0].meta.spec.scenario, ep, &mut xs, &mut ys);
+            add(
+                &table,
+                &sets[0].meta.spec.scenario,
+                ep,
+                &mut xs,
+                &mut ys,
+                &mut gaps,
+            );
         }
     }
+    report_gaps(&gaps, &ys);
     if vy.is_empty() || ys.is_empty() {
         return Err(
             "DATA: need at least 20 episodes (every 20th is held out for validation)".into(),
@@ -525,7 +617,12 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     }
     let net = Arc::new(RoadNetwork::roundabout());
     let scenario = ds.meta.spec.scenario.clone();
-    let mut mlp = train(&set, d, (&xs, &ys), (&vx, &vy))?;
+    let mut mlp = train(
+        &set,
+        d,
+        (&xs, &ys, &criticality_weights(&gaps, criticality)),
+        (&vx, &vy),
+    )?;
     for round in 0..=rounds {
         let factory = ProbeFactory {
             table,
@@ -561,9 +658,14 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             "round {round}: {per_round} probe-driven episodes ({crashed} crashed), expert labels L/I/R/F/S {labels:?}"
         );
         for ep in &eps {
-            add(&table, &spec.scenario, ep, &mut xs, &mut ys);
+            add(&table, &spec.scenario, ep, &mut xs, &mut ys, &mut gaps);
         }
-        mlp = train(&set, d, (&xs, &ys), (&vx, &vy))?;
+        mlp = train(
+            &set,
+            d,
+            (&xs, &ys, &criticality_weights(&gaps, criticality)),
+            (&vx, &vy),
+        )?;
     }
     Ok(())
 }

@@ -12,7 +12,7 @@ use uwdt_dataset::{Dataset, EpisodeData};
 use uwdt_nn::encoder::to_channels_last;
 use uwdt_nn::{ActionToken, ModelConfig, Steps};
 use uwdt_sim::observation::{GridConfig, OccupancyGrid, Pose};
-use uwdt_sim::RoadNetwork;
+use uwdt_sim::{MetaAction, RoadNetwork};
 
 /// Discounted returns-to-go (eq. 5): R_t = Σ_{k≥t} γ^{k−t} r_k, by the recursion
 /// R_t = r_t + γ R_{t+1}, R_{T+1} = 0.
@@ -24,6 +24,18 @@ pub fn returns_to_go(rewards: &[f64], gamma: f64) -> Vec<f64> {
         *o = acc;
     }
     out
+}
+
+/// How much the speed choice matters at a step: the planner's best root value less the
+/// worst of IDLE's, FASTER's and SLOWER's (≥ 0). Lane changes are left out of the worst:
+/// they are nearly always poor, and counting them would make every state look critical.
+pub fn value_spread(values: &[f64; 5]) -> f64 {
+    let best = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let worst = [MetaAction::Idle, MetaAction::Faster, MetaAction::Slower]
+        .iter()
+        .map(|a| values[*a as usize])
+        .fold(f64::INFINITY, f64::min);
+    (best - worst).max(0.0)
 }
 
 /// One episode, ready to cut into windows.
@@ -207,6 +219,41 @@ impl Sequences {
             }
         }
         class_weights_of(&count, power)
+    }
+
+    /// The mean [`value_spread`] over the training episodes' steps (the normaliser of the
+    /// criticality weights).
+    pub fn mean_value_spread(&self) -> f64 {
+        let (mut sum, mut n) = (0.0, 0usize);
+        for &i in &self.train {
+            for s in &self.dataset.episodes[self.all[i].episode].steps {
+                sum += value_spread(&s.values);
+                n += 1;
+            }
+        }
+        if n == 0 {
+            0.0
+        } else {
+            sum / n as f64
+        }
+    }
+
+    /// Criticality loss weights of a batch's slots (the layout of [`Sequences::batch`]):
+    /// (1 + c·g/ḡ) / (1 + c) with g the step's [`value_spread`] and ḡ = `mean` (from
+    /// [`Sequences::mean_value_spread`]), so the mean weight over the training steps is 1
+    /// and the states where the speed choice matters count most. Padding slots get 1 (the
+    /// loss masks them).
+    pub fn criticality_weights(&self, windows: &[Window], k: usize, c: f64, mean: f64) -> Vec<f32> {
+        let mut w = vec![1f32; windows.len() * k];
+        for (bi, win) in windows.iter().enumerate() {
+            let e = self.episode(win.seq);
+            let pad = k - win.len;
+            for j in 0..win.len {
+                let g = value_spread(&e.steps[win.start + j].values);
+                w[bi * k + pad + j] = ((1.0 + c * g / mean) / (1.0 + c)) as f32;
+            }
+        }
+        w
     }
 
     /// Soft targets of a batch's slots (row-major `[slot][action]`, zeros at padding): the
@@ -442,5 +489,82 @@ mod tests {
         assert_eq!(rtg[3], 2.0);
         assert!((rtg[2] - 1.8).abs() < 1e-12);
         assert!(returns_to_go(&[], 0.99).is_empty());
+    }
+
+    /// The spread is the best root value less the worst speed action's (lane changes are
+    /// left out of the worst, not of the best).
+    #[test]
+    fn value_spread_is_the_speed_actions_range() {
+        // [LEFT, IDLE, RIGHT, FASTER, SLOWER]
+        assert_eq!(value_spread(&[5.0, 1.0, -3.0, 2.0, 0.5]), 4.5);
+        assert_eq!(value_spread(&[-9.0, 1.0, -9.0, 2.0, 1.5]), 1.0);
+        assert_eq!(value_spread(&[0.0; 5]), 0.0);
+    }
+
+    /// Criticality weights follow (1 + c·g/ḡ)/(1 + c): mean 1 over the training steps, the
+    /// most critical steps heaviest, all 1 where every step is alike.
+    #[test]
+    fn criticality_weights_have_mean_one_over_the_training_steps() {
+        let dir = std::env::temp_dir().join(format!("uwdt-criticality-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let spec = uwdt_dataset::DatasetSpec {
+            seed: 5,
+            episodes: 6,
+            shard_size: 6,
+            scenario: Default::default(),
+            expert: uwdt_expert::MctsConfig {
+                budget: 4,
+                ..Default::default()
+            },
+            dart_epsilon: 0.0,
+            dart_noise: Default::default(),
+            behaviour: None,
+        };
+        let net = Arc::new(RoadNetwork::roundabout());
+        uwdt_dataset::generate(&dir, &spec, None, &net, &|| ()).unwrap();
+        let data = Arc::new(Dataset::open(&dir).unwrap());
+        let model = ModelConfig::default();
+        let seqs = Sequences::new(data, 0.99, 0.0, 0, &model).unwrap();
+        let k = seqs.all.iter().map(Sequence::len).max().unwrap();
+        // one window per training episode, covering all of it
+        let windows: Vec<Window> = seqs
+            .train
+            .iter()
+            .map(|&seq| Window {
+                seq,
+                start: 0,
+                len: seqs.all[seq].len(),
+            })
+            .collect();
+        let mean = seqs.mean_value_spread();
+        assert!(mean > 0.0, "the planner's values differ somewhere");
+        let c = 3.0;
+        let w = seqs.criticality_weights(&windows, k, c, mean);
+        let (mut sum, mut n, mut top) = (0.0, 0usize, (0f32, 0f64));
+        for (bi, win) in windows.iter().enumerate() {
+            let e = &seqs.dataset.episodes[seqs.all[win.seq].episode];
+            for j in 0..win.len {
+                let (wt, g) = (
+                    w[bi * k + k - win.len + j],
+                    value_spread(&e.steps[j].values),
+                );
+                let want = (1.0 + c * g / mean) / (1.0 + c);
+                assert!((wt as f64 - want).abs() < 1e-6, "{wt} vs {want}");
+                sum += wt as f64;
+                n += 1;
+                if wt > top.0 {
+                    top = (wt, g);
+                }
+            }
+            // padding slots carry 1 (masked by the loss)
+            assert!(w[bi * k..bi * k + k - win.len].iter().all(|x| *x == 1.0));
+        }
+        assert!(
+            (sum / n as f64 - 1.0).abs() < 1e-5,
+            "mean {}",
+            sum / n as f64
+        );
+        assert!(top.0 > 1.0 && top.1 > mean);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -61,6 +61,14 @@ pub struct TrainConfig {
     pub soft_labels: f64,
     #[serde(skip_serializing_if = "is_half")]
     pub soft_mix: f64,
+    /// Criticality weighting of the loss: each step's token is weighted by
+    /// (1 + c·g/ḡ)/(1 + c), g the expert's best root value less the worst of IDLE's,
+    /// FASTER's and SLOWER's at that step (`sequence::value_spread`), ḡ its mean over the
+    /// training steps — so the states where the speed choice matters (a brake before a
+    /// conflict) count most, and the mean weight stays 1. Multiplies the student's entropy
+    /// weights. 0 (the paper) weighs every token alike. Written only when not 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub criticality: f64,
     /// Augmentation of the training grids: every background vehicle of a training window
     /// is moved along its heading by an offset drawn uniformly in ±`jitter` metres (one
     /// offset per vehicle for the whole window, from the epoch's seed), below the grid's
@@ -97,6 +105,7 @@ impl Default for TrainConfig {
             class_balance: 0.0,
             soft_labels: 0.0,
             soft_mix: 0.5,
+            criticality: 0.0,
             jitter: 0.0,
         }
     }
@@ -146,6 +155,9 @@ impl TrainConfig {
         }
         if !(0.0..=2.0).contains(&self.class_balance) {
             return bad("class_balance", "must be in [0, 2]");
+        }
+        if !(self.criticality.is_finite() && (0.0..=100.0).contains(&self.criticality)) {
+            return bad("criticality", "must be in [0, 100] (0 = every step alike)");
         }
         if !(0.0..=1.0).contains(&self.soft_mix) {
             return bad("soft_mix", "must be in [0, 1]");
@@ -492,6 +504,19 @@ pub fn train(
     observer.start(progress.steps_done, total);
     let val_windows = seqs.validation_windows(k);
     let class_weights = seqs.class_weights(config.model.actions, tc.class_balance);
+    let spread_mean = if tc.criticality > 0.0 {
+        let m = seqs.mean_value_spread();
+        if !(m > 0.0 && m.is_finite()) {
+            return Err(TrainError::Config(format!(
+                "train.criticality = {} needs the planner's root values, but every training \
+                 step's values are equal (mean spread {m}): this dataset carries none to weigh by",
+                tc.criticality
+            )));
+        }
+        m
+    } else {
+        0.0
+    };
     let mut step = progress.steps_done;
     let mut last_epoch: Option<EpochLog> = None;
     for epoch in progress.epochs_done..tc.epochs {
@@ -519,11 +544,15 @@ pub fn train(
                 }
                 None => (vec![1.0; batch.targets.len()], None, None),
             };
-            let weights: Vec<f32> = weights
+            let mut weights: Vec<f32> = weights
                 .iter()
                 .zip(&batch.targets)
                 .map(|(w, &t)| w * class_weights.get(t as usize).copied().unwrap_or(1.0))
                 .collect();
+            if tc.criticality > 0.0 {
+                let c = seqs.criticality_weights(chunk, k, tc.criticality, spread_mean);
+                weights.iter_mut().zip(c).for_each(|(w, c)| *w *= c);
+            }
             let lr = learning_rate(tc.learning_rate, warmup, step);
             let soft = (tc.soft_labels > 0.0).then(|| {
                 seqs.soft_targets(chunk, k, config.model.actions, tc.soft_labels, tc.soft_mix)
