@@ -50,7 +50,7 @@ impl Sequence {
 }
 
 /// A window of `len` steps of sequence `seq` starting at step `start`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct Window {
     pub seq: usize,
     pub start: usize,

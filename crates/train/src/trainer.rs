@@ -20,7 +20,7 @@ use rand_chacha::ChaCha20Rng;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use uwdt_nn::model::{distributions, soft_cross_entropy, weighted_cross_entropy};
-use uwdt_nn::{Mode, Model, ModelConfig};
+use uwdt_nn::{ActionToken, Mode, Model, ModelConfig};
 
 /// Optimisation settings. Defaults are Table III's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -330,19 +330,31 @@ pub struct Teacher {
 }
 
 impl Teacher {
-    /// Per-slot weights of a batch from the teacher's entropies (evaluation mode), with the
-    /// batch's mean entropy and largest weight.
-    pub fn weigh(&self, batch: &Batch) -> Result<(Vec<f32>, f64, f64), TrainError> {
+    /// The teacher's entropy at every slot of `batch` (evaluation mode).
+    pub fn entropies(&self, batch: &Batch) -> Result<Vec<f64>, TrainError> {
         let (emb, _) = self
             .model
             .embed_slots(&batch.states, &batch.slots, &mut Mode::Eval)?;
         let logits = self.model.logits(&emb, &batch.steps, &mut Mode::Eval)?;
-        let h: Vec<f64> = distributions(&logits)?
+        Ok(distributions(&logits)?
             .into_iter()
             .map(|(_, h)| h)
-            .collect();
-        let w = self.weights.weights(&h, &batch.steps.valid)?;
-        let valid = &batch.steps.valid;
+            .collect())
+    }
+
+    /// Per-slot weights of a batch from the teacher's entropies (evaluation mode), with the
+    /// batch's mean entropy and largest weight.
+    pub fn weigh(&self, batch: &Batch) -> Result<(Vec<f32>, f64, f64), TrainError> {
+        self.weigh_entropies(&self.entropies(batch)?, &batch.steps.valid)
+    }
+
+    /// [`Teacher::weigh`] from the slots' entropies `h`.
+    pub fn weigh_entropies(
+        &self,
+        h: &[f64],
+        valid: &[bool],
+    ) -> Result<(Vec<f32>, f64, f64), TrainError> {
+        let w = self.weights.weights(h, valid)?;
         let m = valid.iter().filter(|v| **v).count().max(1) as f64;
         let mean_h = h
             .iter()
@@ -353,6 +365,67 @@ impl Teacher {
             / m;
         let max_w = w.iter().fold(0f32, |a, b| a.max(*b)) as f64;
         Ok((w, mean_h, max_w))
+    }
+}
+
+/// The frozen teacher's entropies per training window, computed once: a window's entropies
+/// depend on nothing else (evaluation mode: no dropout, batch norm from running
+/// statistics, every sample computed apart; equal to a pass over the whole batch to float
+/// rounding), and an episode of at most K + m steps has only
+/// m + 1 windows, so after the first epochs the student's updates need no teacher pass.
+struct EntropyCache {
+    k: usize,
+    rtg_scale: f64,
+    token: ActionToken,
+    actions: usize,
+    by_window: std::collections::HashMap<Window, Vec<f64>>,
+}
+
+impl EntropyCache {
+    /// For the batches of `model` at `rtg_scale`, as the student's.
+    fn new(model: &ModelConfig, rtg_scale: f64) -> Self {
+        EntropyCache {
+            k: model.context,
+            rtg_scale,
+            token: model.action_token,
+            actions: model.actions,
+            by_window: Default::default(),
+        }
+    }
+
+    /// The teacher's entropy at every slot of the batch of `windows` (K slots each, as
+    /// [`Sequences::batch`] lays them out), computing the windows not seen before in one
+    /// batch of their own.
+    fn entropies(
+        &mut self,
+        teacher: &Teacher,
+        seqs: &Sequences,
+        windows: &[Window],
+    ) -> Result<Vec<f64>, TrainError> {
+        let mut missing: Vec<Window> = Vec::new();
+        for w in windows {
+            if !self.by_window.contains_key(w) && !missing.contains(w) {
+                missing.push(*w);
+            }
+        }
+        if !missing.is_empty() {
+            let batch = seqs.batch(
+                &missing,
+                self.k,
+                self.rtg_scale,
+                self.token,
+                self.actions,
+                None,
+            )?;
+            let h = teacher.entropies(&batch)?;
+            for (w, h) in missing.iter().zip(h.chunks(self.k)) {
+                self.by_window.insert(*w, h.to_vec());
+            }
+        }
+        Ok(windows
+            .iter()
+            .flat_map(|w| self.by_window[w].iter().copied())
+            .collect())
     }
 }
 
@@ -494,6 +567,7 @@ pub fn train(
     let class_weights = seqs.class_weights(config.model.actions, tc.class_balance);
     let mut step = progress.steps_done;
     let mut last_epoch: Option<EpochLog> = None;
+    let mut entropy_cache = EntropyCache::new(&config.model, tc.rtg_scale);
     for epoch in progress.epochs_done..tc.epochs {
         let t0 = std::time::Instant::now();
         let epoch_seed = uwdt_policy::episode_seed(tc.seed, epoch);
@@ -513,8 +587,14 @@ pub fn train(
                 jitter,
             )?;
             let (weights, h_mean, w_top) = match teacher {
-                Some(t) => {
+                // jittered grids are new every epoch: the teacher sees the batch itself
+                Some(t) if jitter.is_some() => {
                     let (w, h, m) = t.weigh(&batch)?;
+                    (w, Some(h), Some(m))
+                }
+                Some(t) => {
+                    let h = entropy_cache.entropies(t, seqs, chunk)?;
+                    let (w, h, m) = t.weigh_entropies(&h, &batch.steps.valid)?;
                     (w, Some(h), Some(m))
                 }
                 None => (vec![1.0; batch.targets.len()], None, None),
@@ -642,4 +722,73 @@ fn save_checkpoint(
     let from = cur.join("model.safetensors");
     let bytes = std::fs::read(&from).map_err(io(&from))?;
     write_atomic(&run.out.join("model.safetensors"), &bytes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::Arc;
+
+    /// The cached entropies are those of the teacher's pass over the batch itself, at every
+    /// valid slot, in every epoch — to float rounding: the kernels' blocking follows the
+    /// batch's size, so a window computed in another batch differs in the last bits
+    /// (measured: ~1e-9 relative on the paper's network).
+    #[test]
+    fn cached_teacher_entropies_equal_the_batch_pass() {
+        let dir = std::env::temp_dir().join(format!("uwdt-entropy-cache-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let spec = uwdt_dataset::DatasetSpec {
+            seed: 3,
+            episodes: 10,
+            shard_size: 10,
+            scenario: Default::default(),
+            expert: uwdt_expert::MctsConfig {
+                budget: 2,
+                ..Default::default()
+            },
+            dart_epsilon: 0.0,
+            dart_noise: Default::default(),
+            behaviour: None,
+        };
+        let net = Arc::new(uwdt_sim::RoadNetwork::roundabout());
+        uwdt_dataset::generate(&dir, &spec, None, &net, &|| ()).unwrap();
+        let data = Arc::new(uwdt_dataset::Dataset::open(&dir).unwrap());
+        // the paper's network: the kernels' blocking is that of a real student's batches
+        let model = ModelConfig::default();
+        let seqs = Sequences::new(data, 0.99, 0.0, 0, &model).unwrap();
+        let teacher = Teacher {
+            model: Model::new(model.clone(), 5).unwrap(),
+            weights: EntropyWeights::new(
+                &EntropyRange {
+                    h_min: 0.1,
+                    h_max: 1.5,
+                },
+                1.3,
+                1.5,
+                1e-6,
+            )
+            .unwrap(),
+        };
+        let mut cache = EntropyCache::new(&model, 20.0);
+        let mut rng = ChaCha20Rng::seed_from_u64(1);
+        for _epoch in 0..4 {
+            let windows = seqs.epoch_windows(model.context, &mut rng);
+            for chunk in windows.chunks(4) {
+                let batch = seqs
+                    .batch(chunk, model.context, 20.0, model.action_token, 5, None)
+                    .unwrap();
+                let direct = teacher.entropies(&batch).unwrap();
+                let cached = cache.entropies(&teacher, &seqs, chunk).unwrap();
+                assert_eq!(cached.len(), direct.len());
+                for ((c, d), v) in cached.iter().zip(&direct).zip(&batch.steps.valid) {
+                    if *v {
+                        assert!((c - d).abs() <= 1e-6 * d.abs().max(1e-3), "{c} vs {d}");
+                    }
+                }
+            }
+        }
+        // at most 3 windows of K = 20 in an episode of at most 22 steps
+        assert!(cache.by_window.len() <= 3 * 10, "{}", cache.by_window.len());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
