@@ -758,6 +758,25 @@ mod tests {
     use super::*;
     use std::sync::Arc;
 
+    /// The criticality weight is a non-negative, finite factor; anything else names the
+    /// field.
+    #[test]
+    fn criticality_outside_its_range_is_refused_by_name() {
+        for c in [-1.0, f64::NAN, 1e9] {
+            let tc = TrainConfig {
+                criticality: c,
+                ..Default::default()
+            };
+            let e = tc.validate().unwrap_err().to_string();
+            assert!(e.contains("train.criticality"), "{e}");
+        }
+        let ok = TrainConfig {
+            criticality: 10.0,
+            ..Default::default()
+        };
+        assert!(ok.validate().is_ok());
+    }
+
     /// The cached entropies are those of the teacher's pass over the batch itself, at every
     /// valid slot, in every epoch — to float rounding: the kernels' blocking follows the
     /// batch's size, so a window computed in another batch differs in the last bits
