@@ -96,6 +96,9 @@ impl StudyConfig {
                 // the recipe measured on this data
                 sequence.train.epochs = 30;
                 sequence.train.learning_rate = 3e-4;
+                // the expert's root values weigh each step by how much its speed choice
+                // matters (docs/method.md, "Criticality weighting"): DT 0.168 → 0.136
+                sequence.train.criticality = 10.0;
                 (1080, 400, 100)
             }
             Preset::Quick => {
