@@ -114,35 +114,14 @@ fn the_same_seed_gives_the_same_bytes_whatever_the_thread_count() {
     assert!(bytes(&a.join("model.safetensors")) != bytes(&c.join("model.safetensors")));
 }
 
-#[test]
-fn a_killed_run_resumes_to_the_same_bytes() {
-    // the paper-size network, so that an epoch lasts long enough to be interrupted
-    let cfg = tmp("resume").with_extension("toml");
-    std::fs::write(
-        &cfg,
-        "[train]\nbatch_size = 4\nlearning_rate = 1e-3\nvalidation_fraction = 0.2\n",
-    )
-    .unwrap();
-    let whole = tmp("resume-whole");
-    ok(train("dt", &whole, &cfg, &["--epochs", "4"]));
-    let run = tmp("resume-killed");
+/// Starts `uwdt ARGS` writing the run folder `run`, and kills it once the first epoch's
+/// checkpoint is on disk and some of the second epoch is logged.
+fn kill_after_the_first_epoch(args: &[&str], run: &Path) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_uwdt"))
-        .args([
-            "train",
-            "dt",
-            "--data",
-            dataset().to_str().unwrap(),
-            "--out",
-            run.to_str().unwrap(),
-            "--config",
-            cfg.to_str().unwrap(),
-            "--epochs",
-            "4",
-        ])
+        .args(args)
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
-    // kill it once the first epoch's checkpoint is on disk and some of the second is logged
     let t0 = std::time::Instant::now();
     loop {
         let done = run.join("checkpoint/progress.json").exists();
@@ -164,6 +143,35 @@ fn a_killed_run_resumes_to_the_same_bytes() {
         !run.join("summary.json").exists(),
         "the run was to be killed part-way"
     );
+}
+
+#[test]
+fn a_killed_run_resumes_to_the_same_bytes() {
+    // the paper-size network, so that an epoch lasts long enough to be interrupted
+    let cfg = tmp("resume").with_extension("toml");
+    std::fs::write(
+        &cfg,
+        "[train]\nbatch_size = 4\nlearning_rate = 1e-3\nvalidation_fraction = 0.2\n",
+    )
+    .unwrap();
+    let whole = tmp("resume-whole");
+    ok(train("dt", &whole, &cfg, &["--epochs", "4"]));
+    let run = tmp("resume-killed");
+    kill_after_the_first_epoch(
+        &[
+            "train",
+            "dt",
+            "--data",
+            dataset().to_str().unwrap(),
+            "--out",
+            run.to_str().unwrap(),
+            "--config",
+            cfg.to_str().unwrap(),
+            "--epochs",
+            "4",
+        ],
+        &run,
+    );
     // without --resume the folder is refused; with other settings, resume is refused
     let o = train("dt", &run, &cfg, &["--epochs", "4"]);
     assert_eq!(o.status.code(), Some(2));
@@ -175,6 +183,57 @@ fn a_killed_run_resumes_to_the_same_bytes() {
     assert!(bytes(&whole.join("model.safetensors")) == bytes(&run.join("model.safetensors")));
     assert_eq!(log_lines(&whole, "step"), log_lines(&run, "step"));
     assert_eq!(log_lines(&run, "epoch").len(), 4);
+}
+
+fn strs(v: &[String]) -> Vec<&str> {
+    v.iter().map(String::as_str).collect()
+}
+
+/// The student's cached teacher entropies are refilled on resume as the finished epochs
+/// filled them, so a killed and resumed UWDT ends with the bytes of an unbroken one.
+#[test]
+fn a_killed_student_resumes_to_the_same_bytes() {
+    let cfg = tmp("resume-student").with_extension("toml");
+    std::fs::write(
+        &cfg,
+        "[train]\nbatch_size = 4\nlearning_rate = 1e-3\nvalidation_fraction = 0.2\n",
+    )
+    .unwrap();
+    let teacher = tmp("resume-student-teacher");
+    ok(train("dt", &teacher, &cfg, &["--epochs", "2"]));
+    let t = teacher.to_str().unwrap().to_string();
+    ok(uwdt(&["entropy", "--teacher", &t, "--episodes", "6"]));
+    let data = dataset().to_str().unwrap().to_string();
+    let c = cfg.to_str().unwrap().to_string();
+    let args = |out: &Path| -> Vec<String> {
+        [
+            "train",
+            "uwdt",
+            "--data",
+            &data,
+            "--teacher",
+            &t,
+            "--out",
+            out.to_str().unwrap(),
+            "--config",
+            &c,
+            "--epochs",
+            "4",
+        ]
+        .iter()
+        .map(|a| a.to_string())
+        .collect()
+    };
+    let whole = tmp("resume-student-whole");
+    ok(uwdt(&strs(&args(&whole))));
+    let run = tmp("resume-student-killed");
+    kill_after_the_first_epoch(&strs(&args(&run)), &run);
+    let mut resumed = args(&run);
+    resumed.push("--resume".into());
+    ok(uwdt(&strs(&resumed)));
+    assert!(bytes(&whole.join("model.safetensors")) == bytes(&run.join("model.safetensors")));
+    // the step log carries the batch's mean teacher entropy and its largest weight
+    assert_eq!(log_lines(&whole, "step"), log_lines(&run, "step"));
 }
 
 #[test]

@@ -593,6 +593,18 @@ pub fn train(
     let mut step = progress.steps_done;
     let mut last_epoch: Option<EpochLog> = None;
     let mut entropy_cache = EntropyCache::new(&config.model, tc.rtg_scale);
+    if let Some(t) = teacher.filter(|_| tc.jitter == 0.0) {
+        // A cached window's entropies carry the last bits of the batch it was first
+        // computed in, so a resumed run refills the cache as the finished epochs did:
+        // the same windows in the same batches, hence the same bytes as an unbroken run.
+        for epoch in 0..progress.epochs_done {
+            let mut data_rng =
+                ChaCha20Rng::seed_from_u64(uwdt_policy::episode_seed(tc.seed, epoch));
+            for chunk in seqs.epoch_windows(k, &mut data_rng).chunks(tc.batch_size) {
+                entropy_cache.entropies(t, seqs, chunk)?;
+            }
+        }
+    }
     for epoch in progress.epochs_done..tc.epochs {
         let t0 = std::time::Instant::now();
         let epoch_seed = uwdt_policy::episode_seed(tc.seed, epoch);
