@@ -426,6 +426,36 @@ fn class_weights_of(count: &[usize], power: f64) -> Vec<f32> {
     raw.iter().map(|w| (w / mean) as f32).collect()
 }
 
+/// A small expert dataset for unit tests, written under the temp folder (`tag` and the
+/// process id name it): `episodes` episodes from `seed` at MCTS `budget`.
+#[cfg(test)]
+pub(crate) fn expert_dataset(
+    tag: &str,
+    seed: u64,
+    episodes: usize,
+    budget: usize,
+) -> (std::path::PathBuf, Arc<Dataset>) {
+    let dir = std::env::temp_dir().join(format!("uwdt-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let spec = uwdt_dataset::DatasetSpec {
+        seed,
+        episodes,
+        shard_size: episodes,
+        scenario: Default::default(),
+        expert: uwdt_expert::MctsConfig {
+            budget,
+            ..Default::default()
+        },
+        dart_epsilon: 0.0,
+        dart_noise: Default::default(),
+        behaviour: None,
+    };
+    let net = Arc::new(RoadNetwork::roundabout());
+    uwdt_dataset::generate(&dir, &spec, None, &net, &|| ()).unwrap();
+    let data = Arc::new(Dataset::open(&dir).unwrap());
+    (dir, data)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -502,27 +532,10 @@ mod tests {
     }
 
     /// Criticality weights follow (1 + c·g/ḡ)/(1 + c): mean 1 over the training steps, the
-    /// most critical steps heaviest, all 1 where every step is alike.
+    /// most critical steps heaviest.
     #[test]
     fn criticality_weights_have_mean_one_over_the_training_steps() {
-        let dir = std::env::temp_dir().join(format!("uwdt-criticality-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        let spec = uwdt_dataset::DatasetSpec {
-            seed: 5,
-            episodes: 6,
-            shard_size: 6,
-            scenario: Default::default(),
-            expert: uwdt_expert::MctsConfig {
-                budget: 4,
-                ..Default::default()
-            },
-            dart_epsilon: 0.0,
-            dart_noise: Default::default(),
-            behaviour: None,
-        };
-        let net = Arc::new(RoadNetwork::roundabout());
-        uwdt_dataset::generate(&dir, &spec, None, &net, &|| ()).unwrap();
-        let data = Arc::new(Dataset::open(&dir).unwrap());
+        let (dir, data) = expert_dataset("criticality", 5, 6, 4);
         let model = ModelConfig::default();
         let seqs = Sequences::new(data, 0.99, 0.0, 0, &model).unwrap();
         let k = seqs.all.iter().map(Sequence::len).max().unwrap();

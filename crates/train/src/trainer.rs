@@ -768,7 +768,6 @@ fn save_checkpoint(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::sync::Arc;
 
     /// The criticality weight is a non-negative, finite factor; anything else names the
     /// field.
@@ -795,24 +794,7 @@ mod tests {
     /// (measured: ~1e-9 relative on the paper's network).
     #[test]
     fn cached_teacher_entropies_equal_the_batch_pass() {
-        let dir = std::env::temp_dir().join(format!("uwdt-entropy-cache-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        let spec = uwdt_dataset::DatasetSpec {
-            seed: 3,
-            episodes: 10,
-            shard_size: 10,
-            scenario: Default::default(),
-            expert: uwdt_expert::MctsConfig {
-                budget: 2,
-                ..Default::default()
-            },
-            dart_epsilon: 0.0,
-            dart_noise: Default::default(),
-            behaviour: None,
-        };
-        let net = Arc::new(uwdt_sim::RoadNetwork::roundabout());
-        uwdt_dataset::generate(&dir, &spec, None, &net, &|| ()).unwrap();
-        let data = Arc::new(uwdt_dataset::Dataset::open(&dir).unwrap());
+        let (dir, data) = crate::sequence::expert_dataset("entropy-cache", 3, 10, 2);
         // the paper's network: the kernels' blocking is that of a real student's batches
         let model = ModelConfig::default();
         let seqs = Sequences::new(data, 0.99, 0.0, 0, &model).unwrap();
