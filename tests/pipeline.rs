@@ -158,6 +158,11 @@ fn a_tiny_multi_seed_study_pairs_every_student_with_its_seeds_dt() {
     ] {
         set(&mut v, path, x);
     }
+    // seed 5 gets the whole grid, seed 3 its first cell only (the quick preset leaves the
+    // field out: every seed every cell)
+    v.as_table_mut()
+        .unwrap()
+        .insert("ablation_seeds".into(), toml::Value::Array(vec![int(5)]));
     // one recovery set: the learners train on both datasets
     let recovery: toml::Value =
         "episodes = 3\nseed = 9\ndart_epsilon = 0.5\ndart_noise = \"faster\"\n"
@@ -176,11 +181,13 @@ fn a_tiny_multi_seed_study_pairs_every_student_with_its_seeds_dt() {
         "## Mean over training seeds",
         "| UWDT r = 2, w_max = 3 |",
         "| UWDT r = 2, w_max = 1.5 | 5 |",
+        "| UWDT r = 2, w_max = 1.5 | 3 |",
         "| DT | 3 |",
-        "Of the 2 UWDT cells",
+        "Of the 1 UWDT cell trained on more than one seed",
+        "1 more cell of the ablation ran on training seed [5] only",
         "## Teachers' deployment entropy",
         "### Collisions by density within the mixed group",
-        "- wall time of all 16 stages",
+        "- wall time of all 14 stages",
         "3 at DART ε = 0.5 (`--dart-noise faster`, seed 9) — 9 episodes for DT, UWDT and BC",
     ] {
         assert!(
@@ -212,11 +219,12 @@ fn a_tiny_multi_seed_study_pairs_every_student_with_its_seeds_dt() {
     assert!(also[0]["dir"].as_str().unwrap().ends_with("recovery-0"));
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
-    assert_eq!(summary.as_array().unwrap().len(), 2 * 3);
+    assert_eq!(summary.as_array().unwrap().len(), 2 + 3);
+    assert!(!out.join("seed-3/uwdt-r2-w3").exists());
     // again: nothing is recomputed
     let again = ok(uwdt(&["seeds", "--config", c, "--out", o]));
     let e = String::from_utf8_lossy(&again.stderr);
-    assert_eq!(e.matches("skipped").count(), 16, "{e}");
+    assert_eq!(e.matches("skipped").count(), 14, "{e}");
     // a grid value out of range is named before anything runs
     set(&mut v, &["ratios"], toml::Value::Array(vec![float(0.5)]));
     std::fs::write(&cfg, toml::to_string(&v).unwrap()).unwrap();

@@ -51,6 +51,12 @@ pub struct SeedsConfig {
     /// with every `w_max` (the weight ceiling). The paper's cell is r = 1.3, w_max = 1.5.
     pub ratios: Vec<f64>,
     pub ceilings: Vec<f64>,
+    /// The training seeds that get every cell of the grid; the others get only its first
+    /// cell (`ratios[0]`, `ceilings[0]`: the paper's). Left out: every seed gets every
+    /// cell. At paper scale a cell is a 25-minute training, so the paper preset runs the
+    /// ablation on one seed (docs/method.md, "The multi-seed study").
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ablation_seeds: Option<Vec<u64>>,
     pub entropy_episodes: usize,
     pub entropy_seed: u64,
     /// Mixed-group evaluation episodes per network, on seed `eval_seed + 3` (the
@@ -76,6 +82,10 @@ impl SeedsConfig {
             train_seeds: vec![0, 1, 2],
             ratios: vec![1.3, 2.0, 4.0],
             ceilings: vec![1.5, 3.0],
+            ablation_seeds: match preset {
+                Preset::Paper => Some(vec![0]),
+                Preset::Quick => None,
+            },
             entropy_episodes: s.entropy_episodes,
             entropy_seed: s.entropy_seed,
             eval_episodes: 500,
@@ -110,6 +120,19 @@ impl SeedsConfig {
         if seeds.len() != self.train_seeds.len() {
             return field("train_seeds", "distinct seeds");
         }
+        if let Some(a) = &self.ablation_seeds {
+            let mut a = a.clone();
+            a.sort_unstable();
+            a.dedup();
+            let n = self.ablation_seeds.as_ref().map_or(0, Vec::len);
+            if a.is_empty() || a.len() != n || a.iter().any(|s| !seeds.contains(s)) {
+                return field(
+                    "ablation_seeds",
+                    "distinct seeds out of `train_seeds` (at least one; leave the field out \
+                     for every seed)",
+                );
+            }
+        }
         for (name, xs) in [("ratios", &self.ratios), ("ceilings", &self.ceilings)] {
             if xs.is_empty() || xs.iter().any(|x| !(x.is_finite() && *x > 1.0)) {
                 return field(name, "a non-empty list of numbers above 1");
@@ -135,6 +158,28 @@ impl SeedsConfig {
             .flat_map(|r| self.ceilings.iter().map(move |w| (*r, *w)))
             .collect()
     }
+
+    /// The cells that training seed `seed` gets: all of them, or only the first when
+    /// `ablation_seeds` leaves it out.
+    fn cells_of(&self, seed: u64) -> Vec<(f64, f64)> {
+        let mut cells = self.cells();
+        if self
+            .ablation_seeds
+            .as_ref()
+            .is_some_and(|a| !a.contains(&seed))
+        {
+            cells.truncate(1);
+        }
+        cells
+    }
+
+    /// How many trainings the study makes (DT and students, every seed).
+    fn trainings(&self) -> usize {
+        self.train_seeds
+            .iter()
+            .map(|&s| 1 + self.cells_of(s).len())
+            .sum()
+    }
 }
 
 /// A number as a folder name and label (shortest form: 1.3, 2, 4).
@@ -153,11 +198,12 @@ pub fn run(cfg: &SeedsConfig, root: &Path) -> Result<PathBuf> {
     std::fs::create_dir_all(root).map_err(StudyError::io("cannot create", root))?;
     let threads = rayon::current_num_threads();
     let text = cfg.to_toml()?;
-    let cells = cfg.cells();
     eprintln!(
-        "uwdt seeds: {} training seeds × (DT + {} UWDT cells) into {} | {} threads",
+        "uwdt seeds: {} training seeds, {} trainings (DT + UWDT cells; {} cells on seeds {:?}) into {} | {} threads",
         cfg.train_seeds.len(),
-        cells.len(),
+        cfg.trainings(),
+        cfg.cells().len(),
+        cfg.ablation_seeds.as_ref().unwrap_or(&cfg.train_seeds),
         root.display(),
         threads
     );
@@ -224,7 +270,7 @@ pub fn run(cfg: &SeedsConfig, root: &Path) -> Result<PathBuf> {
             cfg.entropy_seed,
             &cfg.scenario,
         )?;
-        for &(r, w) in &cells {
+        for (r, w) in cfg.cells_of(seed) {
             let mut f = file.clone();
             f.student.r = r;
             f.student.w_max = w;
@@ -340,7 +386,15 @@ fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> 
     let mut rows: Vec<Row> = Vec::new();
     for &seed in &cfg.train_seeds {
         let dt = read(seed, "dt")?;
+        let trained: Vec<String> = cfg
+            .cells_of(seed)
+            .iter()
+            .map(|&(r, w)| cell_name(r, w))
+            .collect();
         for (name, label) in &networks {
+            if name != "dt" && !trained.contains(name) {
+                continue;
+            }
             let e = if name == "dt" {
                 None
             } else {
@@ -453,7 +507,8 @@ fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> 
             across(&of(|r| Some(r.success_rate)), false).0,
         );
         if let Some(s) = dcs {
-            verdicts.push((label.clone(), s));
+            let seeds = rows.iter().filter(|r| &r.network == label).count();
+            verdicts.push((label.clone(), s, seeds));
         }
     }
     md.push_str("\n### Collisions by density within the mixed group (mean over seeds, %)\n\n| network | low (N_interact ≤ 2) | medium (3) | high (4) |\n|---|---|---|---|\n");
@@ -470,22 +525,45 @@ fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> 
     }
     md.push_str("\nThe paper (one run, 80 episodes): DT 6.0 % collisions / 94.0 % reach-exit, UWDT 1.25 % / 98.75 %.\n\n");
     md.push_str("### What this says\n\n");
-    let better: Vec<_> = verdicts.iter().filter(|(_, s)| s.ci95[1] < 0.0).collect();
-    let worse: Vec<_> = verdicts.iter().filter(|(_, s)| s.ci95[0] > 0.0).collect();
+    let better: Vec<_> = verdicts
+        .iter()
+        .filter(|(_, s, _)| s.ci95[1] < 0.0)
+        .collect();
+    let worse: Vec<_> = verdicts
+        .iter()
+        .filter(|(_, s, _)| s.ci95[0] > 0.0)
+        .collect();
+    let mut seed_counts: Vec<usize> = verdicts.iter().map(|v| v.2).collect();
+    seed_counts.dedup();
+    let one_seed = networks.len() - 1 - verdicts.len();
     if verdicts.is_empty() {
         md.push_str("With one training seed there is no interval across seeds; see the per-seed paired intervals below.\n");
     } else {
         let _ = writeln!(
             md,
-            "Of the {} UWDT cells, {} collide less than DT (the across-seed interval of the paired difference below zero){}, {} collide more (above zero){}, and for {} the interval spans zero: not distinguishable from DT at {} seeds (which does not rule out an effect as large as the interval's ends).",
+            "Of the {} UWDT cell{} trained on more than one seed, {} collide less than DT (the across-seed interval of the paired difference below zero){}, {} collide more (above zero){}, and for {} the interval spans zero: not distinguishable from DT at {} seeds (which does not rule out an effect as large as the interval's ends).",
             verdicts.len(),
+            if verdicts.len() == 1 { "" } else { "s" },
             better.len(),
             list(&better),
             worse.len(),
             list(&worse),
             verdicts.len() - better.len() - worse.len(),
-            cfg.train_seeds.len()
+            seed_counts
+                .iter()
+                .map(|n| n.to_string())
+                .collect::<Vec<_>>()
+                .join(" / ")
         );
+        if one_seed > 0 {
+            let _ = writeln!(
+                md,
+                "\n{one_seed} more {} of the ablation ran on training seed {:?} only: per seed below, the paired interval compares each with that seed's DT on the same episodes, but no interval across seeds is measured for {}.",
+                if one_seed == 1 { "cell" } else { "cells" },
+                cfg.ablation_seeds.as_deref().unwrap_or(&[]),
+                if one_seed == 1 { "it" } else { "them" },
+            );
+        }
     }
     md.push_str("\n## Per seed\n\n| network | seed | collisions | reach-exit | success | mean speed [m/s] | UWDT − DT collisions (paired, pp) | UWDT − DT reach-exit (paired, pp) |\n|---|---|---|---|---|---|---|---|\n");
     let paired = |s: Option<Stat>| s.map_or("–".into(), |s| pct(s.mean, s.ci95, true));
@@ -527,13 +605,13 @@ fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> 
     Ok(report)
 }
 
-fn list(xs: &[&(String, Stat)]) -> String {
+fn list(xs: &[&(String, Stat, usize)]) -> String {
     if xs.is_empty() {
         return String::new();
     }
     let items: Vec<String> = xs
         .iter()
-        .map(|(l, s)| format!("{l}: {:+.1} pp", 100.0 * s.mean))
+        .map(|(l, s, _)| format!("{l}: {:+.1} pp", 100.0 * s.mean))
         .collect();
     format!(" ({})", items.join("; "))
 }
@@ -559,6 +637,23 @@ mod tests {
                 "uwdt-r4-w3"
             ]
         );
+    }
+
+    /// The paper preset runs the ablation on seed 0 only: 3 DTs, 3 paper-cell students and
+    /// the other five cells once (11 trainings, not 21).
+    #[test]
+    fn only_the_ablation_seeds_get_every_cell() {
+        let c = SeedsConfig::of(Preset::Paper);
+        assert_eq!(c.cells_of(0).len(), 6);
+        assert_eq!(c.cells_of(1), vec![(1.3, 1.5)]);
+        assert_eq!(c.trainings(), 11);
+        let mut q = SeedsConfig::of(Preset::Quick);
+        assert_eq!(q.trainings(), 21);
+        q.ablation_seeds = Some(vec![3]);
+        let e = q.validate().unwrap_err().to_string();
+        assert!(e.contains("`ablation_seeds`"), "{e}");
+        q.ablation_seeds = Some(vec![]);
+        assert!(q.validate().is_err());
     }
 
     #[test]

@@ -10,7 +10,7 @@
 //!
 //! ```text
 //! cargo run --release -p uwdt-train --example kinematic_probe -- \
-//!     DATA[:EPISODES][,DATA[:EPISODES]...] EPOCHS EVAL_EPISODES EVAL_SEED [HIDDEN] [MAX_VEHICLES] [LR] [WINDOW] [ROUNDS] [PER_ROUND]
+//!     DATA[:EPISODES][,DATA[:EPISODES]...] EPOCHS EVAL_EPISODES EVAL_SEED [HIDDEN] [MAX_VEHICLES] [LR] [WINDOW] [ROUNDS] [PER_ROUND] [CRITICALITY] [USE]
 //! ```
 //! `WINDOW` = `grid` (default: only vehicles inside the grid's window) or `all`; with the
 //! suffix `-polar` (`grid-polar`, `all-polar`) in polar coordinates around the ring's centre;
@@ -21,7 +21,9 @@
 //! With `CRITICALITY` c > 0 (after `PER_ROUND`), each state's loss is weighted by
 //! 1 + c · g / mean g over the training states, g = max_a Q(a) − min(Q(IDLE), Q(FASTER),
 //! Q(SLOWER)) from the expert's root values: the states where the speed choice matters
-//! count most.
+//! count most. With `USE` = `sample` (after `CRITICALITY`; default `weight`) the weights
+//! choose how often each state is drawn into the batches instead, and the loss is the
+//! plain mean.
 
 use candle_core::{DType, Device, Tensor, Var};
 use rand::seq::SliceRandom;
@@ -235,7 +237,7 @@ impl PolicyFactory for ProbeFactory {
     }
 }
 
-const NAMES: [&str; 11] = [
+const NAMES: [&str; 12] = [
     "DATA",
     "EPOCHS",
     "EVAL_EPISODES",
@@ -247,6 +249,7 @@ const NAMES: [&str; 11] = [
     "ROUNDS",
     "PER_ROUND",
     "CRITICALITY",
+    "USE",
 ];
 
 /// Positional argument `i`, or its default; a missing or unparsable one is named.
@@ -268,6 +271,9 @@ fn arg<T: std::str::FromStr>(args: &[String], i: usize, default: Option<T>) -> R
 
 struct Settings {
     epochs: usize,
+    /// Criticality drawn into the batches (states sampled with replacement in proportion
+    /// to their weight, plain mean loss) instead of weighing the loss.
+    sample: bool,
     hidden: usize,
     lr: f64,
 }
@@ -341,8 +347,24 @@ fn train(
     let mut order: Vec<usize> = (0..n).collect();
     let val_x = Tensor::from_vec(vx.to_vec(), (vy.len(), d), &dev)?;
     let t0 = std::time::Instant::now();
+    // sampling: every epoch draws n states in proportion to their weights, then trains
+    // on them unweighted (the same expected gradient as the weighted loss)
+    let draw = if set.sample {
+        Some(rand::distributions::WeightedIndex::new(ws).map_err(|e| format!("weights: {e}"))?)
+    } else {
+        None
+    };
+    let ones = vec![1.0f32; n];
+    let ws = if set.sample { &ones[..] } else { ws };
     for epoch in 0..set.epochs {
-        order.shuffle(&mut rng);
+        match &draw {
+            Some(d) => {
+                for o in order.iter_mut() {
+                    *o = rand::distributions::Distribution::sample(d, &mut rng);
+                }
+            }
+            None => order.shuffle(&mut rng),
+        }
         let mut total = 0.0;
         for chunk in order.chunks(batch) {
             let mut bx = Vec::with_capacity(chunk.len() * d);
@@ -562,7 +584,21 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         polar: window.contains("polar"),
         target: window.contains("target"),
     };
-    let set = Settings { epochs, hidden, lr };
+    let sample = match arg(&args, 11, Some("weight".to_string()))?.as_str() {
+        "weight" => false,
+        "sample" => true,
+        other => {
+            return Err(
+                format!("argument 12 (USE): {other:?}, expected \"weight\" or \"sample\"").into(),
+            )
+        }
+    };
+    let set = Settings {
+        epochs,
+        sample,
+        hidden,
+        lr,
+    };
 
     // `DIR` or `DIR:N` (its first N episodes)
     let mut sets = vec![];
