@@ -356,6 +356,11 @@ fn across(xs: &[f64], signed: bool) -> (String, Option<Stat>) {
             format!("{} (the same on every seed)", value(s.mean, signed)),
             Some(s),
         ),
+        // a rate's interval ends at 0 and 100 % (two seeds give t = 12.7)
+        Some(s) if xs.len() > 1 && !signed => (
+            pct(s.mean, s.ci95.map(|x| x.clamp(0.0, 1.0)), signed),
+            Some(s),
+        ),
         Some(s) if xs.len() > 1 => (pct(s.mean, s.ci95, signed), Some(s)),
         Some(s) => (format!("{} (one seed)", value(s.mean, signed)), None),
         None => ("–".into(), None),
@@ -451,7 +456,7 @@ fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> 
     let mut md = String::new();
     let _ = writeln!(
         md,
-        "# uwdt multi-seed study — UWDT against DT, and the weighting's ablation\n\nPreset `{}` ({} expert episodes); training seeds {:?}; every network played on the same {} mixed-group episodes (seed {}). Rates in per cent; [95 % interval]: Wilson for one network's rate, paired by episode for one seed's difference, Student t across seeds for a mean over seeds. Every seed plays the same episodes, so an interval across seeds measures how much training seeds differ on these episodes; it leaves out the episodes' own sampling noise (each seed's Wilson interval, per seed below).\n",
+        "# uwdt multi-seed study — UWDT against DT, and the weighting's ablation\n\nPreset `{}` ({} expert episodes); training seeds {:?}; every network played on the same {} mixed-group episodes (seed {}). Rates in per cent; [95 % interval]: Wilson for one network's rate, paired by episode for one seed's difference, Student t across seeds for a mean over seeds (a rate's interval cut at 0 and 100). Every seed plays the same episodes, so an interval across seeds measures how much training seeds differ on these episodes; it leaves out the episodes' own sampling noise (each seed's Wilson interval, per seed below).\n",
         cfg.preset.name(),
         cfg.dataset_episodes,
         cfg.train_seeds,
@@ -677,6 +682,8 @@ mod tests {
     fn a_mean_over_one_seed_says_so() {
         assert_eq!(across(&[0.25], false).0, "25.0 (one seed)");
         assert!(across(&[0.2, 0.3], false).0.starts_with("25.0 ["));
+        assert_eq!(across(&[0.0, 0.9], false).0, "45.0 [0.0, 100.0]");
+        assert!(across(&[-0.2, 0.7], true).0.starts_with("+25.0 [-"));
         assert_eq!(
             across(&[0.2, 0.2], true).0,
             "+20.0 (the same on every seed)"
