@@ -53,8 +53,8 @@ pub struct SeedsConfig {
     pub ceilings: Vec<f64>,
     /// The training seeds that get every cell of the grid; the others get only its first
     /// cell (`ratios[0]`, `ceilings[0]`: the paper's). Left out: every seed gets every
-    /// cell. At paper scale a cell is a 25-minute training, so the paper preset runs the
-    /// ablation on one seed (docs/method.md, "The multi-seed study").
+    /// cell. At paper scale a cell is a 25–33-minute training, so the paper preset runs
+    /// the ablation on one seed (docs/method.md, "At paper scale").
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ablation_seeds: Option<Vec<u64>>,
     pub entropy_episodes: usize,
@@ -121,11 +121,10 @@ impl SeedsConfig {
             return field("train_seeds", "distinct seeds");
         }
         if let Some(a) = &self.ablation_seeds {
-            let mut a = a.clone();
-            a.sort_unstable();
-            a.dedup();
-            let n = self.ablation_seeds.as_ref().map_or(0, Vec::len);
-            if a.is_empty() || a.len() != n || a.iter().any(|s| !seeds.contains(s)) {
+            let mut distinct = a.clone();
+            distinct.sort_unstable();
+            distinct.dedup();
+            if a.is_empty() || distinct.len() != a.len() || a.iter().any(|s| !seeds.contains(s)) {
                 return field(
                     "ablation_seeds",
                     "distinct seeds out of `train_seeds` (at least one; leave the field out \
