@@ -71,7 +71,7 @@ fn source(config: &Option<PathBuf>) -> String {
 pub struct SeedsArgs {
     /// Scale: the pipeline preset whose dataset, training and entropy settings it takes:
     /// `quick` (1,000 episodes, about an hour on 2 cores) or `paper` (the pipeline's
-    /// paper data and training, the ablation on seed 0 only: about 5 hours, estimated
+    /// paper data and training, the ablation on seed 0 only: about 5.5 hours, estimated
     /// from its stages).
     #[arg(long, default_value = "quick", value_parser = Preset::NAMES)]
     preset: String,
