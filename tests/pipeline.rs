@@ -185,6 +185,7 @@ fn a_tiny_multi_seed_study_pairs_every_student_with_its_seeds_dt() {
         "| DT | 3 |",
         "Of the 1 UWDT cell trained on more than one seed",
         "1 more cell of the ablation ran on training seed [5] only",
+        "On reach-exit, ",
         "## Teachers' deployment entropy",
         "### Collisions by density within the mixed group",
         "- wall time of all 14 stages",

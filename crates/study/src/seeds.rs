@@ -494,6 +494,7 @@ fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> 
     }
     md.push_str("\n## Mean over training seeds\n\n| network | collisions | reach-exit | success | UWDT − DT collisions (paired, pp) | UWDT − DT reach-exit (paired, pp) |\n|---|---|---|---|---|---|\n");
     let mut verdicts = Vec::new();
+    let mut exit_verdicts = Vec::new();
     for (_, label) in &networks {
         let of = |f: fn(&Row) -> Option<f64>| -> Vec<f64> {
             rows.iter()
@@ -502,7 +503,7 @@ fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> 
                 .collect()
         };
         let (dc, dcs) = across(&of(|r| r.paired_collision.map(|s| s.mean)), true);
-        let (dx, _) = across(&of(|r| r.paired_exit.map(|s| s.mean)), true);
+        let (dx, dxs) = across(&of(|r| r.paired_exit.map(|s| s.mean)), true);
         let _ = writeln!(
             md,
             "| {label} | {} | {} | {} | {dc} | {dx} |",
@@ -510,9 +511,12 @@ fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> 
             across(&of(|r| Some(r.exit_rate)), false).0,
             across(&of(|r| Some(r.success_rate)), false).0,
         );
+        let seeds = rows.iter().filter(|r| &r.network == label).count();
         if let Some(s) = dcs {
-            let seeds = rows.iter().filter(|r| &r.network == label).count();
             verdicts.push((label.clone(), s, seeds));
+        }
+        if let Some(s) = dxs {
+            exit_verdicts.push((label.clone(), s, seeds));
         }
     }
     md.push_str("\n### Collisions by density within the mixed group (mean over seeds, %)\n\n| network | low (N_interact ≤ 2) | medium (3) | high (4) |\n|---|---|---|---|\n");
@@ -558,6 +562,24 @@ fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> 
                 .map(|n| n.to_string())
                 .collect::<Vec<_>>()
                 .join(" / ")
+        );
+        // a student can trade exits for caution: the exit rate gets its own verdict
+        let more: Vec<_> = exit_verdicts
+            .iter()
+            .filter(|(_, s, _)| s.ci95[0] > 0.0)
+            .collect();
+        let fewer: Vec<_> = exit_verdicts
+            .iter()
+            .filter(|(_, s, _)| s.ci95[1] < 0.0)
+            .collect();
+        let _ = writeln!(
+            md,
+            "\nOn reach-exit, {} reach the exit more often than DT (the interval above zero){}, {} less often (below zero){}, and for {} the interval spans zero.",
+            more.len(),
+            list(&more),
+            fewer.len(),
+            list(&fewer),
+            exit_verdicts.len() - more.len() - fewer.len(),
         );
         if one_seed > 0 {
             let _ = writeln!(
