@@ -533,14 +533,7 @@ fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> 
     }
     md.push_str("\nThe paper (one run, 80 episodes): DT 6.0 % collisions / 94.0 % reach-exit, UWDT 1.25 % / 98.75 %.\n\n");
     md.push_str("### What this says\n\n");
-    let better: Vec<_> = verdicts
-        .iter()
-        .filter(|(_, s, _)| s.ci95[1] < 0.0)
-        .collect();
-    let worse: Vec<_> = verdicts
-        .iter()
-        .filter(|(_, s, _)| s.ci95[0] > 0.0)
-        .collect();
+    let (better, worse) = below_above(&verdicts);
     let mut seed_counts: Vec<usize> = verdicts.iter().map(|v| v.2).collect();
     seed_counts.dedup();
     let one_seed = networks.len() - 1 - verdicts.len();
@@ -564,14 +557,7 @@ fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> 
                 .join(" / ")
         );
         // a student can trade exits for caution: the exit rate gets its own verdict
-        let more: Vec<_> = exit_verdicts
-            .iter()
-            .filter(|(_, s, _)| s.ci95[0] > 0.0)
-            .collect();
-        let fewer: Vec<_> = exit_verdicts
-            .iter()
-            .filter(|(_, s, _)| s.ci95[1] < 0.0)
-            .collect();
+        let (fewer, more) = below_above(&exit_verdicts);
         let _ = writeln!(
             md,
             "\nOn reach-exit, {} reach the exit more often than DT (the interval above zero){}, {} less often (below zero){}, and for {} the interval spans zero.",
@@ -631,7 +617,16 @@ fn write_report(root: &Path, cfg: &SeedsConfig, st: &Stages, threads: usize) -> 
     Ok(report)
 }
 
-fn list(xs: &[&(String, Stat, usize)]) -> String {
+type Verdict = (String, Stat, usize);
+
+/// The cells whose across-seed interval lies wholly below zero, and those wholly above it.
+fn below_above(vs: &[Verdict]) -> (Vec<&Verdict>, Vec<&Verdict>) {
+    let below = vs.iter().filter(|(_, s, _)| s.ci95[1] < 0.0).collect();
+    let above = vs.iter().filter(|(_, s, _)| s.ci95[0] > 0.0).collect();
+    (below, above)
+}
+
+fn list(xs: &[&Verdict]) -> String {
     if xs.is_empty() {
         return String::new();
     }
