@@ -71,8 +71,8 @@ fn source(config: &Option<PathBuf>) -> String {
 pub struct SeedsArgs {
     /// Scale: the pipeline preset whose dataset, training and entropy settings it takes:
     /// `quick` (1,000 episodes, about an hour on 2 cores) or `paper` (the pipeline's
-    /// paper data and training, the ablation on seed 0 only: about 5.5 hours, estimated
-    /// from its stages).
+    /// paper data and training, the ablation on seed 0 only: 4.5 to 8.5 hours on 2 cores, from
+    /// its nine trainings so far).
     #[arg(long, default_value = "quick", value_parser = Preset::NAMES)]
     preset: String,
     /// The whole multi-seed configuration instead of a preset (TOML: edit the `seeds.toml`

@@ -53,7 +53,7 @@ pub struct SeedsConfig {
     pub ceilings: Vec<f64>,
     /// The training seeds that get every cell of the grid; the others get only its first
     /// cell (`ratios[0]`, `ceilings[0]`: the paper's). Left out: every seed gets every
-    /// cell. At paper scale a cell is a 25–33-minute training, so the paper preset runs
+    /// cell. At paper scale a cell is a 25–45-minute training, so the paper preset runs
     /// the ablation on one seed (docs/method.md, "At paper scale").
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ablation_seeds: Option<Vec<u64>>,
@@ -692,6 +692,26 @@ mod tests {
         let mut c = SeedsConfig::of(Preset::Quick);
         c.ceilings = vec![];
         assert!(c.validate().unwrap_err().to_string().contains("`ceilings`"));
+    }
+
+    #[test]
+    fn verdicts_sort_by_where_their_interval_lies() {
+        let v = |name: &str, xs: &[f64]| (name.to_string(), Stat::of(xs).unwrap(), xs.len());
+        let vs = [
+            v("less", &[-0.03, -0.031, -0.029]),
+            v("spans", &[-0.05, 0.0, 0.04]),
+            v("more", &[0.02, 0.021, 0.019]),
+        ];
+        let (below, above) = below_above(&vs);
+        assert_eq!(
+            below.iter().map(|v| v.0.as_str()).collect::<Vec<_>>(),
+            ["less"]
+        );
+        assert_eq!(
+            above.iter().map(|v| v.0.as_str()).collect::<Vec<_>>(),
+            ["more"]
+        );
+        assert_eq!(list(&below), " (less: -3.0 pp)");
     }
 
     #[test]
