@@ -362,7 +362,7 @@ fn expert(a: ExpertArgs) -> Result<()> {
     let cfg = a.mcts.config();
     let mut policy = uwdt_expert::MctsPolicy::new(cfg.clone())?;
     let net = Arc::new(RoadNetwork::roundabout());
-    let scenario = ScenarioConfig::default();
+    let scenario = ScenarioConfig::tight();
     let mut lat = Vec::with_capacity(a.decisions);
     let mut seed = 0u64;
     'episodes: loop {
@@ -512,7 +512,7 @@ fn sim(a: SimArgs) -> Result<()> {
         bail!("--steps and --runs must be at least 1");
     }
     let net = Arc::new(RoadNetwork::roundabout());
-    let cfg = ScenarioConfig::default();
+    let cfg = ScenarioConfig::tight();
     let threads = rayon::current_num_threads();
     let mut res = serde_json::Map::new();
     let mut runs_json = serde_json::Map::new();

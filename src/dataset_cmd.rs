@@ -116,7 +116,7 @@ pub fn generate(a: GenerateArgs) -> Result<()> {
     if a.scenario.density.is_some() {
         bail!("--density does not apply to generate: the dataset uses the mixed training distribution (set n_interact_range in --config to change it)");
     }
-    let scenario = crate::load_scenario(&a.scenario, &net)?;
+    let scenario = crate::load_scenario(&a.scenario.choice, &net)?;
     let spec = DatasetSpec {
         seed: a.seed,
         episodes: a.episodes,

@@ -40,7 +40,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let net = Arc::new(RoadNetwork::roundabout());
     let factory = policies::parse(&a.policy, &a.mcts, &a.dt)?;
     check_episodes(a.episodes)?;
-    let scenario = load_scenario(&a.scenario, &net)?;
+    let scenario = load_scenario(&a.scenario.choice, &net)?;
     for p in [&a.json, &a.episodes_out].into_iter().flatten() {
         files::check_writable(p)?;
     }
@@ -67,7 +67,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let inputs: Vec<(&str, &std::path::Path)> = run_files
         .iter()
         .map(|p| ("--policy", p.as_path()))
-        .chain(a.scenario.config.as_deref().map(|p| ("--config", p)))
+        .chain(a.scenario.choice.config.as_deref().map(|p| ("--config", p)))
         .collect();
     files::check_outputs_apart(&outputs, &inputs)?;
     eprintln!(
@@ -77,7 +77,10 @@ pub fn run(a: EvalArgs) -> Result<()> {
         a.seed,
         a.scenario.density.map_or("mixed", |d| d.name())
     );
-    eprintln!("scenario config:\n{}", toml::to_string(&scenario)?);
+    eprintln!(
+        "scenario config:\n{}",
+        toml::to_string(&uwdt_sim::scenario::Named(&scenario))?
+    );
     if a.policy == "mcts" {
         eprintln!("expert config:\n{}", toml::to_string(&a.mcts.config())?);
     }
@@ -105,6 +108,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
         let mut v = serde_json::to_value(&summary)?;
         v["episodes"] = a.episodes.into();
         v["config"] = serde_json::to_value(&scenario)?;
+        if let Some(name) = scenario.name() {
+            v["scenario"] = name.name().into();
+        }
         if a.policy == "mcts" {
             v["expert_config"] = serde_json::to_value(a.mcts.config())?;
         }

@@ -28,9 +28,9 @@ pub struct RelabelArgs {
     episodes: PathBuf,
     #[command(flatten)]
     mcts: MctsOpts,
-    /// The scenario configuration the episodes were played in (TOML; default: the paper's).
-    #[arg(long)]
-    config: Option<PathBuf>,
+    /// The scenario the episodes were played in (as `uwdt eval` took it).
+    #[command(flatten)]
+    scenario: crate::ScenarioChoice,
     /// Write the report as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -78,13 +78,7 @@ pub fn run(c: ExpertCommand) -> Result<()> {
 
 fn cmd_relabel(a: RelabelArgs) -> Result<()> {
     let net = Arc::new(RoadNetwork::roundabout());
-    let scenario = crate::load_scenario(
-        &ScenarioOpts {
-            config: a.config.clone(),
-            density: None,
-        },
-        &net,
-    )?;
+    let scenario = crate::load_scenario(&a.scenario, &net)?;
     let text = std::fs::read_to_string(&a.episodes)
         .with_context(|| format!("cannot read {}", a.episodes.display()))?;
     let mut episodes: Vec<EpisodeRecord> = Vec::new();
@@ -163,7 +157,7 @@ fn cmd_consistency(a: ConsistencyArgs) -> Result<()> {
     if a.scenario.density.is_some() {
         bail!("--density does not apply: the episodes follow the mixed training distribution, and the report splits them by density");
     }
-    let scenario = crate::load_scenario(&a.scenario, &net)?;
+    let scenario = crate::load_scenario(&a.scenario.choice, &net)?;
     let expert = a.mcts.config();
     if let Some(p) = &a.json {
         files::check_writable(p)?;

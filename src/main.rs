@@ -39,7 +39,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
-use uwdt_sim::scenario::{Density, ScenarioConfig};
+use uwdt_sim::scenario::{Density, ScenarioConfig, ScenarioName};
 use uwdt_sim::RoadNetwork;
 
 #[derive(Parser)]
@@ -74,8 +74,8 @@ enum Command {
     Render(render_cmd::RenderArgs),
     /// Sample one scenario and write its initial world state as JSON (golden-trace schema).
     Scenario(scenario_cmd::ScenarioArgs),
-    /// Print the default scenario configuration (TOML), to edit and pass with --config.
-    Config,
+    /// Print a named scenario's configuration (TOML; default `calibrated`), to edit and pass with --config.
+    Config(ConfigArgs),
     /// Train a Decision Transformer: `train dt` (teacher / DT baseline), `train uwdt` (student).
     #[command(subcommand)]
     Train(train_cmd::TrainCommand),
@@ -87,15 +87,39 @@ enum Command {
     Seeds(pipeline_cmd::SeedsArgs),
 }
 
+/// Which scenario a command plays. The rule for every command: `--scenario NAME`, or
+/// `--config FILE`, else `calibrated` (docs/scenario.md).
+#[derive(Args, Clone, Default)]
+struct ScenarioChoice {
+    /// The named scenario: `calibrated` (the paper's regime, fitted to its Table I; the
+    /// default) or `tight` (ring traffic meets a fast ego at the merge). See docs/scenario.md.
+    #[arg(long, value_parser = parse_scenario_name, conflicts_with = "config")]
+    scenario: Option<ScenarioName>,
+    /// A scenario configuration file instead (TOML, as `uwdt config` prints it; a file
+    /// that starts with `name = "calibrated"` or `"tight"` gives only the keys it changes).
+    #[arg(long)]
+    config: Option<PathBuf>,
+}
+
 /// Options shared by commands that sample scenarios.
 #[derive(Args, Clone)]
 struct ScenarioOpts {
-    /// Scenario configuration file (TOML; see `uwdt config`). Defaults reproduce the paper.
-    #[arg(long)]
-    config: Option<PathBuf>,
+    #[command(flatten)]
+    choice: ScenarioChoice,
     /// Restrict the interacting-vehicle count: low = {0,1,2}, medium = 3, high = 4.
     #[arg(long, value_parser = parse_density)]
     density: Option<Density>,
+}
+
+#[derive(Args)]
+struct ConfigArgs {
+    /// The named scenario to print: `calibrated` (the default) or `tight`.
+    #[arg(long, value_parser = parse_scenario_name, default_value = "calibrated")]
+    scenario: ScenarioName,
+}
+
+fn parse_scenario_name(s: &str) -> Result<ScenarioName, String> {
+    s.parse()
 }
 
 fn parse_density(s: &str) -> Result<Density, String> {
@@ -165,10 +189,11 @@ fn main() -> ExitCode {
         Command::Entropy(a) => train_cmd::entropy(a),
         Command::Pipeline(a) => pipeline_cmd::run(a),
         Command::Seeds(a) => pipeline_cmd::seeds(a),
-        Command::Config => {
+        Command::Config(a) => {
+            let config = a.scenario.config();
             out!(
                 "{}",
-                toml::to_string(&ScenarioConfig::default()).expect("config serialises")
+                toml::to_string(&uwdt_sim::scenario::Named(&config)).expect("config serialises")
             );
             Ok(())
         }
@@ -189,22 +214,24 @@ fn main() -> ExitCode {
     }
 }
 
-/// Loads the scenario configuration (defaults if no file) and checks it against the road.
-fn load_scenario(opts: &ScenarioOpts, net: &RoadNetwork) -> Result<ScenarioConfig> {
-    let config = match &opts.config {
-        None => ScenarioConfig::default(),
-        Some(p) => files::read_toml(p, "scenario configuration")?,
+/// The scenario a command plays (`--scenario`, `--config`, else `calibrated`), checked
+/// against the road.
+fn load_scenario(choice: &ScenarioChoice, net: &RoadNetwork) -> Result<ScenarioConfig> {
+    let (config, origin) = match (&choice.config, choice.scenario) {
+        (Some(p), _) => {
+            let table: serde_json::Value = files::read_toml(p, "scenario configuration")?;
+            let config = ScenarioConfig::from_table(table, None)
+                .with_context(|| format!("config file {}", p.display()))?;
+            (config, p.display().to_string())
+        }
+        (None, name) => {
+            let name = name.unwrap_or(ScenarioName::Calibrated);
+            (name.config(), format!("the {name} scenario"))
+        }
     };
-    config.validate(net).with_context(|| {
-        format!(
-            "in {}",
-            opts.config
-                .as_ref()
-                .map_or("the default configuration".into(), |p| p
-                    .display()
-                    .to_string())
-        )
-    })?;
+    config
+        .validate(net)
+        .with_context(|| format!("in {origin}"))?;
     Ok(config)
 }
 

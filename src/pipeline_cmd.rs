@@ -5,6 +5,7 @@ use crate::{files, thread_pool};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use std::path::PathBuf;
+use uwdt_sim::ScenarioName;
 use uwdt_study::{Preset, SeedsConfig, StudyConfig};
 
 #[derive(Args)]
@@ -15,11 +16,16 @@ pub struct PipelineArgs {
     /// about three hours on 2 cores).
     #[arg(long, default_value = "quick", value_parser = Preset::NAMES)]
     preset: String,
+    /// The scenario the preset's study plays: `calibrated` (the paper's regime, the
+    /// default) or `tight` (docs/scenario.md).
+    #[arg(long, default_value = "calibrated", value_parser = crate::parse_scenario_name)]
+    scenario: ScenarioName,
     /// The whole study configuration instead of a preset (TOML: edit the `study.toml` a
-    /// finished run writes beside its report, or `--print-config`; every field is required).
-    #[arg(long, conflicts_with = "preset")]
+    /// finished run writes beside its report, or `--print-config`; every field is required
+    /// but in `[scenario]`, which may name its scenario and give only what it changes).
+    #[arg(long, conflicts_with_all = ["preset", "scenario"])]
     config: Option<PathBuf>,
-    /// Output folder (default: runs/<preset>).
+    /// Output folder (default: runs/<preset>, runs/<preset>-tight for `--scenario tight`).
     #[arg(long)]
     out: Option<PathBuf>,
     /// Override the evaluation episodes per density.
@@ -36,7 +42,10 @@ pub struct PipelineArgs {
 pub fn run(a: PipelineArgs) -> Result<()> {
     let mut cfg = match &a.config {
         Some(p) => files::read_toml(p, "study configuration")?,
-        None => StudyConfig::of(Preset::parse(&a.preset).expect("clap checked the name")),
+        None => StudyConfig::of(
+            Preset::parse(&a.preset).expect("clap checked the name"),
+            a.scenario,
+        ),
     };
     if let Some(n) = a.episodes {
         if n == 0 {
@@ -50,13 +59,22 @@ pub fn run(a: PipelineArgs) -> Result<()> {
     }
     // every stage's settings are checked now, not when the stage comes (hours later)
     cfg.validate().with_context(|| source(&a.config))?;
-    let root = a
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("runs").join(cfg.preset.name()));
+    let root = a.out.clone().unwrap_or_else(|| {
+        PathBuf::from("runs").join(default_folder(cfg.preset.name(), &cfg.scenario))
+    });
     let pool = thread_pool(a.threads)?;
     pool.install(|| uwdt_study::run(&cfg, &root))?;
     Ok(())
+}
+
+/// `quick`, `quick-tight`, `paper-custom`: the preset, and the scenario unless it is the
+/// default `calibrated`.
+fn default_folder(preset: &str, scenario: &uwdt_sim::ScenarioConfig) -> String {
+    match scenario.name() {
+        Some(ScenarioName::Calibrated) => preset.to_string(),
+        Some(n) => format!("{preset}-{n}"),
+        None => format!("{preset}-custom"),
+    }
 }
 
 /// Where a configuration came from, for its errors.
@@ -75,12 +93,15 @@ pub struct SeedsArgs {
     /// its nine trainings so far).
     #[arg(long, default_value = "quick", value_parser = Preset::NAMES)]
     preset: String,
+    /// The scenario: `calibrated` (the default) or `tight`.
+    #[arg(long, default_value = "calibrated", value_parser = crate::parse_scenario_name)]
+    scenario: ScenarioName,
     /// The whole multi-seed configuration instead of a preset (TOML: edit the `seeds.toml`
     /// a finished run writes beside its report, or `--print-config`; every field is
-    /// required).
-    #[arg(long, conflicts_with = "preset")]
+    /// required but in `[scenario]`, as for `uwdt pipeline --config`).
+    #[arg(long, conflicts_with_all = ["preset", "scenario"])]
     config: Option<PathBuf>,
-    /// Output folder (default: runs/seeds-<preset>).
+    /// Output folder (default: runs/seeds-<preset>, runs/seeds-<preset>-tight for `--scenario tight`).
     #[arg(long)]
     out: Option<PathBuf>,
     /// Print the configuration (of --preset or --config) as TOML and exit.
@@ -94,17 +115,22 @@ pub struct SeedsArgs {
 pub fn seeds(a: SeedsArgs) -> Result<()> {
     let cfg = match &a.config {
         Some(p) => files::read_toml(p, "multi-seed study configuration")?,
-        None => SeedsConfig::of(Preset::parse(&a.preset).expect("clap checked the name")),
+        None => SeedsConfig::of(
+            Preset::parse(&a.preset).expect("clap checked the name"),
+            a.scenario,
+        ),
     };
     if a.print_config {
         out!("{}", cfg.to_toml()?);
         return Ok(());
     }
     cfg.validate().with_context(|| source(&a.config))?;
-    let root = a
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("runs").join(format!("seeds-{}", cfg.preset.name())));
+    let root = a.out.clone().unwrap_or_else(|| {
+        PathBuf::from("runs").join(format!(
+            "seeds-{}",
+            default_folder(cfg.preset.name(), &cfg.scenario)
+        ))
+    });
     let pool = thread_pool(a.threads)?;
     pool.install(|| uwdt_study::seeds::run(&cfg, &root))?;
     Ok(())

@@ -35,7 +35,7 @@ pub struct RenderArgs {
 pub fn run(a: RenderArgs) -> Result<()> {
     let net = Arc::new(RoadNetwork::roundabout());
     let factory = policies::parse(&a.policy, &a.mcts, &a.dt)?;
-    let scenario = load_scenario(&a.scenario, &net)?;
+    let scenario = load_scenario(&a.scenario.choice, &net)?;
     files::check_writable(&a.out)?;
     if !(a.scale.is_finite() && a.scale > 0.5 && a.scale <= 20.0) {
         bail!(

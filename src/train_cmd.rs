@@ -139,11 +139,11 @@ pub fn run(cmd: TrainCommand) -> Result<()> {
                 file.sac.envs = e;
             }
             let net = Arc::new(RoadNetwork::roundabout());
-            let opts = ScenarioOpts {
-                config: a.scenario.clone(),
-                density: None,
+            let choice = crate::ScenarioChoice {
+                scenario: a.scenario,
+                config: a.scenario_config.clone(),
             };
-            let scenario = load_scenario(&opts, &net)?;
+            let scenario = load_scenario(&choice, &net)?;
             let pool = thread_pool(a.run.threads)?;
             pool.install(|| learners::train_sac(&file, scenario, &a.run.out, a.run.resume))?;
             Ok(())
@@ -205,9 +205,12 @@ pub struct SacArgs {
     /// Override sac.seed.
     #[arg(long)]
     seed: Option<u64>,
-    /// Scenario configuration the agent trains in (TOML; see `uwdt config`). Default: the paper's.
+    /// The named scenario the agent trains in: `calibrated` (the default) or `tight`.
+    #[arg(long, value_parser = crate::parse_scenario_name, conflicts_with = "scenario_config")]
+    scenario: Option<uwdt_sim::ScenarioName>,
+    /// A scenario configuration file to train in instead (TOML; see `uwdt config`).
     #[arg(long)]
-    scenario: Option<PathBuf>,
+    scenario_config: Option<PathBuf>,
 }
 
 fn train(a: &TrainArgs, learner: Learner, r: Option<f64>, w_max: Option<f64>) -> Result<()> {
@@ -265,7 +268,7 @@ pub struct EntropyArgs {
 
 pub fn entropy(a: EntropyArgs) -> Result<()> {
     let net = RoadNetwork::roundabout();
-    let scenario = load_scenario(&a.scenario, &net)?;
+    let scenario = load_scenario(&a.scenario.choice, &net)?;
     crate::check_episodes(a.episodes)?;
     let out = a
         .out

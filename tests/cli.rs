@@ -62,7 +62,7 @@ fn unwritable_output_is_reported_before_running() {
 #[test]
 fn bad_config_names_the_file_and_field() {
     let p = tmp("bad.toml");
-    std::fs::write(&p, "ego_speed = 8.0\nbogus_key = 3\n").unwrap();
+    std::fs::write(&p, "name = \"tight\"\nego_speed = 8.0\nbogus_key = 3\n").unwrap();
     let o = uwdt(&[
         "eval",
         "--policy",
@@ -74,7 +74,11 @@ fn bad_config_names_the_file_and_field() {
     ]);
     assert_bad_input(&o, "bogus_key");
     assert!(stderr(&o).contains("bad.toml"));
-    std::fs::write(&p, "circ_lane = [\"wer\", \"nowhere\", 0]\n").unwrap();
+    std::fs::write(
+        &p,
+        "name = \"tight\"\ncirc_lane = [\"wer\", \"nowhere\", 0]\n",
+    )
+    .unwrap();
     let o = uwdt(&[
         "eval",
         "--policy",
@@ -85,6 +89,191 @@ fn bad_config_names_the_file_and_field() {
         p.to_str().unwrap(),
     ]);
     assert_bad_input(&o, "circ_lane");
+    // a file that names no scenario must give every key, and says how to give fewer
+    std::fs::write(&p, "ego_speed = 8.0\n").unwrap();
+    let o = uwdt(&[
+        "eval",
+        "--policy",
+        "idle",
+        "--episodes",
+        "2",
+        "--config",
+        p.to_str().unwrap(),
+    ]);
+    assert_bad_input(&o, "name = \"calibrated\"");
+    assert!(stderr(&o).contains("bad.toml"));
+}
+
+/// The eval summary of `faster` over a few episodes, with extra arguments.
+fn eval_faster(name: &str, extra: &[&str]) -> serde_json::Value {
+    let p = tmp(name);
+    let mut args = vec![
+        "eval",
+        "--policy",
+        "faster",
+        "--episodes",
+        "40",
+        "--seed",
+        "9",
+        "--json",
+        p.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let o = uwdt(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap()
+}
+
+/// Every command takes `--scenario calibrated | tight` (default calibrated); `uwdt config
+/// --scenario NAME` prints it and `--config` of that print plays the same episodes; an
+/// unknown name, or a name beside `--config`, is exit 2.
+#[test]
+fn named_scenarios_are_selectable_everywhere() {
+    let default = eval_faster("named-default.json", &[]);
+    let cal = eval_faster("named-cal.json", &["--scenario", "calibrated"]);
+    let tight = eval_faster("named-tight.json", &["--scenario", "tight"]);
+    assert_eq!(default["overall"], cal["overall"]);
+    assert_eq!(cal["scenario"], "calibrated");
+    assert_eq!(tight["scenario"], "tight");
+    assert_ne!(cal["overall"], tight["overall"]);
+    for name in ["calibrated", "tight"] {
+        let o = uwdt(&["config", "--scenario", name]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let text = String::from_utf8(o.stdout).unwrap();
+        assert!(text.starts_with(&format!("name = \"{name}\"")), "{text}");
+        let p = tmp(&format!("{name}.toml"));
+        std::fs::write(&p, &text).unwrap();
+        let from_file = eval_faster(
+            &format!("named-file-{name}.json"),
+            &["--config", p.to_str().unwrap()],
+        );
+        let named = if name == "tight" { &tight } else { &cal };
+        assert_eq!(from_file["overall"], named["overall"], "{name}");
+        assert_eq!(from_file["scenario"], name);
+    }
+    // the print of `uwdt config` is the default's
+    let o = uwdt(&["config"]);
+    assert!(String::from_utf8_lossy(&o.stdout).starts_with("name = \"calibrated\""));
+    for args in [
+        &[
+            "eval",
+            "--policy",
+            "idle",
+            "--episodes",
+            "2",
+            "--scenario",
+            "loose",
+        ][..],
+        &[
+            "generate",
+            "--episodes",
+            "1",
+            "--out",
+            "x",
+            "--scenario",
+            "loose",
+        ],
+        &[
+            "render",
+            "--policy",
+            "idle",
+            "--out",
+            "x.gif",
+            "--scenario",
+            "loose",
+        ],
+        &["scenario", "--scenario", "loose"],
+        &[
+            "expert",
+            "consistency",
+            "--episodes",
+            "1",
+            "--scenario",
+            "loose",
+        ],
+        &["entropy", "--teacher", "x", "--scenario", "loose"],
+        &["config", "--scenario", "loose"],
+        &["pipeline", "--print-config", "--scenario", "loose"],
+        &["seeds", "--print-config", "--scenario", "loose"],
+        &["train", "sac", "--out", "x", "--scenario", "loose"],
+    ] {
+        let o = uwdt(args);
+        assert_bad_input(&o, "loose");
+        assert!(
+            stderr(&o).contains("calibrated or tight"),
+            "{args:?}: {}",
+            stderr(&o)
+        );
+    }
+    let p = tmp("tight.toml");
+    let o = uwdt(&[
+        "eval",
+        "--policy",
+        "idle",
+        "--scenario",
+        "tight",
+        "--config",
+        p.to_str().unwrap(),
+    ]);
+    assert_bad_input(&o, "--config");
+}
+
+/// `uwdt scenario calibrate` on a tiny grid: every candidate scored, the best refined, the
+/// JSON written; its output never replaces its grid.
+#[test]
+fn calibration_ranks_a_tiny_grid() {
+    let grid = tmp("grid.toml");
+    std::fs::write(
+        &grid,
+        "base = \"tight\"\nwindows = [[8.0, 48.0], [40.0, 80.0]]\nlanes = [[0, 1]]\n\
+         speed_rewards = [\"speed_index\"]\narrivals = [\"exit_straight\"]\nepisodes = 30\n\
+         seed = 1\nrefine_top = 1\nrefine_episodes = 40\nrefine_seed = 2\n",
+    )
+    .unwrap();
+    let out = tmp("calibration.json");
+    let o = uwdt(&[
+        "scenario",
+        "calibrate",
+        "--config",
+        grid.to_str().unwrap(),
+        "--json",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let md = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        md.contains("The winner") && md.contains("`faster` for DT"),
+        "{md}"
+    );
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    assert_eq!(v["candidates"].as_array().unwrap().len(), 2);
+    assert_eq!(v["refined"].as_array().unwrap().len(), 1);
+    assert_eq!(v["refined"][0]["stand_ins"][0]["episodes"], 40);
+    let score = |i: usize| v["candidates"][i]["score"].as_f64().unwrap();
+    assert!(score(0) <= score(1));
+    // far upstream, `faster` gets in ahead of the ring traffic: fewer crashes than [8, 48]
+    let coll = |w: f64| {
+        v["candidates"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|c| c["candidate"]["window"][0] == w)
+            .unwrap()["stand_ins"][1]["fits"][1]["ours"]
+            .as_f64()
+            .unwrap()
+    };
+    assert!(coll(40.0) < coll(8.0), "{} {}", coll(40.0), coll(8.0));
+    let o = uwdt(&[
+        "scenario",
+        "calibrate",
+        "--config",
+        grid.to_str().unwrap(),
+        "--json",
+        grid.to_str().unwrap(),
+    ]);
+    assert_bad_input(&o, "would overwrite");
+    let o = uwdt(&["scenario", "calibrate", "--episodes", "0"]);
+    assert_bad_input(&o, "episodes");
 }
 
 #[test]

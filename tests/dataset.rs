@@ -294,7 +294,7 @@ fn check_recorded_episodes(dart_epsilon: f64) {
         seed: 7,
         episodes: 6,
         shard_size: 3,
-        scenario: ScenarioConfig::default(),
+        scenario: ScenarioConfig::tight(),
         expert: MctsConfig {
             budget: 8,
             horizon: 4,
@@ -358,7 +358,7 @@ fn a_behaviour_policy_drives_and_the_expert_labels() {
         seed: 3,
         episodes: 8,
         shard_size: 4,
-        scenario: ScenarioConfig::default(),
+        scenario: ScenarioConfig::tight(),
         expert: MctsConfig {
             budget: 8,
             horizon: 4,

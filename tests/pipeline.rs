@@ -10,7 +10,11 @@ fn set(v: &mut toml::Value, path: &[&str], x: toml::Value) {
     let (last, head) = path.split_last().unwrap();
     let mut t = v;
     for k in head {
-        t = t.get_mut(*k).unwrap_or_else(|| panic!("no table {k}"));
+        t = match k.parse::<usize>() {
+            Ok(i) => t.get_mut(i),
+            Err(_) => t.get_mut(*k),
+        }
+        .unwrap_or_else(|| panic!("no table {k}"));
     }
     assert!(t.get(*last).is_some(), "no field {}", path.join("."));
     t.as_table_mut().unwrap().insert(last.to_string(), x);
@@ -26,6 +30,8 @@ fn tiny_config(file: &Path) -> toml::Value {
         (&["dataset_episodes"][..], int(6)),
         (&["entropy_episodes"], int(3)),
         (&["eval_episodes_per_density"], int(3)),
+        (&["eval_mixed_episodes"], int(5)),
+        (&["dataset_recovery", "0", "episodes"], int(3)),
         (&["expert", "budget"], int(4)),
         (&["sequence", "model", "conv_channels"], small_conv.clone()),
         (&["sequence", "model", "d_model"], int(16)),
@@ -70,6 +76,14 @@ fn a_tiny_study_runs_every_stage_and_then_skips_them() {
         "Table I — mixed",
         "| UWDT | 3 |",
         "| CQL | 3 |",
+        "| UWDT | 5 |",
+        "Scenario: the `calibrated` scenario",
+        "## Table I as the paper made it — 400 episodes of the training mix",
+        "| UWDT (n = 5) |",
+        "| BC Transformer | 13.63 ± 7.82 |",
+        "## Across regimes",
+        "`tight`: collisions [%]",
+        "3 at DART ε = 0.5",
         "Table II",
         "Paired comparison — UWDT − DT",
         "Do the learners learn? Against the scripted `faster` policy",
@@ -100,12 +114,19 @@ fn a_tiny_study_runs_every_stage_and_then_skips_them() {
     // the same command again: every stage is skipped, nothing is recomputed
     let again = ok(uwdt(&["pipeline", "--config", c, "--out", o]));
     let e = String::from_utf8_lossy(&again.stderr);
-    assert_eq!(e.matches("skipped").count(), 14, "{e}");
+    // data, recovery-0, 5 trainings, entropy, 7 evaluations and 7 cross-evaluations
+    assert_eq!(e.matches("skipped").count(), 22, "{e}");
     assert!(!e.contains("] running"), "{e}");
     assert_eq!(
         eval,
         std::fs::read(out.join("eval/uwdt/mixed.json")).unwrap()
     );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["scenario"], "calibrated");
+    assert_eq!(summary["mixed"].as_array().unwrap().len(), 7);
+    assert_eq!(summary["cross"]["tight"].as_array().unwrap().len(), 7);
+    assert_eq!(summary["cross"]["tight"][0]["overall"]["episodes"], 5);
     // another evaluation seed is another configuration of the evaluation stages
     set(&mut v, &["eval_seed"], toml::Value::Integer(7));
     std::fs::write(&cfg, toml::to_string(&v).unwrap()).unwrap();

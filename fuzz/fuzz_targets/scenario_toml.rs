@@ -14,7 +14,11 @@ fuzz_target!(|data: &[u8]| {
     let Ok(text) = std::str::from_utf8(data) else {
         return;
     };
-    let Ok(config) = toml::from_str::<ScenarioConfig>(text) else {
+    // as `uwdt --config` reads it: a table, read over the scenario it names
+    let Ok(table) = toml::from_str::<serde_json::Value>(text) else {
+        return;
+    };
+    let Ok(config) = ScenarioConfig::from_table(table, None) else {
         return;
     };
     if config.validate(net()).is_err() {

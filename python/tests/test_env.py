@@ -111,6 +111,31 @@ def test_a_state_round_trips():
         np.testing.assert_array_equal(again.step(a)[0], o)
 
 
+def test_scenarios_by_name_as_the_cli_names_them(tmp_path):
+    """`scenario=` is `uwdt eval --scenario`: the same episodes; "calibrated" is the
+    default; a dict is read over the named scenario; an unknown name is a ValueError."""
+    for name in ("calibrated", "tight"):
+        out = tmp_path / f"{name}.jsonl"
+        run_uwdt("eval", "--policy", "faster", "--episodes", "4", "--seed", "8",
+                 "--scenario", name, "--episodes-out", str(out))
+        rows = [json.loads(line) for line in out.read_text().splitlines()]
+        envs = [uwdt.RoundaboutEnv(scenario=name)]
+        if name == "calibrated":
+            envs.append(uwdt.RoundaboutEnv())
+        for env in envs:
+            for k, row in enumerate(rows):
+                env.reset(seed=8) if k == 0 else env.reset()
+                got = [env.step(3)[1] for _ in row["steps"]]
+                assert got == [st["reward"] for st in row["steps"]], name
+    env = gym.make("uwdt/Roundabout-v0", scenario="tight", config={"force_n_interact": 4})
+    _, info = env.reset(seed=1)
+    assert info["n_interact"] == 4
+    with pytest.raises(ValueError, match="calibrated"):
+        uwdt.RoundaboutEnv(scenario="loose")
+    with pytest.raises(ValueError, match="name"):
+        uwdt.RoundaboutEnv(scenario="tight", config={"name": "calibrated"})
+
+
 def test_density_and_n_interact_options():
     env = uwdt.RoundaboutEnv()
     for _ in range(5):
@@ -123,7 +148,7 @@ def test_config_as_dict_and_toml(tmp_path):
     _, info = env.reset(seed=0)
     assert info["n_circ"] == 0 and info["n_interact"] == 0
     p = tmp_path / "s.toml"
-    p.write_text("ego_speed = 16.0\n[env]\nduration = 5.0\n")
+    p.write_text('name = "calibrated"\nego_speed = 16.0\n[env]\nduration = 5.0\n')
     env = uwdt.RoundaboutEnv(config=p)
     _, info = env.reset(seed=0)
     assert info["speed"] == 16.0

@@ -34,6 +34,18 @@ def config(config: Any) -> Tuple[Optional[str], Optional[str], Optional[str]]:
     )
 
 
+SCENARIOS = ("calibrated", "tight")
+
+
+def scenario(name: Any) -> Optional[str]:
+    """`scenario`: a named scenario, or None for the default (`calibrated`)."""
+    if name is None:
+        return None
+    if not isinstance(name, str) or name not in SCENARIOS:
+        raise ValueError(f'scenario: {name!r}, expected "calibrated" or "tight"')
+    return name
+
+
 def scale(value: Any) -> float:
     """`render_scale`: pixels per metre."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real) or not 0.5 <= value <= 16:

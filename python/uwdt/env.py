@@ -16,8 +16,11 @@ class RoundaboutEnv(gym.Env):
     """One roundabout episode per `reset`.
 
     Args:
-        config: the scenario, as a path to a TOML file (the `uwdt --config` format), a dict
-            of the same fields, or None for the paper's.
+        scenario: the named scenario, "calibrated" (the paper's regime, the default) or
+            "tight" (docs/scenario.md), as `uwdt --scenario` takes it.
+        config: the scenario's keys, as a path to a TOML file (the `uwdt --config` format)
+            or a dict of the same fields, read over `scenario` (a dict over "calibrated"
+            when no scenario is named), or None.
         observation: "grid" (the paper's 4x50x41 occupancy grid, float32), "kinematics"
             (highway-env's stock 5x5 Kinematics) or "none".
         render_mode: None or "rgb_array".
@@ -37,6 +40,7 @@ class RoundaboutEnv(gym.Env):
     def __init__(
         self,
         config: Any = None,
+        scenario: Optional[str] = None,
         observation: str = "grid",
         render_mode: Optional[str] = None,
         render_scale: float = 4.0,
@@ -47,7 +51,11 @@ class RoundaboutEnv(gym.Env):
             raise ValueError(f'observation: {observation!r}, expected "grid", "kinematics" or "none"')
         toml_text, origin, json_text = _args.config(config)
         self._sim = _uwdt.Simulator(
-            config_toml=toml_text, config_origin=origin, config_json=json_text, observation=observation
+            config_toml=toml_text,
+            config_origin=origin,
+            config_json=json_text,
+            scenario=_args.scenario(scenario),
+            observation=observation,
         )
         self.render_mode = render_mode
         self.render_scale = _args.scale(render_scale)

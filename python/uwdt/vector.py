@@ -21,7 +21,8 @@ class RoundaboutVectorEnv(VectorEnv):
     `threads` is (default: one per core). A first reset without a seed uses S = 0.
     `info` holds arrays of length N (`speed`, `crashed`, `arrived`, `on_exit_lane`,
     `distance`, `raw_reward`, `episode_seed`, `n_interact`) with gymnasium's `_key` masks;
-    after a step `_reset` marks the environments that were reset.
+    after a step `_reset` marks the environments that were reset. `scenario` and `config`
+    are `RoundaboutEnv`'s.
 
     Not thread-safe: one Python thread steps a vector environment at a time.
     """
@@ -32,6 +33,7 @@ class RoundaboutVectorEnv(VectorEnv):
         self,
         num_envs: int = 1,
         config: Any = None,
+        scenario: Optional[str] = None,
         observation: str = "grid",
         threads: Optional[int] = None,
         render_mode: Optional[str] = None,
@@ -50,6 +52,7 @@ class RoundaboutVectorEnv(VectorEnv):
             config_toml=toml_text,
             config_origin=origin,
             config_json=json_text,
+            scenario=_args.scenario(scenario),
             observation=observation,
             threads=threads,
         )

@@ -202,11 +202,17 @@ def main() -> None:
                     help="aggregate JSON (default tests/fixtures/reference_rates.json)")
     ap.add_argument("--episodes-out", default=DEFAULT_OUT_EPISODES,
                     help="per-episode JSON (default tests/fixtures/reference_episodes.json)")
+    ap.add_argument("--overrides", default="{}", metavar="JSON",
+                    help="config keys replacing the scenario's defaults, as a JSON object, e.g. the "
+                         "calibrated scenario's (docs/scenario.md)")
     ap.add_argument("--progress-every", type=int, default=50)
     args = ap.parse_args()
     if args.seeds < 1 or args.seed_start < 0:
         ap.error("--seeds must be >= 1 and --seed-start >= 0")
     seeds = range(args.seed_start, args.seed_start + args.seeds)
+    overrides = json.loads(args.overrides)
+    if not isinstance(overrides, dict):
+        ap.error("--overrides must be a JSON object")
 
     ref = os.path.abspath(args.reference)
     sys.path.insert(0, ref)
@@ -222,7 +228,7 @@ def main() -> None:
     episodes: dict = {}
     timing: dict = {}
     for policy in args.policies:
-        env = make_env("none")  # one env per policy, re-seeded by reset(seed) each episode
+        env = make_env("none", **overrides)  # one env per policy, re-seeded by reset(seed)
         eps = []
         t0 = time.perf_counter()
         n_steps = 0
@@ -253,7 +259,8 @@ def main() -> None:
         "gymnasium_version": gymnasium.__version__,
         "python_version": platform.python_version(),
         "reference_dir": ref,
-        "env": 'scenario.make_env("none") (defaults of UwdtRoundaboutEnv, no observation)',
+        "env": 'scenario.make_env("none", **overrides) (UwdtRoundaboutEnv, no observation)',
+        "overrides": overrides,
         "seeds": f"{seeds[0]}..{seeds[-1]}",
         "seed_start": args.seed_start,
         "n_seeds": args.seeds,
@@ -283,7 +290,7 @@ def main() -> None:
         json.dump({"meta": meta, **rates}, f, indent=1)
         f.write("\n")
     with open(args.episodes_out, "w") as f:
-        json.dump({"meta": {k: meta[k] for k in ["highway_env_version", "numpy_version", "seeds", "seed_start",
+        json.dump({"meta": {k: meta[k] for k in ["highway_env_version", "numpy_version", "seeds", "seed_start", "overrides",
                                                   "policies", "command", "started_utc"]},
                    "fields": ["seed", "n_circ", "n_interact", "crashed", "arrived", "steps", "mean_speed",
                               "return", "path_length"],

@@ -9,6 +9,8 @@ scenario.py beside this file; needs a venv with highway-env==1.12.1.
         (neighbour_vehicles_connected_lanes = True: highway-env's roundabout-v1 neighbour search)
     venv/bin/python tools/reference/record_variants.py speedindex  [--out-root DIR] -> DIR/traces_speedindex/
         (speed_reward = "speed_index": stock roundabout-v0's speed term speed_index / 2)
+    venv/bin/python tools/reference/record_variants.py calibrated  [--out-root DIR] -> DIR/traces_calibrated/
+        (the calibrated scenario: interacting window [36, 80] m, the speed index, the exit straight)
 
 Seeds 100..109 x policies idle, faster, scripted, random (--seeds to choose others); DIR
 defaults to the working folder.  Each variant is one config override, recorded in the trace's
@@ -30,6 +32,15 @@ VARIANTS = {
     "plain": ("traces_plain", {}),
     "v1": ("traces_v1", {"neighbour_vehicles_connected_lanes": True}),
     "speedindex": ("traces_speedindex", {"speed_reward": "speed_index"}),
+    # the calibrated scenario's three keys (docs/scenario.md)
+    "calibrated": (
+        "traces_calibrated",
+        {
+            "interact_upstream_range": [36.0, 80.0],
+            "speed_reward": "speed_index",
+            "arrival_roads": [["nxs", "nxr"]],
+        },
+    ),
 }
 
 

@@ -43,7 +43,9 @@ Reward (paper): raw r = -1 * crashed + 0.2 * [8 <= speed <= 16] - 0.05 * [action
 normalized to (r + 1.05) / 1.25; not multiplied by on_road (unlike stock roundabout-v0) unless
 `reward_on_road_factor` is set.  An optional config key `speed_reward = "speed_index"` (not in
 the defaults, so absent from ordinary traces) replaces the speed term by stock roundabout-v0's
-`speed_index / 2`.
+`speed_index / 2`. Two more optional keys serve the `calibrated` scenario (docs/scenario.md):
+`interact_lanes` (the ring lanes an interacting vehicle is drawn on, default [0, 1]) and
+`arrival_roads` (the roads that count as the exit, default nx->nxs and nxs->nxr).
 
 `info` adds, besides highway-env's `speed`, `crashed`, `action`, `rewards` (the 0/1 indicators):
 `arrived` (sticky: the ego's closest lane has been on nx->nxs or nxs->nxr after some step),
@@ -277,7 +279,10 @@ class UwdtRoundaboutEnv(RoundaboutEnv):
         for _ in range(n_interact):
             spot = None
             for _try in range(c["spawn_max_tries"]):
-                ring_lane = int(rng.integers(0, 2))
+                # optional key (absent from the defaults and the traces): the ring lanes to
+                # draw from; two lanes draw exactly integers(0, 2)
+                lanes = c.get("interact_lanes", [0, 1])
+                ring_lane = int(lanes[int(rng.integers(0, len(lanes)))])
                 lane_index, s = self._before_south_entry(float(rng.uniform(lo, hi)), ring_lane)
                 s = self._noisy(s)
                 if self._clear_of_others(net.get_lane(lane_index).position(s, 0.0)):
@@ -343,7 +348,11 @@ class UwdtRoundaboutEnv(RoundaboutEnv):
     def _info(self, obs, action=None) -> dict:
         info = super()._info(obs, action)
         ego = self.vehicle
-        on_exit = tuple(ego.lane_index[:2]) in NORTH_EXIT_ROADS
+        # optional key `arrival_roads` (absent from the defaults): the roads that count as
+        # the exit, [[from, to], ...]
+        roads = self.config.get("arrival_roads")
+        exits = NORTH_EXIT_ROADS if roads is None else {tuple(r) for r in roads}
+        on_exit = tuple(ego.lane_index[:2]) in exits
         self._arrived = bool(getattr(self, "_arrived", False) or on_exit)
         info["crashed"] = bool(ego.crashed)
         info["arrived"] = self._arrived

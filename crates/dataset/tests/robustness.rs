@@ -20,7 +20,7 @@ fn shard() -> &'static [u8] {
             seed: 1,
             episodes: 2,
             shard_size: 2,
-            scenario: ScenarioConfig::default(),
+            scenario: ScenarioConfig::tight(),
             expert: MctsConfig {
                 budget: 4,
                 horizon: 2,

@@ -1,8 +1,10 @@
 //! The scenario distribution matches highway-env's: over thousands of seeds, the scripted
 //! policies' outcome rates from our sampler (ChaCha20) agree with highway-env running the
-//! reference scenario (`tests/fixtures/reference_rates.json`, 1000 seeds, made by
-//! `tools/reference/outcome_rates.py`; for the random policy pooled with 2000 more seeds,
-//! `reference_rates_random_extra.json`). The samplers use different random streams, so the
+//! reference scenario, in both named scenarios: `tight` (`tests/fixtures/reference_rates.json`,
+//! 1000 seeds, made by `tools/reference/outcome_rates.py`; for the random policy pooled with
+//! 2000 more seeds, `reference_rates_random_extra.json`) and `calibrated`
+//! (`reference_rates_calibrated.json`, 1000 seeds, `outcome_rates.py --overrides` with its
+//! three keys). The samplers use different random streams, so the
 //! comparison is statistical: a two-sample z statistic per metric, |z| < 3.5
 //! (p ≈ 5e-4 per comparison for equal distributions). Seeds are fixed: the test is
 //! deterministic.
@@ -85,6 +87,32 @@ fn scripted_outcome_rates_match_highway_env() {
     ))
     .unwrap();
     reference["random"] = pool(&reference["random"], &extra["random"]);
+    check_against(&reference, &ScenarioConfig::tight(), "tight");
+}
+
+#[test]
+fn calibrated_outcome_rates_match_highway_env() {
+    let reference: Value = serde_json::from_str(include_str!(
+        "../../../tests/fixtures/reference_rates_calibrated.json"
+    ))
+    .unwrap();
+    // the fixture was made with exactly the keys that turn tight into calibrated
+    let over = &reference["meta"]["overrides"];
+    let mut cfg = ScenarioConfig::tight();
+    cfg.interact_upstream_range =
+        serde_json::from_value(over["interact_upstream_range"].clone()).unwrap();
+    cfg.env.speed_reward = serde_json::from_value(over["speed_reward"].clone()).unwrap();
+    cfg.env.arrival_roads = serde_json::from_value(over["arrival_roads"].clone()).unwrap();
+    assert_eq!(
+        cfg,
+        ScenarioConfig::calibrated(),
+        "the fixture's overrides are calibrated's"
+    );
+    check_against(&reference, &cfg, "calibrated");
+}
+
+/// Every scripted policy's rates and means in `scenario` against highway-env's `reference`.
+fn check_against(reference: &Value, scenario: &ScenarioConfig, label: &str) {
     let net = Arc::new(RoadNetwork::roundabout());
     let mut failures = Vec::new();
     for kind in ScriptedKind::ALL {
@@ -92,7 +120,7 @@ fn scripted_outcome_rates_match_highway_env() {
             episodes: EPISODES,
             seed: 2024,
             density: None,
-            scenario: ScenarioConfig::default(),
+            scenario: scenario.clone(),
         };
         let records = evaluate(&opts, &net, &ScriptedPolicy::new(kind), &|_| {}).unwrap();
         let ours = EvalSummary::of(kind.name(), 2024, None, &records).overall;
@@ -145,7 +173,7 @@ fn scripted_outcome_rates_match_highway_env() {
         ];
         for (what, a, b, z) in checks {
             eprintln!(
-                "{:<7} {:<15} uwdt {:>8.4}  highway-env {:>8.4}  z {:>6.2}",
+                "{label:<10} {:<7} {:<15} uwdt {:>8.4}  highway-env {:>8.4}  z {:>6.2}",
                 kind.name(),
                 what,
                 a,
@@ -154,7 +182,7 @@ fn scripted_outcome_rates_match_highway_env() {
             );
             if z.is_nan() || z.abs() >= Z_MAX {
                 failures.push(format!(
-                    "{} {what}: uwdt {a:.4} vs highway-env {b:.4} (z = {z:.2})",
+                    "{label} {} {what}: uwdt {a:.4} vs highway-env {b:.4} (z = {z:.2})",
                     kind.name()
                 ));
             }

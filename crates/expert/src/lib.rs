@@ -752,7 +752,7 @@ mod tests {
     /// The scenario's world of seed `seed` (no density restriction).
     fn world(seed: u64) -> World {
         let net = Arc::new(RoadNetwork::roundabout());
-        ScenarioConfig::default()
+        ScenarioConfig::tight()
             .sample(&net, seed, None)
             .unwrap()
             .world
@@ -796,7 +796,7 @@ mod tests {
             horizon: 4,
             ..c
         };
-        let sc = ScenarioConfig::default();
+        let sc = ScenarioConfig::tight();
         let decisive =
             consistency(&small(MctsConfig::default()), &sc, &net, &spec, &|| {}).unwrap();
         assert!(decisive.overall.states > 10);

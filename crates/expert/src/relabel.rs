@@ -197,7 +197,7 @@ mod tests {
     #[test]
     fn relabelling_replays_the_episodes_and_accounts_for_every_crash() {
         let net = Arc::new(RoadNetwork::roundabout());
-        let sc = ScenarioConfig::default();
+        let sc = ScenarioConfig::tight();
         let mut expert = MctsPolicy::new(small()).unwrap();
         let mut faster = ScriptedPolicy::new(ScriptedKind::Faster);
         let (mut own, mut scripted) = (Vec::new(), Vec::new());

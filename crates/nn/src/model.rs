@@ -496,7 +496,7 @@ impl Model {
     }
 }
 
-/// Masked, weighted cross-entropy (eqs. 6 and 7): −Σ w_t log p(a_t) / M over the valid
+/// Masked, weighted cross-entropy (eqs. 5 and 6): −Σ w_t log p(a_t) / M over the valid
 /// slots, M = their number. `weights` is per slot (ignored at padding); 1 for the teacher.
 pub fn weighted_cross_entropy(
     logits: &Tensor,
@@ -527,7 +527,7 @@ pub fn weighted_cross_entropy(
 }
 
 /// Cross-entropy against target distributions `q` (`[slot][action]`, each row summing to 1
-/// at valid slots), weighted per slot and divided by the number of valid slots as eq. 7:
+/// at valid slots), weighted per slot and divided by the number of valid slots as eq. 6:
 /// −(1/M) Σ_t w_t Σ_a q_{t,a} log p_{t,a}. One-hot rows give [`weighted_cross_entropy`].
 pub fn soft_cross_entropy(
     logits: &Tensor,
@@ -563,7 +563,7 @@ pub fn soft_cross_entropy(
         .affine(-1.0 / m as f64, 0.0)
 }
 
-/// Action probabilities and entropies (nats, eq. 8) of logits `[.., actions]`, in f64.
+/// Action probabilities and entropies (nats, eq. 7) of logits `[.., actions]`, in f64.
 pub fn distributions(logits: &Tensor) -> Result<Vec<(Vec<f64>, f64)>> {
     let a = *logits.dims().last().unwrap_or(&1);
     let v: Vec<f32> = logits.flatten_all()?.to_vec1()?;
@@ -587,7 +587,7 @@ pub fn sample_index(p: &[f64], u: f64) -> usize {
         .unwrap_or(p.len().saturating_sub(1))
 }
 
-/// Probabilities (f64) and entropy (nats, eq. 8) of one vector of logits.
+/// Probabilities (f64) and entropy (nats, eq. 7) of one vector of logits.
 pub fn softmax_entropy(l: &[f32]) -> (Vec<f64>, f64) {
     let mx = l.iter().fold(f32::NEG_INFINITY, |m, x| m.max(*x)) as f64;
     let e: Vec<f64> = l.iter().map(|x| (*x as f64 - mx).exp()).collect();

@@ -164,7 +164,7 @@ mod tests {
     #[test]
     fn every_crash_has_a_classified_collision() {
         let net = Arc::new(RoadNetwork::roundabout());
-        let cfg = ScenarioConfig::default();
+        let cfg = ScenarioConfig::tight();
         let mut kinds = std::collections::HashSet::new();
         for kind in [ScriptedKind::Faster, ScriptedKind::Idle] {
             let mut p = ScriptedPolicy::new(kind);

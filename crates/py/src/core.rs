@@ -7,7 +7,7 @@ use rayon::prelude::*;
 use std::sync::Arc;
 use uwdt_policy::episode_seed;
 use uwdt_sim::observation::{KinematicsConfig, OccupancyGrid};
-use uwdt_sim::scenario::{Density, ScenarioConfig, MAX_INTERACT};
+use uwdt_sim::scenario::{Density, ScenarioConfig, ScenarioName, MAX_INTERACT};
 use uwdt_sim::state::{ScenarioInfo, StateJson};
 use uwdt_sim::{Info, MetaAction, ObservationKind, RoadNetwork, StepResult, World};
 
@@ -74,7 +74,14 @@ pub enum ConfigText<'a> {
 }
 
 impl Settings {
-    pub fn new(config: Option<ConfigText>, observation: &str) -> Result<Self, BadInput> {
+    /// `scenario` names the scenario (`calibrated`, the default, or `tight`); a config is
+    /// read over it when it names one (a dict, partial by nature, over `calibrated` when
+    /// none is named; a TOML file as `uwdt --config` reads it).
+    pub fn new(
+        config: Option<ConfigText>,
+        scenario: Option<&str>,
+        observation: &str,
+    ) -> Result<Self, BadInput> {
         let kind = match observation {
             "grid" => ObservationKind::Grid,
             "kinematics" => ObservationKind::Kinematics,
@@ -85,20 +92,39 @@ impl Settings {
                 )))
             }
         };
+        let name = scenario
+            .map(|s| s.parse::<ScenarioName>())
+            .transpose()
+            .map_err(|e| bad(format!("scenario: {e}")))?;
         let net = Arc::new(RoadNetwork::roundabout());
         let (scenario, origin) = match config {
-            None => (
-                ScenarioConfig::default(),
-                "the default configuration".to_string(),
-            ),
-            Some(ConfigText::Toml { text, origin }) => (
-                from_toml(text).map_err(|e| bad(format!("config {origin}{e}")))?,
-                format!("config {origin}"),
-            ),
-            Some(ConfigText::Json(text)) => (
-                from_json(text).map_err(|e| bad(format!("config{e}")))?,
-                "config".to_string(),
-            ),
+            None => {
+                let name = name.unwrap_or(ScenarioName::Calibrated);
+                (name.config(), format!("the {name} scenario"))
+            }
+            Some(ConfigText::Toml { text, origin }) => {
+                let table: serde_json::Value =
+                    from_toml(text).map_err(|e| bad(format!("config {origin}{e}")))?;
+                (
+                    ScenarioConfig::from_table(table, name)
+                        .map_err(|e| bad(format!("config {origin}: {e}")))?,
+                    format!("config {origin}"),
+                )
+            }
+            Some(ConfigText::Json(text)) => {
+                let table: serde_json::Value =
+                    from_json(text).map_err(|e| bad(format!("config{e}")))?;
+                // a dict that names no scenario, given none, is read over calibrated
+                let base = match (name, table.get("name")) {
+                    (None, None) => Some(ScenarioName::Calibrated),
+                    (n, _) => n,
+                };
+                (
+                    ScenarioConfig::from_table(table, base)
+                        .map_err(|e| bad(format!("config: {e}")))?,
+                    "config".to_string(),
+                )
+            }
         };
         scenario
             .validate(&net)
@@ -507,7 +533,7 @@ mod tests {
     use super::*;
 
     fn settings() -> Arc<Settings> {
-        Arc::new(Settings::new(None, "grid").unwrap())
+        Arc::new(Settings::new(None, None, "grid").unwrap())
     }
 
     #[test]
@@ -545,12 +571,41 @@ mod tests {
             .unwrap_err()
             .0
             .starts_with("action: -1"));
-        assert!(Settings::new(None, "pixels")
+        assert!(Settings::new(None, None, "pixels")
             .unwrap_err()
             .0
             .starts_with("observation"));
-        let e = Settings::new(Some(ConfigText::Json(r#"{"ego_speedd": 3}"#)), "grid").unwrap_err();
+        let e = Settings::new(Some(ConfigText::Json(r#"{"ego_speedd": 3}"#)), None, "grid")
+            .unwrap_err();
         assert!(e.0.contains("ego_speedd"), "{e}");
+        let e = Settings::new(None, Some("loose"), "grid").unwrap_err();
+        assert!(
+            e.0.starts_with("scenario:") && e.0.contains("calibrated or tight"),
+            "{e}"
+        );
+        // a dict is read over the scenario it names, calibrated when it names none
+        let d = |json: &str, name: Option<&str>| {
+            Settings::new(Some(ConfigText::Json(json)), name, "none")
+                .map(|s| s.scenario)
+                .map_err(|e| e.0)
+        };
+        let short = d(r#"{"env": {"duration": 5}}"#, None).unwrap();
+        assert_eq!(short.env.duration, 5.0);
+        assert_eq!(
+            short.interact_upstream_range,
+            ScenarioConfig::calibrated().interact_upstream_range
+        );
+        let tight = d(r#"{"env": {"duration": 5}}"#, Some("tight")).unwrap();
+        assert_eq!(
+            tight.interact_upstream_range,
+            ScenarioConfig::tight().interact_upstream_range
+        );
+        assert_eq!(
+            d(r#"{"name": "tight"}"#, None).unwrap(),
+            ScenarioConfig::tight()
+        );
+        let clash = d(r#"{"name": "tight"}"#, Some("calibrated")).unwrap_err();
+        assert!(clash.contains("name"), "{clash}");
     }
 
     #[test]

@@ -64,6 +64,7 @@ fn settings(
     config_toml: Option<&str>,
     config_origin: Option<&str>,
     config_json: Option<&str>,
+    scenario: Option<&str>,
     observation: &str,
 ) -> Result<Settings, BadInput> {
     let text = match (config_toml, config_json) {
@@ -79,7 +80,7 @@ fn settings(
         (None, Some(j)) => Some(ConfigText::Json(j)),
         (None, None) => None,
     };
-    Settings::new(text, observation)
+    Settings::new(text, scenario, observation)
 }
 
 fn reset_options(
@@ -140,17 +141,19 @@ pub struct Simulator {
 #[pymethods]
 impl Simulator {
     #[new]
-    #[pyo3(signature = (config_toml=None, config_origin=None, config_json=None, observation="grid"))]
+    #[pyo3(signature = (config_toml=None, config_origin=None, config_json=None, scenario=None, observation="grid"))]
     fn new(
         config_toml: Option<&str>,
         config_origin: Option<&str>,
         config_json: Option<&str>,
+        scenario: Option<&str>,
         observation: &str,
     ) -> PyResult<Self> {
         let s = Arc::new(settings(
             config_toml,
             config_origin,
             config_json,
+            scenario,
             observation,
         )?);
         Ok(Self {
@@ -317,12 +320,14 @@ fn batch_info<'py>(py: Python<'py>, reports: &[&Report]) -> PyResult<BatchInfo<'
 #[pymethods]
 impl VecSimulator {
     #[new]
-    #[pyo3(signature = (num_envs, config_toml=None, config_origin=None, config_json=None, observation="grid", threads=None))]
+    #[pyo3(signature = (num_envs, config_toml=None, config_origin=None, config_json=None, scenario=None, observation="grid", threads=None))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         num_envs: usize,
         config_toml: Option<&str>,
         config_origin: Option<&str>,
         config_json: Option<&str>,
+        scenario: Option<&str>,
         observation: &str,
         threads: Option<usize>,
     ) -> PyResult<Self> {
@@ -330,6 +335,7 @@ impl VecSimulator {
             config_toml,
             config_origin,
             config_json,
+            scenario,
             observation,
         )?);
         Ok(Self {

@@ -26,6 +26,6 @@ pub mod world;
 
 pub use observation::{GridConfig, KinematicsConfig, Observation, ObservationKind, OccupancyGrid};
 pub use road::{LaneIndex, RoadNetwork};
-pub use scenario::{Density, Scenario, ScenarioConfig};
+pub use scenario::{Density, Scenario, ScenarioConfig, ScenarioName};
 pub use vehicle::{MetaAction, Role, Vehicle};
 pub use world::{EnvConfig, Info, SpeedReward, StepResult, World};

@@ -80,10 +80,59 @@ pub const MAX_INTERACT: usize = 64;
 /// Most placement draws per vehicle.
 pub const MAX_SPAWN_TRIES: usize = 10_000;
 
-/// Every parameter of the scenario. Defaults reproduce the paper (and
-/// `tools/reference/scenario.py`).
+/// The named scenarios (`docs/scenario.md`): `calibrated`, the paper's regime recovered
+/// from its own Table I (`uwdt scenario calibrate`), and `tight`, the scenario uwdt was
+/// first built with, in which ring traffic reaches the merge exactly when a fast ego does.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ScenarioName {
+    Calibrated,
+    Tight,
+}
+
+impl ScenarioName {
+    pub const ALL: [ScenarioName; 2] = [ScenarioName::Calibrated, ScenarioName::Tight];
+    pub const NAMES: [&'static str; 2] = ["calibrated", "tight"];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            ScenarioName::Calibrated => "calibrated",
+            ScenarioName::Tight => "tight",
+        }
+    }
+
+    /// The scenario's every parameter.
+    pub fn config(self) -> ScenarioConfig {
+        match self {
+            ScenarioName::Calibrated => ScenarioConfig::calibrated(),
+            ScenarioName::Tight => ScenarioConfig::tight(),
+        }
+    }
+}
+
+impl std::fmt::Display for ScenarioName {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for ScenarioName {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "calibrated" => Ok(ScenarioName::Calibrated),
+            "tight" => Ok(ScenarioName::Tight),
+            other => Err(format!(
+                "unknown scenario {other:?}: expected calibrated or tight"
+            )),
+        }
+    }
+}
+
+/// Every parameter of the scenario; [`ScenarioName`] gives the two named ones. Read from
+/// a file with [`ScenarioConfig::from_table`], which understands `name`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct ScenarioConfig {
     /// Environment timing and reward.
     pub env: EnvConfig,
@@ -110,6 +159,14 @@ pub struct ScenarioConfig {
     pub n_interact_range: [usize; 2],
     /// Arc length upstream of the south entry, U[lo, hi] [m].
     pub interact_upstream_range: [f64; 2],
+    /// Ring lanes an interacting vehicle is placed on, one drawn uniformly per try (0 the
+    /// inner lane, 1 the outer). Written only when it is not both lanes, the one choice
+    /// there was before the key existed, so earlier files and stage hashes stand.
+    #[serde(
+        default = "both_ring_lanes",
+        skip_serializing_if = "is_both_ring_lanes"
+    )]
+    pub interact_lanes: Vec<u8>,
     pub interact_destinations: Vec<String>,
     /// Ring nodes in driving order and the entry node the interacting traffic approaches.
     pub ring_nodes: Vec<String>,
@@ -126,8 +183,10 @@ pub struct ScenarioConfig {
     pub force_n_interact: Option<usize>,
 }
 
-impl Default for ScenarioConfig {
-    fn default() -> Self {
+impl ScenarioConfig {
+    /// `tight`: the scenario uwdt was first built with, every value as
+    /// `tools/reference/scenario.py` and `docs/reference-scenario.md` give it.
+    pub fn tight() -> Self {
         let s = |x: &str| x.to_string();
         let dests = vec![s("exr"), s("nxr"), s("wxr")];
         Self {
@@ -147,6 +206,7 @@ impl Default for ScenarioConfig {
             circ_destinations: dests.clone(),
             n_interact_range: [0, 4],
             interact_upstream_range: [8.0, 48.0],
+            interact_lanes: both_ring_lanes(),
             interact_destinations: dests,
             ring_nodes: ["se", "ex", "ee", "nx", "ne", "wx", "we", "sx"]
                 .map(s)
@@ -160,6 +220,153 @@ impl Default for ScenarioConfig {
             force_n_circ: None,
             force_n_interact: None,
         }
+    }
+
+    /// `calibrated`: `tight` with the choices the paper leaves open set to the values
+    /// that fit its Table I best on the scripted stand-ins of its BC (`idle`) and DT
+    /// (`faster`) — `uwdt scenario calibrate`, `docs/results/calibration/` and
+    /// `docs/scenario.md`. Never fitted on a learner.
+    pub fn calibrated() -> Self {
+        let mut c = Self::tight();
+        c.interact_upstream_range = CALIBRATED.window;
+        c.interact_lanes = CALIBRATED.lanes.to_vec();
+        c.env.speed_reward = CALIBRATED.speed_reward;
+        c.env.arrival_roads = CALIBRATED
+            .arrival_roads
+            .iter()
+            .map(|[a, b]| [a.to_string(), b.to_string()])
+            .collect();
+        c
+    }
+
+    /// The named scenario this configuration is, if it is one exactly.
+    pub fn name(&self) -> Option<ScenarioName> {
+        ScenarioName::ALL.into_iter().find(|n| n.config() == *self)
+    }
+
+    /// A scenario read from a table (a TOML file's or a JSON object's). A table with a
+    /// `name` key (`"calibrated"` or `"tight"`) is read over that scenario: the keys it
+    /// gives replace the named scenario's, nested `[env]` keys one by one. Without `name`,
+    /// `base` is the scenario it is read over, if given; with neither, the table must give
+    /// every key (as files written before scenarios had names do). The error names the
+    /// field.
+    pub fn from_table(
+        table: serde_json::Value,
+        base: Option<ScenarioName>,
+    ) -> Result<Self, ScenarioError> {
+        let serde_json::Value::Object(mut keys) = table else {
+            return Err(bad("(top level)", "expected a table of scenario keys"));
+        };
+        let named = match keys.remove("name") {
+            None => None,
+            Some(serde_json::Value::String(n)) => {
+                Some(n.parse::<ScenarioName>().map_err(|e| bad("name", e))?)
+            }
+            Some(other) => {
+                return Err(bad(
+                    "name",
+                    format!("expected \"calibrated\" or \"tight\", got {other}"),
+                ))
+            }
+        };
+        if let (Some(n), Some(b)) = (named, base) {
+            if n != b {
+                return Err(bad(
+                    "name",
+                    format!("the table names {n} but the scenario asked for is {b}: give one"),
+                ));
+            }
+        }
+        let value = match named.or(base) {
+            Some(n) => {
+                let mut merged = serde_json::to_value(n.config()).expect("a scenario serialises");
+                overlay(&mut merged, serde_json::Value::Object(keys));
+                merged
+            }
+            None => serde_json::Value::Object(keys),
+        };
+        serde_path_to_error::deserialize::<_, ScenarioConfig>(value).map_err(|e| {
+            let path = e.path().to_string();
+            let inner = e.into_inner().to_string();
+            let hint = if named.or(base).is_none() && inner.starts_with("missing field") {
+                ": a table without `name` must give every key; start it with \
+                 `name = \"calibrated\"` or `name = \"tight\"` to give only the keys that differ"
+            } else {
+                ""
+            };
+            bad(
+                if path == "." { "(top level)" } else { &path },
+                format!("{inner}{hint}"),
+            )
+        })
+    }
+}
+
+/// What `calibrated` changes in `tight`: the winner of `uwdt scenario calibrate`
+/// (`docs/results/calibration/calibration.json`, checked by a test).
+pub struct CalibratedChoices {
+    pub window: [f64; 2],
+    pub lanes: &'static [u8],
+    pub speed_reward: crate::world::SpeedReward,
+    pub arrival_roads: &'static [[&'static str; 2]],
+}
+
+pub const CALIBRATED: CalibratedChoices = CalibratedChoices {
+    window: [36.0, 80.0],
+    lanes: &[0, 1],
+    speed_reward: crate::world::SpeedReward::SpeedIndex,
+    arrival_roads: &[["nxs", "nxr"]],
+};
+
+/// `over`'s keys replace `base`'s; tables are merged key by key, anything else replaced.
+fn overlay(base: &mut serde_json::Value, over: serde_json::Value) {
+    match (base, over) {
+        (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
+            for (k, v) in o {
+                match b.get_mut(&k) {
+                    Some(slot) => overlay(slot, v),
+                    None => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (slot, v) => *slot = v,
+    }
+}
+
+/// Reads a scenario table with [`ScenarioConfig::from_table`] (no base): for the
+/// `scenario` field of study configurations (`#[serde(deserialize_with = …)]`).
+pub fn deserialize_named<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> Result<ScenarioConfig, D::Error> {
+    let table = serde_json::Value::deserialize(d)?;
+    ScenarioConfig::from_table(table, None).map_err(serde::de::Error::custom)
+}
+
+/// Writes a scenario with `name` first when it is a named one, so that a printed
+/// configuration says which (`#[serde(serialize_with = …)]`).
+pub fn serialize_named<S: serde::Serializer>(c: &ScenarioConfig, s: S) -> Result<S::Ok, S::Error> {
+    Named(c).serialize(s)
+}
+
+/// A scenario as a file shows it: `name = "…"` first when it is a named one.
+pub struct Named<'a>(pub &'a ScenarioConfig);
+
+impl Serialize for Named<'_> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        #[derive(Serialize)]
+        struct WithName<'a> {
+            #[serde(skip_serializing_if = "Option::is_none")]
+            name: Option<ScenarioName>,
+            #[serde(flatten)]
+            config: &'a ScenarioConfig,
+        }
+        WithName {
+            name: self.0.name(),
+            config: self.0,
+        }
+        .serialize(s)
     }
 }
 
@@ -261,6 +468,21 @@ impl ScenarioConfig {
             return Err(bad(
                 "interact_upstream_range",
                 "expected [lo, hi] with 0 <= lo < hi",
+            ));
+        }
+        let lanes = &self.interact_lanes;
+        if lanes.is_empty()
+            || lanes.iter().any(|&l| l > 1)
+            || lanes
+                .iter()
+                .enumerate()
+                .any(|(i, l)| lanes[..i].contains(l))
+        {
+            return Err(bad(
+                "interact_lanes",
+                format!(
+                    "expected distinct ring lanes out of [0, 1] (0 inner, 1 outer), got {lanes:?}"
+                ),
             ));
         }
         let [dlo, dhi] = self.idm_delta_range;
@@ -450,7 +672,9 @@ impl ScenarioConfig {
         for _ in 0..n_interact {
             let mut placed = None;
             for _ in 0..self.spawn_max_tries {
-                let ring_lane: u8 = rng.gen_range(0..2);
+                // drawn as a u8, as when the lane was U{0, 1}: the same stream for two lanes
+                let k: u8 = rng.gen_range(0..self.interact_lanes.len() as u8);
+                let ring_lane = self.interact_lanes[k as usize];
                 let d =
                     rng.gen_range(self.interact_upstream_range[0]..self.interact_upstream_range[1]);
                 let (li, long) = self.ring_upstream(net, d, ring_lane);
@@ -497,6 +721,14 @@ impl ScenarioConfig {
             World::new(Arc::clone(net), self.env.clone(), vehicles).map_err(|m| bad("env", m))?;
         Ok(Scenario { seed, world, info })
     }
+}
+
+fn both_ring_lanes() -> Vec<u8> {
+    vec![0, 1]
+}
+
+fn is_both_ring_lanes(lanes: &[u8]) -> bool {
+    lanes == [0, 1]
 }
 
 fn new_vehicle(
@@ -581,7 +813,7 @@ mod tests {
         let cfg = ScenarioConfig {
             ring_nodes: ["se", "ex", "ee", "nx", "ne"].map(String::from).to_vec(),
             force_n_interact: Some(4),
-            ..ScenarioConfig::default()
+            ..ScenarioConfig::tight()
         };
         let e = field_of(&cfg);
         assert!(e.contains("ring_nodes") && e.contains("must close"), "{e}");
@@ -593,33 +825,149 @@ mod tests {
     #[test]
     fn vehicle_counts_are_bounded() {
         let net = RoadNetwork::roundabout();
-        assert!(ScenarioConfig::default().validate(&net).is_ok());
+        assert!(ScenarioConfig::tight().validate(&net).is_ok());
         let e = field_of(&ScenarioConfig {
             force_n_circ: Some(100_000),
-            ..ScenarioConfig::default()
+            ..ScenarioConfig::tight()
         });
         assert!(e.contains("force_n_circ") && e.contains("at most 2"), "{e}");
         let e = field_of(&ScenarioConfig {
             n_circ_range: [0, 3],
-            ..ScenarioConfig::default()
+            ..ScenarioConfig::tight()
         });
         assert!(e.contains("n_circ_range"), "{e}");
         let e = field_of(&ScenarioConfig {
             force_n_interact: Some(MAX_INTERACT + 1),
-            ..ScenarioConfig::default()
+            ..ScenarioConfig::tight()
         });
         assert!(e.contains("force_n_interact"), "{e}");
         let e = field_of(&ScenarioConfig {
             spawn_max_tries: usize::MAX,
-            ..ScenarioConfig::default()
+            ..ScenarioConfig::tight()
         });
         assert!(e.contains("spawn_max_tries"), "{e}");
         // more slots, more circulating vehicles
         let ok = ScenarioConfig {
             circ_longitudinals: vec![115.0, 90.0, 65.0],
             n_circ_range: [0, 3],
-            ..ScenarioConfig::default()
+            ..ScenarioConfig::tight()
         };
         assert!(ok.validate(&net).is_ok());
+    }
+
+    /// A table is read over the scenario it names, `[env]` key by key; without a name it
+    /// must give every key, and a legacy full table (no `interact_lanes`) is `tight`.
+    #[test]
+    fn tables_are_read_over_the_scenario_they_name() {
+        let read = |v: serde_json::Value| ScenarioConfig::from_table(v, None);
+        let c = read(serde_json::json!({"name": "tight", "env": {"duration": 5.0}})).unwrap();
+        let mut want = ScenarioConfig::tight();
+        want.env.duration = 5.0;
+        assert_eq!(c, want);
+        let c = read(serde_json::json!({"name": "calibrated", "interact_lanes": [1]})).unwrap();
+        assert_eq!(c.interact_lanes, vec![1]);
+        assert_eq!(c.env, ScenarioConfig::calibrated().env);
+        assert_eq!(
+            read(serde_json::json!({"name": "tight"})).unwrap().name(),
+            Some(ScenarioName::Tight)
+        );
+        // a legacy file: every key but interact_lanes, no name
+        let legacy = serde_json::to_value(ScenarioConfig::tight()).unwrap();
+        assert!(legacy.get("interact_lanes").is_none());
+        assert_eq!(read(legacy).unwrap(), ScenarioConfig::tight());
+        let e = read(serde_json::json!({"ego_speed": 3.0}))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("missing field") && e.contains("name = "), "{e}");
+        let e = read(serde_json::json!({"name": "loose"}))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("`name`") && e.contains("calibrated or tight"),
+            "{e}"
+        );
+        let e = read(serde_json::json!({"name": "tight", "env": {"duration": "long"}}))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`env.duration`"), "{e}");
+        let e = read(serde_json::json!({"name": "tight", "ego_speeed": 3.0}))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("ego_speeed"), "{e}");
+        let e = ScenarioConfig::from_table(
+            serde_json::json!({"name": "tight"}),
+            Some(ScenarioName::Calibrated),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("`name`"), "{e}");
+    }
+
+    /// `tight` serialises as the scenario did before `interact_lanes` existed (so every
+    /// stage hash made from it stands), and a named scenario prints its name first.
+    #[test]
+    fn tight_serialises_as_before_and_named_scenarios_say_their_name() {
+        let t = serde_json::to_value(ScenarioConfig::tight()).unwrap();
+        assert!(t.get("interact_lanes").is_none() && t.get("name").is_none());
+        let named = serde_json::to_value(Named(&ScenarioConfig::calibrated())).unwrap();
+        assert_eq!(named["name"], "calibrated");
+        let back = ScenarioConfig::from_table(named, None).unwrap();
+        assert_eq!(back, ScenarioConfig::calibrated());
+        let mut custom = ScenarioConfig::tight();
+        custom.ego_speed = 9.0;
+        assert_eq!(custom.name(), None);
+        assert!(serde_json::to_value(Named(&custom))
+            .unwrap()
+            .get("name")
+            .is_none());
+        assert_ne!(ScenarioConfig::calibrated(), ScenarioConfig::tight());
+    }
+
+    /// Two lanes draw the same stream as the lane draw before `interact_lanes` existed;
+    /// one lane puts every interacting vehicle on it.
+    #[test]
+    fn interacting_lanes_are_drawn_from_the_configured_ones() {
+        let net = Arc::new(RoadNetwork::roundabout());
+        for lanes in [vec![0u8], vec![1]] {
+            let cfg = ScenarioConfig {
+                interact_lanes: lanes.clone(),
+                force_n_interact: Some(4),
+                ..ScenarioConfig::tight()
+            };
+            for seed in 0..20 {
+                let w = cfg.sample(&net, seed, None).unwrap().world;
+                for v in w.vehicles.iter().filter(|v| v.role == Role::Interacting) {
+                    assert_eq!(v.lane_index.id, lanes[0], "seed {seed}");
+                }
+            }
+        }
+        let e = field_of(&ScenarioConfig {
+            interact_lanes: vec![1, 1],
+            ..ScenarioConfig::tight()
+        });
+        assert!(e.contains("interact_lanes"), "{e}");
+        let e = field_of(&ScenarioConfig {
+            interact_lanes: vec![],
+            ..ScenarioConfig::tight()
+        });
+        assert!(e.contains("interact_lanes"), "{e}");
+    }
+
+    /// A world state carries its environment settings: both scenarios' (the calibrated
+    /// speed term and exit point included) come back as they went out.
+    #[test]
+    fn states_carry_each_scenarios_environment() {
+        use crate::state::{env_config_from_highway_env, env_config_to_highway_env};
+        for n in ScenarioName::ALL {
+            let env = n.config().env;
+            let back = env_config_from_highway_env(&serde_json::Value::Object(
+                env_config_to_highway_env(&env),
+            ))
+            .unwrap();
+            assert_eq!(back, env, "{n}");
+        }
+        // tight's dictionary is the one every recorded state has: no new keys
+        let t = env_config_to_highway_env(&ScenarioConfig::tight().env);
+        assert!(!t.contains_key("arrival_roads") && !t.contains_key("speed_reward"));
     }
 }

@@ -471,7 +471,15 @@ pub fn env_config_from_highway_env(config: &Value) -> Result<EnvConfig, StateErr
         },
         normalize_reward: get_bool(cfg, "normalize_reward", d.normalize_reward)?,
         reward_on_road_factor: get_bool(cfg, "reward_on_road_factor", d.reward_on_road_factor)?,
-        arrival_roads: d.arrival_roads,
+        arrival_roads: match cfg.get("arrival_roads") {
+            None => d.arrival_roads,
+            Some(v) => serde_json::from_value(v.clone()).map_err(|_| {
+                err(
+                    "config.arrival_roads",
+                    "expected a list of [from, to] node names",
+                )
+            })?,
+        },
         neighbour_vehicles_connected_lanes: get_bool(
             cfg,
             "neighbour_vehicles_connected_lanes",
@@ -510,6 +518,10 @@ pub fn env_config_to_highway_env(c: &EnvConfig) -> Map<String, Value> {
             "speed_reward",
             serde_json::to_value(c.speed_reward).expect("an enum name"),
         );
+    }
+    // the reference's key of the same name (tools/reference/scenario.py)
+    if c.arrival_roads != EnvConfig::default().arrival_roads {
+        put("arrival_roads", serde_json::json!(c.arrival_roads));
     }
     m
 }

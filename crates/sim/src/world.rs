@@ -31,7 +31,7 @@ pub struct EnvConfig {
     /// highway-env 1.12.1 roundabout-v0's `speed_index / (n - 1)` (0, 0.5, 1 for target
     /// speeds 0, 8, 16 m/s).
     pub speed_reward: SpeedReward,
-    /// Map the raw reward linearly to `[0, 1]` (paper eq. 2).
+    /// Map the raw reward linearly to `[0, 1]` (paper eq. 3).
     pub normalize_reward: bool,
     /// Multiply the reward by `on_road` (stock roundabout-v0 does; the paper does not).
     pub reward_on_road_factor: bool,

@@ -75,3 +75,10 @@ fn connected_lane_variant_matches_highway_env() {
 fn speed_index_reward_variant_matches_highway_env() {
     check_dir(&fixtures("traces_speed_index"), 12);
 }
+
+/// The `calibrated` scenario (its window, the speed index, the exit straight), recorded with
+/// its three keys by `tools/reference/record_variants.py calibrated`.
+#[test]
+fn calibrated_scenario_matches_highway_env() {
+    check_dir(&fixtures("traces_calibrated"), 12);
+}

@@ -92,7 +92,7 @@ fn ring_segments_join_smoothly() {
 #[test]
 fn state_json_round_trip_is_exact() {
     let net = Arc::new(net());
-    let cfg = ScenarioConfig::default();
+    let cfg = ScenarioConfig::tight();
     for seed in 0..20 {
         let s = cfg.sample(&net, seed, None).unwrap();
         let json = StateJson::from_world(&s.world, Some(seed), s.info.clone(), Default::default());
@@ -119,7 +119,7 @@ fn state_json_round_trip_is_exact() {
 #[test]
 fn sampler_respects_counts_and_spacing() {
     let net = Arc::new(net());
-    let mut cfg = ScenarioConfig::default();
+    let mut cfg = ScenarioConfig::tight();
     for seed in 0..200 {
         let s = cfg
             .sample(&net, seed, Some(uwdt_sim::Density::High))
@@ -169,7 +169,7 @@ fn sampler_respects_counts_and_spacing() {
         }
     );
     // same seed, same world
-    let a = ScenarioConfig::default().sample(&net, 77, None).unwrap();
-    let b = ScenarioConfig::default().sample(&net, 77, None).unwrap();
+    let a = ScenarioConfig::tight().sample(&net, 77, None).unwrap();
+    let b = ScenarioConfig::tight().sample(&net, 77, None).unwrap();
     assert_eq!(a.world.vehicles, b.world.vehicles);
 }

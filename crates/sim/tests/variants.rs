@@ -16,7 +16,7 @@ fn speed_index_reward_pays_half_for_the_middle_target_speed() {
     let mut cfg = ScenarioConfig {
         force_n_interact: Some(0),
         force_n_circ: Some(0),
-        ..ScenarioConfig::default()
+        ..ScenarioConfig::tight()
     };
     cfg.env.speed_reward = SpeedReward::SpeedIndex;
     let norm = |v: f64| (0.2 * v + 1.05) / 1.25;
@@ -52,7 +52,7 @@ fn connected_lanes_let_a_follower_see_across_a_segment_boundary() {
         let mut cfg = ScenarioConfig {
             force_n_interact: Some(1),
             force_n_circ: Some(0),
-            ..ScenarioConfig::default()
+            ..ScenarioConfig::tight()
         };
         cfg.env.neighbour_vehicles_connected_lanes = connected;
         let mut w = world(&cfg, 3);

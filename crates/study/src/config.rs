@@ -4,7 +4,7 @@
 use crate::error::{Result, StudyError};
 use serde::{Deserialize, Serialize};
 use uwdt_expert::MctsConfig;
-use uwdt_sim::scenario::ScenarioConfig;
+use uwdt_sim::scenario::{ScenarioConfig, ScenarioName};
 use uwdt_train::settings::{check_plays_simulator, BaselineFile, TrainFile};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -13,7 +13,9 @@ pub enum Preset {
     /// 1,000 expert episodes and short training: every table and figure in about ten
     /// minutes (not the paper's scale).
     Quick,
-    /// The paper's scale: 5,400 expert episodes, Table III's training, 100 episodes per density.
+    /// The paper's scale: its 5,400 expert episodes (4,320 of them with recovery states),
+    /// 30 epochs at η = 3e-4 with criticality weighting (Table III's η and epochs learn
+    /// only FASTER here: `docs/method.md`), 100 episodes per density group.
     Paper,
 }
 
@@ -59,12 +61,33 @@ pub struct StudyConfig {
     pub entropy_episodes: usize,
     pub entropy_seed: u64,
     pub eval_episodes_per_density: usize,
+    /// Episodes of the mixed group (the training distribution, on seed `eval_seed + 3`):
+    /// its first 400 are Table I as the paper made it, and it is played again in every
+    /// other named scenario (the cross-evaluation). Files written before the field
+    /// existed get the default, 2,000.
+    #[serde(default = "default_mixed_episodes")]
+    pub eval_mixed_episodes: usize,
     pub eval_seed: u64,
+    /// The scenario every stage plays (`[scenario] name = "calibrated"` or `"tight"`,
+    /// with any keys it changes).
+    #[serde(
+        serialize_with = "uwdt_sim::scenario::serialize_named",
+        deserialize_with = "uwdt_sim::scenario::deserialize_named"
+    )]
     pub scenario: ScenarioConfig,
 }
 
+/// The mixed group's episodes when a study file does not say (`eval_mixed_episodes`).
+pub const DEFAULT_MIXED_EPISODES: usize = 2000;
+
+fn default_mixed_episodes() -> usize {
+    DEFAULT_MIXED_EPISODES
+}
+
 impl StudyConfig {
-    pub fn of(preset: Preset) -> Self {
+    /// The study of `preset` in the named scenario. In `tight` it is the study as first
+    /// built, stage for stage (its committed stages' hashes stand).
+    pub fn of(preset: Preset, scenario: ScenarioName) -> Self {
         let mut sequence = TrainFile::default();
         let mut baselines = BaselineFile::default();
         let mut expert = MctsConfig::default();
@@ -89,6 +112,7 @@ impl StudyConfig {
                         seed,
                         dart_epsilon,
                         dart_noise: uwdt_dataset::DartNoise::Faster,
+                        scenario: None,
                     })
                     .collect();
                 // Table III's η = 1e-5 with one window per episode and epoch learns only
@@ -115,7 +139,23 @@ impl StudyConfig {
                 // policy on the same episodes (300 were too few; other seeds by a thinner
                 // margin, `docs/method.md`); 500 episodes per group so that a collision
                 // rate's interval is about ±4 points
-                (1000, 400, 500)
+                match scenario {
+                    ScenarioName::Tight => (1000, 400, 500),
+                    ScenarioName::Calibrated => {
+                        // where FASTER is mostly safe, half the episodes with recovery
+                        // states teach more than 1,000 clean ones or a mix with tight's
+                        // (docs/method.md, "The calibrated study's data"): DT 3.1 % against
+                        // 4.7 % and 6.2 % (2,000 episodes; `faster` 6.6 %)
+                        dataset_recovery = vec![RecoverySet {
+                            episodes: 500,
+                            seed: 11,
+                            dart_epsilon: 0.5,
+                            dart_noise: uwdt_dataset::DartNoise::Faster,
+                            scenario: None,
+                        }];
+                        (500, 400, 500)
+                    }
+                }
             }
         };
         Self {
@@ -131,8 +171,9 @@ impl StudyConfig {
             entropy_episodes,
             entropy_seed: 0,
             eval_episodes_per_density,
+            eval_mixed_episodes: DEFAULT_MIXED_EPISODES,
             eval_seed: 1000,
-            scenario: ScenarioConfig::default(),
+            scenario: scenario.config(),
         }
     }
 
@@ -147,6 +188,7 @@ impl StudyConfig {
                 ("dataset_episodes", self.dataset_episodes),
                 ("entropy_episodes", self.entropy_episodes),
                 ("eval_episodes_per_density", self.eval_episodes_per_density),
+                ("eval_mixed_episodes", self.eval_mixed_episodes),
             ],
         )?;
         check_recovery(&self.dataset_recovery, self.dataset_seed)?;
@@ -159,11 +201,13 @@ impl StudyConfig {
     }
 }
 
-/// An extra expert dataset whose roll-outs execute a noised action with probability
-/// `dart_epsilon` at every step (DART, Laskey et al. 2017) while the label stays the
-/// expert's: it visits the states a learner that departs from the expert reaches, with what
-/// the expert would do there. Offline expert data, recorded by the study's expert on the
-/// study's scenario; in a TOML study file, one `[[dataset_recovery]]` table per set.
+/// An extra expert dataset, trained on beside the main one by the sequence learners. Its
+/// roll-outs execute a noised action with probability `dart_epsilon` at every step (DART,
+/// Laskey et al. 2017) while the label stays the expert's: with ε > 0 it visits the states
+/// a learner that departs from the expert reaches, with what the expert would do there.
+/// Offline expert data, recorded by the study's expert, on the study's scenario unless
+/// `scenario` names another (a mix of regimes); in a TOML study file, one
+/// `[[dataset_recovery]]` table per set.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RecoverySet {
@@ -171,9 +215,20 @@ pub struct RecoverySet {
     /// Run seed of its episodes (distinct from `dataset_seed` and from every other set's,
     /// so that no two sets play the same scenes).
     pub seed: u64,
+    /// In [0, 1]; 0 (the expert's own actions) only for a set of another scenario.
     pub dart_epsilon: f64,
     /// `uniform` or `faster` (a behaviour policy cannot be named here).
     pub dart_noise: uwdt_dataset::DartNoise,
+    /// The named scenario the set is recorded in, when not the study's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scenario: Option<ScenarioName>,
+}
+
+impl RecoverySet {
+    /// The scenario the set is recorded in.
+    pub fn scenario_of(&self, study: &ScenarioConfig) -> ScenarioConfig {
+        self.scenario.map_or_else(|| study.clone(), |n| n.config())
+    }
 }
 
 /// The recovery sets' own checks, each error naming the set's field.
@@ -188,10 +243,20 @@ pub(crate) fn check_recovery(sets: &[RecoverySet], dataset_seed: u64) -> Result<
         crate::check_episodes(set.episodes).map_err(|e| {
             StudyError::Config(format!("field `dataset_recovery[{i}].episodes`: {e}"))
         })?;
-        if !(set.dart_epsilon > 0.0 && set.dart_epsilon <= 1.0) {
+        let other_regime = set.scenario.is_some();
+        let lowest = if other_regime { 0.0 } else { f64::MIN_POSITIVE };
+        if !(set.dart_epsilon >= lowest && set.dart_epsilon <= 1.0) {
             return bad(
                 "dart_epsilon",
-                format!("a probability in (0, 1], got {}", set.dart_epsilon),
+                format!(
+                    "a probability in {} 1], got {}",
+                    if other_regime {
+                        "[0,"
+                    } else {
+                        "(0, (0 only for a set of another `scenario`)"
+                    },
+                    set.dart_epsilon
+                ),
             );
         }
         if set.dart_noise == uwdt_dataset::DartNoise::Policy {
@@ -257,6 +322,7 @@ mod tests {
             seed,
             dart_epsilon: 0.5,
             dart_noise: uwdt_dataset::DartNoise::Faster,
+            scenario: None,
         }
     }
 
@@ -265,7 +331,7 @@ mod tests {
     /// named with the set's index.
     #[test]
     fn recovery_sets_round_trip_and_name_their_bad_fields() {
-        let plain = StudyConfig::of(Preset::Quick);
+        let plain = StudyConfig::of(Preset::Quick, ScenarioName::Tight);
         assert!(!plain.to_toml().unwrap().contains("dataset_recovery"));
         let mut c = plain.clone();
         c.dataset_recovery = vec![set(5), set(6)];

@@ -1,4 +1,4 @@
-//! The teacher's entropy under deployment (eq. 8): it plays greedily, and the entropy of
+//! The teacher's entropy under deployment (eq. 7): it plays greedily, and the entropy of
 //! every decision gives the range, the distribution and the episodes' metrics that
 //! `RUN/entropy.json` holds ([`EntropyReport`], `uwdt-train`'s) and the UWDT student's
 //! weights are made from.

@@ -10,11 +10,13 @@
 //! only parses its arguments and calls these; long jobs show a progress bar on stderr
 //! ([`progress`]).
 
+pub mod calibrate;
 pub mod config;
 pub mod entropy;
 pub mod error;
 pub mod learners;
 pub mod methods;
+pub mod paper;
 pub mod pipeline;
 pub mod progress;
 mod report;

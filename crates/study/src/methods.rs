@@ -31,6 +31,25 @@ pub const GROUPS: [(&str, Option<Density>); 4] = [
 /// The index of the mixed group in [`GROUPS`].
 pub const MIXED: usize = 3;
 
+/// The named scenarios other than `own` that every method is also played in (the
+/// cross-evaluation); both named ones for a scenario that is neither.
+pub fn cross_scenarios(own: &uwdt_sim::ScenarioConfig) -> Vec<uwdt_sim::ScenarioName> {
+    let own = own.name();
+    uwdt_sim::ScenarioName::ALL
+        .into_iter()
+        .filter(|n| Some(*n) != own)
+        .collect()
+}
+
+/// The cross-evaluation of method `src` in scenario `name` (its mixed group).
+pub fn read_cross(root: &Path, name: uwdt_sim::ScenarioName, src: &str) -> Result<EvalFile> {
+    let f = root
+        .join(format!("cross-{name}"))
+        .join(src)
+        .join("mixed.json");
+    read_json(&f, "a cross-evaluation file")
+}
+
 /// One method's episodes in one group.
 #[derive(Serialize, Deserialize)]
 pub struct EvalFile {

@@ -7,7 +7,9 @@ use crate::config::StudyConfig;
 use crate::entropy::{EntropyOptions, EntropyReport};
 use crate::error::{read_json, Result, StudyError};
 use crate::learners::{self, Learner};
-use crate::methods::{method_policy, verify_run, EvalFile, GROUPS, METHODS};
+use crate::methods::{
+    cross_scenarios, method_policy, verify_run, EvalFile, GROUPS, METHODS, MIXED,
+};
 use crate::stages::{hash_of, Stages};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -114,6 +116,8 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
         ("teacher", h_teacher),
         ("uwdt", h_uwdt),
     ];
+    let own = own_groups(cfg.eval_episodes_per_density, cfg.eval_mixed_episodes);
+    let cross = cross_scenarios(&cfg.scenario);
     for (label, src) in METHODS {
         let h = &upstream
             .iter()
@@ -124,6 +128,7 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
             "eval",
             h,
             cfg.eval_episodes_per_density,
+            cfg.eval_mixed_episodes,
             cfg.eval_seed,
             &cfg.scenario,
         ));
@@ -134,12 +139,34 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
             &h_eval,
             label,
             factory,
-            &GROUPS,
-            cfg.eval_episodes_per_density,
+            &own,
             cfg.eval_seed,
             &cfg.scenario,
             &net,
         )?;
+        // the cross-evaluation: the same method, its mixed group in the other regimes
+        for other in &cross {
+            let scenario = other.config();
+            let h_cross = hash_of(&(
+                "cross",
+                h,
+                cfg.eval_mixed_episodes,
+                cfg.eval_seed,
+                &scenario,
+            ));
+            let factory = || method_policy(root, src, &cfg.expert);
+            eval_stage(
+                &mut st,
+                &format!("cross-{other}/{src}"),
+                &h_cross,
+                label,
+                factory,
+                &mixed_group(cfg.eval_mixed_episodes),
+                cfg.eval_seed,
+                &scenario,
+                &net,
+            )?;
+        }
     }
     // written with the report, not before the stages: a run refused by a stage made from
     // other settings leaves the folder's description of its finished study as it was
@@ -235,7 +262,8 @@ pub(crate) fn data_stages(
     let mut also = Vec::new();
     let mut hashes = Vec::new();
     for (i, set) in sets.iter().enumerate() {
-        let mut set_spec = expert_dataset(set.seed, set.episodes, &spec.scenario, &spec.expert);
+        let scenario = set.scenario_of(&spec.scenario);
+        let mut set_spec = expert_dataset(set.seed, set.episodes, &scenario, &spec.expert);
         set_spec.dart_epsilon = set.dart_epsilon;
         set_spec.dart_noise = set.dart_noise;
         let (dir, h) = dataset_stage(st, &format!("recovery-{i}"), &set_spec, net)?;
@@ -317,6 +345,37 @@ pub(crate) fn entropy_stage(
     Ok(h_entropy)
 }
 
+/// One evaluation group of a stage: its name in [`GROUPS`] and how many episodes it plays.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct GroupPlan {
+    pub name: &'static str,
+    pub density: Option<uwdt_sim::scenario::Density>,
+    pub episodes: usize,
+}
+
+/// The study's own evaluation: every group of [`GROUPS`], the densities with
+/// `per_density` episodes each and the mixed group with `mixed`.
+pub(crate) fn own_groups(per_density: usize, mixed: usize) -> Vec<GroupPlan> {
+    GROUPS
+        .iter()
+        .enumerate()
+        .map(|(i, (name, density))| GroupPlan {
+            name,
+            density: *density,
+            episodes: if i == MIXED { mixed } else { per_density },
+        })
+        .collect()
+}
+
+/// The mixed group alone, with `episodes` episodes.
+pub(crate) fn mixed_group(episodes: usize) -> Vec<GroupPlan> {
+    vec![GroupPlan {
+        name: GROUPS[MIXED].0,
+        density: GROUPS[MIXED].1,
+        episodes,
+    }]
+}
+
 /// The stage `name`: the policy of `factory` played in each of `groups` (group i on seed
 /// `seed + i`, i its index in [`GROUPS`]), one `<group>.json` each.
 #[allow(clippy::too_many_arguments)]
@@ -326,8 +385,7 @@ pub(crate) fn eval_stage(
     hash: &str,
     label: &str,
     factory: impl FnOnce() -> Result<Box<dyn uwdt_policy::PolicyFactory>>,
-    groups: &[(&str, Option<uwdt_sim::scenario::Density>)],
-    episodes: usize,
+    groups: &[GroupPlan],
     seed: u64,
     scenario: &uwdt_sim::scenario::ScenarioConfig,
     net: &Arc<RoadNetwork>,
@@ -339,13 +397,18 @@ pub(crate) fn eval_stage(
         |dir, _| {
             std::fs::create_dir_all(dir).map_err(StudyError::io("cannot create", dir))?;
             let factory = factory()?;
-            for (group, density) in groups {
+            for GroupPlan {
+                name: group,
+                density,
+                episodes,
+            } in groups
+            {
                 let gi = GROUPS
                     .iter()
                     .position(|(g, _)| g == group)
                     .expect("a group of GROUPS");
                 let opts = EvalOptions {
-                    episodes,
+                    episodes: *episodes,
                     seed: seed + gi as u64,
                     density: *density,
                     scenario: scenario.clone(),
@@ -368,8 +431,8 @@ pub(crate) fn eval_stage(
             Ok(())
         },
         |dir| {
-            for (group, _) in groups {
-                let f = dir.join(format!("{group}.json"));
+            for g in groups {
+                let f = dir.join(format!("{}.json", g.name));
                 read_json::<EvalFile>(&f, "an evaluation file")?;
             }
             Ok(())

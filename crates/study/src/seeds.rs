@@ -12,7 +12,7 @@
 use crate::config::{Preset, StudyConfig};
 use crate::error::{read_json, Result, StudyError};
 use crate::learners::Learner;
-use crate::methods::{EvalFile, GROUPS, MIXED};
+use crate::methods::{EvalFile, MIXED};
 use crate::pipeline::{
     data_stages, entropy_stage, eval_stage, expert_dataset, sequence_stage, StudyData,
 };
@@ -24,7 +24,7 @@ use std::sync::Arc;
 use uwdt_eval::study::paired_difference;
 use uwdt_eval::{GroupSummary, Stat, Wilson};
 use uwdt_expert::MctsConfig;
-use uwdt_sim::scenario::{Density, ScenarioConfig};
+use uwdt_sim::scenario::{Density, ScenarioConfig, ScenarioName};
 use uwdt_sim::RoadNetwork;
 use uwdt_train::settings::TrainFile;
 
@@ -64,14 +64,19 @@ pub struct SeedsConfig {
     /// pipeline's DT).
     pub eval_episodes: usize,
     pub eval_seed: u64,
+    /// As in the pipeline's `study.toml`.
+    #[serde(
+        serialize_with = "uwdt_sim::scenario::serialize_named",
+        deserialize_with = "uwdt_sim::scenario::deserialize_named"
+    )]
     pub scenario: ScenarioConfig,
 }
 
 impl SeedsConfig {
     /// The pipeline preset's settings, three training seeds, the ablation r ∈ {1.3, 2, 4}
     /// × w_max ∈ {1.5, 3}, 500 evaluation episodes.
-    pub fn of(preset: Preset) -> Self {
-        let s = StudyConfig::of(preset);
+    pub fn of(preset: Preset, scenario: ScenarioName) -> Self {
+        let s = StudyConfig::of(preset, scenario);
         Self {
             preset,
             expert: s.expert,
@@ -88,7 +93,11 @@ impl SeedsConfig {
             },
             entropy_episodes: s.entropy_episodes,
             entropy_seed: s.entropy_seed,
-            eval_episodes: 500,
+            // the committed tight studies played 500; the reports now play 2,000
+            eval_episodes: match scenario {
+                ScenarioName::Tight => 500,
+                ScenarioName::Calibrated => crate::config::DEFAULT_MIXED_EPISODES,
+            },
             eval_seed: s.eval_seed,
             scenario: s.scenario,
         }
@@ -238,8 +247,7 @@ pub fn run(cfg: &SeedsConfig, root: &Path) -> Result<PathBuf> {
             &h_eval,
             label,
             factory,
-            &GROUPS[MIXED..=MIXED],
-            cfg.eval_episodes,
+            &crate::pipeline::mixed_group(cfg.eval_episodes),
             cfg.eval_seed,
             &cfg.scenario,
             &net,
@@ -643,7 +651,7 @@ mod tests {
 
     #[test]
     fn the_default_grid_is_the_issues_ablation() {
-        let c = SeedsConfig::of(Preset::Paper);
+        let c = SeedsConfig::of(Preset::Paper, ScenarioName::Tight);
         c.validate().unwrap();
         assert_eq!(c.train_seeds.len(), 3);
         let names: Vec<String> = c.cells().iter().map(|&(r, w)| cell_name(r, w)).collect();
@@ -664,11 +672,11 @@ mod tests {
     /// the other five cells once (11 trainings, not 21).
     #[test]
     fn only_the_ablation_seeds_get_every_cell() {
-        let c = SeedsConfig::of(Preset::Paper);
+        let c = SeedsConfig::of(Preset::Paper, ScenarioName::Tight);
         assert_eq!(c.cells_of(0).len(), 6);
         assert_eq!(c.cells_of(1), vec![(1.3, 1.5)]);
         assert_eq!(c.trainings(), 11);
-        let mut q = SeedsConfig::of(Preset::Quick);
+        let mut q = SeedsConfig::of(Preset::Quick, ScenarioName::Tight);
         assert_eq!(q.trainings(), 21);
         q.ablation_seeds = Some(vec![3]);
         let e = q.validate().unwrap_err().to_string();
@@ -679,17 +687,17 @@ mod tests {
 
     #[test]
     fn bad_grids_name_their_field() {
-        let mut c = SeedsConfig::of(Preset::Quick);
+        let mut c = SeedsConfig::of(Preset::Quick, ScenarioName::Tight);
         c.ratios = vec![1.3, 0.5];
         assert!(c.validate().unwrap_err().to_string().contains("`ratios`"));
-        let mut c = SeedsConfig::of(Preset::Quick);
+        let mut c = SeedsConfig::of(Preset::Quick, ScenarioName::Tight);
         c.train_seeds = vec![1, 1];
         assert!(c
             .validate()
             .unwrap_err()
             .to_string()
             .contains("`train_seeds`"));
-        let mut c = SeedsConfig::of(Preset::Quick);
+        let mut c = SeedsConfig::of(Preset::Quick, ScenarioName::Tight);
         c.ceilings = vec![];
         assert!(c.validate().unwrap_err().to_string().contains("`ceilings`"));
     }

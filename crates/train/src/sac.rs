@@ -98,7 +98,7 @@ pub struct SacConfig {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum SacReward {
-    /// The scenario's reward (the paper's eq. 2, mapped to [0, 1]): a halted ego still
+    /// The scenario's reward (the paper's eqs. 2 and 3, mapped to [0, 1]): a halted ego still
     /// earns 0.84 per step, so halting for ever is worth more than any drive with a few
     /// per cent of crash risk — the greedy policy halts (`docs/baselines.md`).
     Normalized,
@@ -724,7 +724,7 @@ mod tests {
             algorithm: "sac".into(),
             net: ActionNetConfig::default(),
             sac: SacConfig::default(),
-            scenario: ScenarioConfig::default(),
+            scenario: ScenarioConfig::tight(),
         };
         let mut v = serde_json::to_value(&run).unwrap();
         assert_eq!(v["sac"]["reward"], "raw");
@@ -738,7 +738,7 @@ mod tests {
     #[test]
     fn the_raw_reward_pays_nothing_for_halting() {
         let net = Arc::new(RoadNetwork::roundabout());
-        let scenario = ScenarioConfig::default();
+        let scenario = ScenarioConfig::tight();
         let mut world = scenario.sample(&net, 3, None).unwrap().world;
         // stop: SLOWER twice from 8 m/s, then wait
         let mut last = None;

@@ -14,7 +14,7 @@ use uwdt_nn::{ActionToken, ModelConfig, Steps};
 use uwdt_sim::observation::{GridConfig, OccupancyGrid, Pose};
 use uwdt_sim::{MetaAction, RoadNetwork};
 
-/// Discounted returns-to-go (eq. 5): R_t = Σ_{k≥t} γ^{k−t} r_k, by the recursion
+/// Discounted returns-to-go (eq. 4): R_t = Σ_{k≥t} γ^{k−t} r_k, by the recursion
 /// R_t = r_t + γ R_{t+1}, R_{T+1} = 0.
 pub fn returns_to_go(rewards: &[f64], gamma: f64) -> Vec<f64> {
     let mut out = vec![0.0; rewards.len()];
@@ -441,7 +441,7 @@ pub(crate) fn expert_dataset(
         seed,
         episodes,
         shard_size: episodes,
-        scenario: Default::default(),
+        scenario: uwdt_sim::ScenarioConfig::tight(),
         expert: uwdt_expert::MctsConfig {
             budget,
             ..Default::default()

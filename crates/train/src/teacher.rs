@@ -8,7 +8,7 @@ use crate::{open_run, EntropyRange, EntropyWeights, StudentConfig, Teacher, Trai
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
-/// `RUN/entropy.json`: the teacher's entropy over greedy deployment (eq. 8).
+/// `RUN/entropy.json`: the teacher's entropy over greedy deployment (eq. 7).
 #[derive(Serialize, Deserialize)]
 pub struct EntropyReport {
     pub teacher: PathBuf,

@@ -39,7 +39,7 @@ pub struct TrainConfig {
     pub warmup_ratio: f64,
     /// Global gradient-norm clip.
     pub grad_clip: f64,
-    /// Discount of the returns-to-go (eq. 5).
+    /// Discount of the returns-to-go (eq. 4).
     pub gamma: f64,
     /// Returns-to-go are divided by this before embedding.
     pub rtg_scale: f64,
@@ -206,12 +206,12 @@ pub struct TeacherInfo {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Objective {
-    /// Masked cross-entropy (eq. 6): the teacher, and the DT baseline.
+    /// Masked cross-entropy (eq. 5): the teacher, and the DT baseline.
     Dt,
     /// The same cross-entropy without return tokens (`model.return_token = false`): the
     /// BC-Transformer baseline.
     Bc,
-    /// Entropy-weighted cross-entropy (eq. 7): the UWDT student.
+    /// Entropy-weighted cross-entropy (eq. 6): the UWDT student.
     Uwdt {
         student: StudentConfig,
         teacher: TeacherInfo,

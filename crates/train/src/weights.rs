@@ -1,6 +1,6 @@
 //! The student's token weights (Sec. IV-B, Algorithm 1): w̃_t = H_t^β with
-//! β = ln r / ln(H_max / H_min), normalised to batch mean 1 over the valid tokens (eq. 9),
-//! clipped at w_max (eq. 10). H_t is the frozen teacher's entropy (eq. 8).
+//! β = ln r / ln(H_max / H_min), normalised to batch mean 1 over the valid tokens (eq. 10),
+//! clipped at w_max (eq. 11). H_t is the frozen teacher's entropy (eq. 7).
 
 use serde::{Deserialize, Serialize};
 

@@ -69,8 +69,18 @@ pub fn profiles(md: &mut String, fig: &Path, evals: &[Vec<EvalFile>]) -> Result<
 }
 
 /// The typed lines of a run's `log.jsonl`.
-fn log_lines<T: serde::de::DeserializeOwned>(root: &Path, src: &str) -> Result<Vec<T>> {
+/// The lines of `root/src/log.jsonl`; none, and `src` noted in `missing`, when the folder
+/// kept no log (a network copied into a study folder without its training log).
+fn log_lines<T: serde::de::DeserializeOwned>(
+    root: &Path,
+    src: &str,
+    missing: &mut Vec<String>,
+) -> Result<Vec<T>> {
     let f = root.join(src).join("log.jsonl");
+    if !f.exists() && root.join(src).join("model.safetensors").is_file() {
+        missing.push(src.to_string());
+        return Ok(Vec::new());
+    }
     let text = std::fs::read_to_string(&f).map_err(StudyError::io("cannot read", &f))?;
     text.lines()
         .map(|l| serde_json::from_str(l).map_err(StudyError::parse("a training log", &f)))
@@ -82,13 +92,14 @@ fn log_lines<T: serde::de::DeserializeOwned>(root: &Path, src: &str) -> Result<V
 /// left out and named.
 pub fn training_curves(md: &mut String, root: &Path, fig: &Path) -> Result<()> {
     let mut curves = Vec::new();
+    let mut missing = Vec::new();
     for (label, src) in [
         ("DT", "teacher"),
         ("UWDT", "uwdt"),
         ("BC Transformer", "bc"),
     ] {
         let (mut x, mut tr, mut va) = (Vec::new(), Vec::new(), Vec::new());
-        for line in log_lines::<LogLine>(root, src)? {
+        for line in log_lines::<LogLine>(root, src, &mut missing)? {
             if let LogLine::Epoch(e) = line {
                 x.push(e.epoch as f64 + 1.0);
                 tr.push(e.train_loss);
@@ -106,8 +117,8 @@ pub fn training_curves(md: &mut String, root: &Path, fig: &Path) -> Result<()> {
             y_range: None,
         });
     }
-    let cql: Vec<CqlLogLine> = log_lines(root, "cql")?;
-    let sac: Vec<SacLogLine> = log_lines(root, "sac")?;
+    let cql: Vec<CqlLogLine> = log_lines(root, "cql", &mut missing)?;
+    let sac: Vec<SacLogLine> = log_lines(root, "sac", &mut missing)?;
     let points = |xy: &mut dyn Iterator<Item = (usize, f64)>| -> (Vec<f64>, Vec<f64>) {
         xy.map(|(u, v)| (u as f64, v)).unzip()
     };
@@ -149,14 +160,32 @@ pub fn training_curves(md: &mut String, root: &Path, fig: &Path) -> Result<()> {
         .map(|p| p.title.clone())
         .collect();
     curves.retain(|p| !empty.contains(&p.title));
-    line_grid(
-        &fig.join("training_curves"),
-        "Training curves",
-        curves.len().div_ceil(3),
-        3,
-        &curves,
-    )?;
-    md.push_str("## Training curves\n\n![training curves](figures/training_curves.png)\n\n");
+    md.push_str("## Training curves\n\n");
+    if !curves.is_empty() {
+        line_grid(
+            &fig.join("training_curves"),
+            "Training curves",
+            curves.len().div_ceil(3),
+            3,
+            &curves,
+        )?;
+        md.push_str("![training curves](figures/training_curves.png)\n\n");
+    }
+    if !missing.is_empty() {
+        let _ = writeln!(
+            md,
+            "Not drawn: the runs {} kept their networks but not their training logs.\n",
+            missing
+                .iter()
+                .map(|m| format!("`{m}`"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    let empty: Vec<String> = empty
+        .into_iter()
+        .filter(|t| !missing.iter().any(|m| panel_of(m).contains(&t.as_str())))
+        .collect();
     if !empty.is_empty() {
         let _ = writeln!(
             md,
@@ -165,6 +194,18 @@ pub fn training_curves(md: &mut String, root: &Path, fig: &Path) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// The panels a run's log feeds.
+fn panel_of(src: &str) -> &'static [&'static str] {
+    match src {
+        "teacher" => &["DT"],
+        "uwdt" => &["UWDT"],
+        "bc" => &["BC Transformer"],
+        "cql" => &["CQL (TD + α·conservative)"],
+        "sac" => &["SAC", "SAC temperature"],
+        _ => &[],
+    }
 }
 
 /// The histogram of the teacher's deployment entropy with H_min and H_max marked.

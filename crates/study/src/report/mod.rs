@@ -1,6 +1,7 @@
 //! `report.md` and its figures, from the stages' outputs: the tables (`tables`), the
 //! figures (`figures`) and the rendered episodes (`episodes`), in the order a reader
-//! meets them; `summary.json` holds the mixed group's summaries.
+//! meets them; `summary.json` holds the mixed group's summaries, in the study's scenario
+//! and in the others.
 
 mod episodes;
 mod figures;
@@ -8,13 +9,24 @@ mod tables;
 
 use crate::config::{Preset, StudyConfig};
 use crate::error::{Result, StudyError};
-use crate::methods::{read_eval, EvalFile, GROUPS, METHODS, MIXED};
+use crate::methods::{cross_scenarios, read_cross, read_eval, EvalFile, GROUPS, METHODS, MIXED};
 use crate::stages::Stages;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use uwdt_eval::EvalSummary;
 use uwdt_sim::RoadNetwork;
+
+/// `summary.json`: every method's mixed group in the study's scenario, and in each other
+/// named scenario (the cross-evaluation).
+#[derive(serde::Serialize)]
+struct Summary {
+    /// The study's scenario, when it is a named one.
+    scenario: Option<uwdt_sim::ScenarioName>,
+    mixed: Vec<EvalSummary>,
+    /// Keyed by scenario name.
+    cross: std::collections::BTreeMap<String, Vec<EvalSummary>>,
+}
 
 /// The machine and the versions a report was made with.
 pub(crate) fn environment(threads: usize) -> Vec<(&'static str, String)> {
@@ -67,14 +79,21 @@ pub(crate) fn data_description(
                 // refused by `check_recovery`; named rather than mislabelled if it ever passes
                 uwdt_dataset::DartNoise::Policy => "policy",
             };
-            format!(
-                "{} at DART ε = {} (`--dart-noise {noise}`, seed {})",
-                r.episodes, r.dart_epsilon, r.seed
-            )
+            let regime = r
+                .scenario
+                .map_or(String::new(), |n| format!(" in the `{n}` scenario"));
+            if r.dart_epsilon == 0.0 {
+                format!("{} clean{regime} (seed {})", r.episodes, r.seed)
+            } else {
+                format!(
+                    "{} at DART ε = {} (`--dart-noise {noise}`, seed {}){regime}",
+                    r.episodes, r.dart_epsilon, r.seed
+                )
+            }
         })
         .collect();
     s.push_str(&format!(
-        " and recovery sets of the same expert, labels the expert's: {} — {total} episodes for DT, UWDT and BC; CQL learns from the first {episodes}.",
+        " and extra sets of the same expert, labels the expert's: {} — {total} episodes for DT, UWDT and BC; CQL learns from the first {episodes}.",
         sets.join(", ")
     ));
     s
@@ -99,10 +118,14 @@ fn header(md: &mut String, cfg: &StudyConfig, st: &Stages, threads: usize) {
             &cfg.dataset_recovery
         )
     );
+    let scenario = cfg.scenario.name().map_or(
+        "a custom scenario (neither `calibrated` nor `tight`)".to_string(),
+        |n| format!("the `{n}` scenario (`docs/scenario.md`)"),
+    );
     let _ = writeln!(
         md,
-        "{} evaluation episodes per density group, seeds {}+group, the same for every method.\n",
-        cfg.eval_episodes_per_density, cfg.eval_seed
+        "Scenario: {scenario}. {} evaluation episodes per density group and {} in the mixed group (the training distribution), seeds {}+group, the same for every method.\n",
+        cfg.eval_episodes_per_density, cfg.eval_mixed_episodes, cfg.eval_seed
     );
     md.push_str("## Environment\n\n");
     for (k, v) in environment(threads) {
@@ -149,10 +172,23 @@ pub fn write(
                 .collect::<Result<_>>()?,
         );
     }
+    // cross[scenario][method]: the mixed group played in the other regimes
+    let cross_names = cross_scenarios(&cfg.scenario);
+    let mut cross: Vec<Vec<EvalFile>> = Vec::new();
+    for name in &cross_names {
+        cross.push(
+            METHODS
+                .iter()
+                .map(|(_, src)| read_cross(root, *name, src))
+                .collect::<Result<_>>()?,
+        );
+    }
     let mut md = String::new();
     header(&mut md, cfg, st, threads);
     tables::table_one(&mut md, &evals);
+    tables::paper_table_one(&mut md, &evals);
     tables::against_faster(&mut md, &evals)?;
+    tables::cross_evaluation(&mut md, &cfg.scenario, &evals, &cross_names, &cross)?;
     tables::table_two(&mut md, &evals);
     tables::collision_kinds(&mut md, &evals);
     tables::paired(&mut md, &evals)?;
@@ -165,11 +201,22 @@ pub fn write(
     md.push_str("```\n");
     let report = root.join("report.md");
     crate::error::write(&report, md.as_bytes())?;
-    let summary: Vec<EvalSummary> = METHODS
-        .iter()
-        .zip(&evals)
-        .map(|((m, _), e)| EvalSummary::of(m, cfg.eval_seed, None, &e[MIXED].episodes))
-        .collect();
+    let mixed = |files: &mut dyn Iterator<Item = &EvalFile>| -> Vec<EvalSummary> {
+        METHODS
+            .iter()
+            .zip(files)
+            .map(|((m, _), f)| EvalSummary::of(m, f.seed, None, &f.episodes))
+            .collect()
+    };
+    let summary = Summary {
+        scenario: cfg.scenario.name(),
+        mixed: mixed(&mut evals.iter().map(|e| &e[MIXED])),
+        cross: cross_names
+            .iter()
+            .zip(&cross)
+            .map(|(n, files)| (n.name().to_string(), mixed(&mut files.iter())))
+            .collect(),
+    };
     let text = serde_json::to_string_pretty(&summary).map_err(StudyError::json("the summary"))?;
     crate::error::write(&root.join("summary.json"), text.as_bytes())?;
     Ok(report)

@@ -3,17 +3,10 @@
 
 use crate::error::Result;
 use crate::methods::{EvalFile, GROUPS, METHODS, MIXED};
+use crate::paper;
 use std::fmt::Write as _;
 use uwdt_eval::study::paired_difference;
 use uwdt_eval::{EpisodeRecord, GroupSummary};
-
-/// The paper's Table I (20 episodes per density, all densities pooled), as printed there.
-const PAPER_TABLE_ONE: &str = "| CQL | 12.82 ± 7.55 | 7.67 ± 3.27 | 14.60 ± 7.82 | 111.96 ± 76.64 | 14.00 ± 34.74 | 49.00 ± 50.05 | 21.44 ± 1.62 | 2.48 ± 5.11 |
-| SAC | 20.66 ± 1.99 | 10.42 ± 6.61 | 21.71 ± 1.27 | 228.24 ± 145.33 | 60.00 ± 49.05 | 1.50 ± 7.06 | 17.80 ± 3.43 | 6.01 ± 7.76 |
-| BC Transformer | 13.63 ± 7.82 | 7.89 ± 0.16 | 15.26 ± 8.06 | 120.47 ± 63.64 | 0.00 ± 0.00 | 41.25 ± 49.29 | 22.00 ± 0.00 | 0.00 ± 0.00 |
-| DT | 20.88 ± 4.17 | 15.03 ± 1.73 | 21.02 ± 3.89 | 315.86 ± 68.81 | 94.00 ± 23.78 | 6.00 ± 23.78 | 15.77 ± 1.65 | 0.00 ± 0.00 |
-| UWDT | 21.69 ± 2.01 | 15.31 ± 0.79 | 21.79 ± 1.90 | 333.55 ± 33.73 | 98.75 ± 11.12 | 1.25 ± 11.12 | 15.52 ± 0.98 | 0.00 ± 0.00 |
-";
 
 /// mean ± std [CI] of a statistic, scaled.
 fn pm(s: Option<uwdt_eval::Stat>, scale: f64, digits: usize) -> String {
@@ -90,9 +83,104 @@ pub fn table_one(md: &mut String, evals: &[Vec<EvalFile>]) {
         table_one_rows(md, &rows);
         md.push('\n');
     }
-    md.push_str("### The paper's Table I (20 episodes per density, all densities pooled)\n\n| method | accumulated reward | average speed [m/s] | episode length | travel distance [m] | reach-exit rate [%] | collision rate [%] | time-to-exit | halt duration [s] |\n|---|---|---|---|---|---|---|---|---|\n");
-    md.push_str(PAPER_TABLE_ONE);
-    md.push_str("\nThe paper gives episode length and time-to-exit in decision steps and its travel distance is ≈ speed × steps; see `docs/metrics.md` for the conversions.\n\n");
+}
+
+/// Table I as the paper made it: the first 400 episodes of the mixed group (the training
+/// mix; the paper's ± columns imply 400 episodes), in the paper's units, above its rows.
+pub fn paper_table_one(md: &mut String, evals: &[Vec<EvalFile>]) {
+    let n = paper::TABLE_ONE_EPISODES;
+    let _ = writeln!(
+        md,
+        "## Table I as the paper made it — {n} episodes of the training mix\n\nThe first {n} episodes of the mixed group, in the paper's units (episode length and time-to-exit in decision steps, 22 when the exit is never reached; travel distance as speed × steps, its convention), mean ± standard deviation as the paper prints them. The paper gives no count; its ± columns fit {n} episodes exactly (`docs/metrics.md`).\n\n| method | accumulated reward | average speed [m/s] | episode length | travel distance [m] | reach-exit rate [%] | collision rate [%] | time-to-exit | halt duration [s] |\n|---|---|---|---|---|---|---|---|---|"
+    );
+    for ((m, _), e) in METHODS.iter().zip(evals) {
+        let eps: Vec<&EpisodeRecord> = e[MIXED].episodes.iter().take(n).collect();
+        let col = |f: &dyn Fn(&EpisodeRecord) -> f64| {
+            let xs: Vec<f64> = eps.iter().map(|e| f(e)).collect();
+            uwdt_eval::Stat::of(&xs)
+                .map_or("–".into(), |s| format!("{:.2} ± {:.2}", s.mean, s.std))
+        };
+        let steps = |e: &EpisodeRecord| e.length() as f64;
+        let _ = writeln!(
+            md,
+            "| {m} (n = {}) | {} | {} | {} | {} | {} | {} | {} | {} |",
+            eps.len(),
+            col(&|e| e.episode_return()),
+            col(&|e| e.mean_speed()),
+            col(&steps),
+            col(&|e| e.mean_speed() * steps(e)),
+            col(&|e| 100.0 * f64::from(u8::from(e.arrived))),
+            col(&|e| 100.0 * f64::from(u8::from(e.crashed))),
+            col(&|e| e.arrival_step.unwrap_or(e.max_steps) as f64),
+            col(&|e| e.halt_duration_s),
+        );
+    }
+    md.push_str("\nThe paper's Table I, as printed:\n\n| method | accumulated reward | average speed [m/s] | episode length | travel distance [m] | reach-exit rate [%] | collision rate [%] | time-to-exit | halt duration |\n|---|---|---|---|---|---|---|---|---|\n");
+    for r in &paper::TABLE_ONE {
+        let _ = writeln!(md, "{}", paper::markdown_row(r));
+    }
+    md.push('\n');
+}
+
+/// Every method's mixed group in the study's scenario and in each other named one, each
+/// against the scripted `faster` policy on the same episodes of that scenario.
+pub fn cross_evaluation(
+    md: &mut String,
+    own: &uwdt_sim::ScenarioConfig,
+    evals: &[Vec<EvalFile>],
+    names: &[uwdt_sim::ScenarioName],
+    cross: &[Vec<EvalFile>],
+) -> Result<()> {
+    let own_name = own
+        .name()
+        .map_or("this study's".to_string(), |n| format!("`{n}`"));
+    let mut columns: Vec<(String, Vec<&EvalFile>)> =
+        vec![(own_name, evals.iter().map(|e| &e[MIXED]).collect())];
+    for (n, files) in names.iter().zip(cross) {
+        columns.push((format!("`{n}`"), files.iter().collect()));
+    }
+    let fi = METHODS
+        .iter()
+        .position(|(_, s)| *s == "faster")
+        .expect("method");
+    md.push_str("## Across regimes — every method played in each scenario (mixed group)\n\nThe methods trained in this study, each played on the mixed group of every scenario (the same seeds in each), beside the scripted `faster` policy on the same episodes: collisions with their Wilson interval, exits, and the paired difference from `faster` in collisions (percentage points; below zero means fewer crashes than `faster`).\n\n| method |");
+    for (name, _) in &columns {
+        let _ = write!(md, " {name}: collisions [%] | exit [%] | − `faster` (pp) |");
+    }
+    md.push_str("\n|---|");
+    for _ in &columns {
+        md.push_str("---|---|---|");
+    }
+    md.push('\n');
+    for (mi, (m, _)) in METHODS.iter().enumerate() {
+        let _ = write!(md, "| {m} |");
+        for (_, files) in &columns {
+            let eps = &files[mi].episodes;
+            let g = GroupSummary::of(&eps.iter().collect::<Vec<_>>());
+            let d =
+                paired_difference(eps, &files[fi].episodes, |e| f64::from(u8::from(e.crashed)))?;
+            let _ = write!(
+                md,
+                " {} (n = {}) | {:.1} | {} |",
+                rate(g.collision_rate),
+                eps.len(),
+                g.exit_rate.map_or(f64::NAN, |w| 100.0 * w.mean),
+                if mi == fi {
+                    "–".to_string()
+                } else {
+                    format!(
+                        "{:+.1} [{:+.1}, {:+.1}]",
+                        100.0 * d.mean,
+                        100.0 * d.ci95[0],
+                        100.0 * d.ci95[1]
+                    )
+                }
+            );
+        }
+        md.push('\n');
+    }
+    md.push('\n');
+    Ok(())
 }
 
 /// Table II: the entropy of each method's action distribution over testing.
