@@ -114,8 +114,9 @@ fn a_tiny_study_runs_every_stage_and_then_skips_them() {
     // the same command again: every stage is skipped, nothing is recomputed
     let again = ok(uwdt(&["pipeline", "--config", c, "--out", o]));
     let e = String::from_utf8_lossy(&again.stderr);
-    // data, recovery-0, 5 trainings, entropy, 7 evaluations and 7 cross-evaluations
-    assert_eq!(e.matches("skipped").count(), 22, "{e}");
+    // data, recovery-0, 5 trainings, entropy, 7 evaluations and 6 cross-evaluations (all
+    // but the expert's)
+    assert_eq!(e.matches("skipped").count(), 21, "{e}");
     assert!(!e.contains("] running"), "{e}");
     assert_eq!(
         eval,
@@ -125,7 +126,7 @@ fn a_tiny_study_runs_every_stage_and_then_skips_them() {
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["scenario"], "calibrated");
     assert_eq!(summary["mixed"].as_array().unwrap().len(), 7);
-    assert_eq!(summary["cross"]["tight"].as_array().unwrap().len(), 7);
+    assert_eq!(summary["cross"]["tight"].as_array().unwrap().len(), 6);
     assert_eq!(summary["cross"]["tight"][0]["overall"]["episodes"], 5);
     // another evaluation seed is another configuration of the evaluation stages
     set(&mut v, &["eval_seed"], toml::Value::Integer(7));

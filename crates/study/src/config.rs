@@ -141,6 +141,8 @@ impl StudyConfig {
                 // rate's interval is about ±4 points
                 match scenario {
                     ScenarioName::Tight => (1000, 400, 500),
+                    // 300 per density group: what decides is compared on the mixed group's
+                    // 2,000 (docs/performance.md, the quick preset's time)
                     ScenarioName::Calibrated => {
                         // where FASTER is mostly safe, half the episodes with recovery
                         // states teach more than 1,000 clean ones or a mix with tight's
@@ -153,7 +155,7 @@ impl StudyConfig {
                             dart_noise: uwdt_dataset::DartNoise::Faster,
                             scenario: None,
                         }];
-                        (500, 400, 500)
+                        (500, 400, 300)
                     }
                 }
             }

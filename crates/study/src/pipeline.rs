@@ -144,8 +144,9 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
             &cfg.scenario,
             &net,
         )?;
-        // the cross-evaluation: the same method, its mixed group in the other regimes
-        for other in &cross {
+        // the cross-evaluation: the same method, its mixed group in the other regimes (not
+        // the expert: a planner of whatever world it is given, and the costliest to play)
+        for other in cross.iter().filter(|_| src != "mcts") {
             let scenario = other.config();
             let h_cross = hash_of(&(
                 "cross",

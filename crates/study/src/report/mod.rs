@@ -179,6 +179,7 @@ pub fn write(
         cross.push(
             METHODS
                 .iter()
+                .filter(|(_, src)| *src != "mcts")
                 .map(|(_, src)| read_cross(root, *name, src))
                 .collect::<Result<_>>()?,
         );
@@ -202,10 +203,8 @@ pub fn write(
     let report = root.join("report.md");
     crate::error::write(&report, md.as_bytes())?;
     let mixed = |files: &mut dyn Iterator<Item = &EvalFile>| -> Vec<EvalSummary> {
-        METHODS
-            .iter()
-            .zip(files)
-            .map(|((m, _), f)| EvalSummary::of(m, f.seed, None, &f.episodes))
+        files
+            .map(|f| EvalSummary::of(&f.method, f.seed, None, &f.episodes))
             .collect()
     };
     let summary = Summary {

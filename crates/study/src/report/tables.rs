@@ -134,16 +134,23 @@ pub fn cross_evaluation(
     let own_name = own
         .name()
         .map_or("this study's".to_string(), |n| format!("`{n}`"));
-    let mut columns: Vec<(String, Vec<&EvalFile>)> =
-        vec![(own_name, evals.iter().map(|e| &e[MIXED]).collect())];
+    // the expert is not cross-evaluated: its other columns are empty
+    let mut columns: Vec<(String, Vec<Option<&EvalFile>>)> =
+        vec![(own_name, evals.iter().map(|e| Some(&e[MIXED])).collect())];
     for (n, files) in names.iter().zip(cross) {
-        columns.push((format!("`{n}`"), files.iter().collect()));
+        columns.push((
+            format!("`{n}`"),
+            METHODS
+                .iter()
+                .map(|(m, _)| files.iter().find(|f| f.method == *m))
+                .collect(),
+        ));
     }
     let fi = METHODS
         .iter()
         .position(|(_, s)| *s == "faster")
         .expect("method");
-    md.push_str("## Across regimes — every method played in each scenario (mixed group)\n\nThe methods trained in this study, each played on the mixed group of every scenario (the same seeds in each), beside the scripted `faster` policy on the same episodes: collisions with their Wilson interval, exits, and the paired difference from `faster` in collisions (percentage points; below zero means fewer crashes than `faster`).\n\n| method |");
+    md.push_str("## Across regimes — every method played in each scenario (mixed group)\n\nThe methods trained in this study, each played on the mixed group of every scenario (the same seeds in each), beside the scripted `faster` policy on the same episodes: collisions with their Wilson interval, exits, and the paired difference from `faster` in collisions (percentage points; below zero means fewer crashes than `faster`). The MCTS expert, a planner of whatever world it is given, is played in its own scenario only.\n\n| method |");
     for (name, _) in &columns {
         let _ = write!(md, " {name}: collisions [%] | exit [%] | − `faster` (pp) |");
     }
@@ -155,10 +162,13 @@ pub fn cross_evaluation(
     for (mi, (m, _)) in METHODS.iter().enumerate() {
         let _ = write!(md, "| {m} |");
         for (_, files) in &columns {
-            let eps = &files[mi].episodes;
+            let (Some(own), Some(faster)) = (files[mi], files[fi]) else {
+                md.push_str(" – | – | – |");
+                continue;
+            };
+            let eps = &own.episodes;
             let g = GroupSummary::of(&eps.iter().collect::<Vec<_>>());
-            let d =
-                paired_difference(eps, &files[fi].episodes, |e| f64::from(u8::from(e.crashed)))?;
+            let d = paired_difference(eps, &faster.episodes, |e| f64::from(u8::from(e.crashed)))?;
             let _ = write!(
                 md,
                 " {} (n = {}) | {:.1} | {} |",
