@@ -155,6 +155,12 @@ pub fn generate(a: GenerateArgs) -> Result<()> {
         a.out.display()
     );
     eprintln!("expert config:\n{}", toml::to_string(&spec.expert)?);
+    let mut inputs =
+        crate::files::Inputs::new().file("--config", a.scenario.choice.config.as_deref());
+    if let Some(run) = &a.behaviour {
+        inputs = inputs.run("--behaviour", run);
+    }
+    inputs.check_folder("--out", &a.out, &[a.out.join("meta.json")])?;
     let pool = crate::thread_pool(a.threads)?;
     let meta = uwdt_dataset::Meta::new(spec.clone(), a.shard);
     let todo: usize = meta
@@ -214,6 +220,11 @@ fn parse_range(s: &str, n: usize) -> Result<std::ops::Range<usize>> {
 pub fn run(cmd: DatasetCommand) -> Result<()> {
     match cmd {
         DatasetCommand::Merge { parts, out } => {
+            let mut inputs = crate::files::Inputs::new();
+            for p in &parts {
+                inputs = inputs.dataset("a part", p);
+            }
+            inputs.check_folder("--out", &out, &[out.join("meta.json")])?;
             let m = uwdt_dataset::merge(&parts, &out)?;
             eprintln!(
                 "merged {} parts into {}: {:?}",

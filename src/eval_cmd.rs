@@ -49,27 +49,10 @@ pub fn run(a: EvalArgs) -> Result<()> {
             .into_iter()
             .filter_map(|(f, p)| p.as_deref().map(|p| (f, p)))
             .collect();
-    // a run folder's own files (outputs beside them, e.g. RUN/eval.json, are fine)
-    let run = std::path::Path::new(&a.policy);
-    let run_files: Vec<PathBuf> = if run.is_dir() {
-        [
-            "config.json",
-            "model.safetensors",
-            "checkpoint",
-            "log.jsonl",
-        ]
-        .iter()
-        .map(|f| run.join(f))
-        .collect()
-    } else {
-        Vec::new()
-    };
-    let inputs: Vec<(&str, &std::path::Path)> = run_files
-        .iter()
-        .map(|p| ("--policy", p.as_path()))
-        .chain(a.scenario.choice.config.as_deref().map(|p| ("--config", p)))
-        .collect();
-    files::check_outputs_apart(&outputs, &inputs)?;
+    // every run folder the policy reads (ensemble members too) and the scenario file
+    policies::inputs(&a.policy, files::Inputs::new())
+        .file("--config", a.scenario.choice.config.as_deref())
+        .check(&outputs)?;
     eprintln!(
         "uwdt eval: policy {} | {} episodes | seed {} | density {}",
         factory.name(),

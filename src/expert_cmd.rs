@@ -101,6 +101,15 @@ fn cmd_relabel(a: RelabelArgs) -> Result<()> {
     for p in [&a.json, &a.labels_out].into_iter().flatten() {
         files::check_writable(p)?;
     }
+    let outputs: Vec<(&str, &std::path::Path)> =
+        [("--json", &a.json), ("--labels-out", &a.labels_out)]
+            .into_iter()
+            .filter_map(|(f, p)| p.as_deref().map(|p| (f, p)))
+            .collect();
+    files::Inputs::new()
+        .file("--episodes", Some(&a.episodes))
+        .file("--config", a.scenario.config.as_deref())
+        .check(&outputs)?;
     let expert = a.mcts.config();
     let pool = crate::thread_pool(a.threads)?;
     let bar = uwdt_study::progress::bar(episodes.len() as u64, "episodes");
@@ -161,6 +170,9 @@ fn cmd_consistency(a: ConsistencyArgs) -> Result<()> {
     let expert = a.mcts.config();
     if let Some(p) = &a.json {
         files::check_writable(p)?;
+        files::Inputs::new()
+            .file("--config", a.scenario.choice.config.as_deref())
+            .check(&[("--json", p)])?;
     }
     let spec = ConsistencySpec {
         episodes: a.episodes,

@@ -83,6 +83,86 @@ pub fn check_outputs_apart(outputs: &[(&str, &Path)], inputs: &[(&str, &Path)]) 
     Ok(())
 }
 
+/// The files of a training run folder that a command reading the run reads or relies on
+/// (an output may sit beside them, as `RUN/eval.json` does, but never replace one).
+pub fn run_files(dir: &Path) -> Vec<PathBuf> {
+    [
+        "config.json",
+        "model.safetensors",
+        "checkpoint",
+        "log.jsonl",
+        "summary.json",
+        "entropy.json",
+        "stage.json",
+        uwdt_store::LOCK_FILE,
+    ]
+    .iter()
+    .map(|f| dir.join(f))
+    .collect()
+}
+
+/// Everything a command reads, labelled by the flag that names it, for
+/// [`check_outputs_apart`]: files as they are, the files of run folders ([`run_files`]),
+/// and dataset folders whole (nothing may be written inside one).
+#[derive(Default)]
+pub struct Inputs {
+    paths: Vec<(String, PathBuf)>,
+}
+
+impl Inputs {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// A file the command reads.
+    pub fn file(mut self, flag: &str, p: Option<&Path>) -> Self {
+        if let Some(p) = p {
+            self.paths.push((flag.to_string(), p.to_path_buf()));
+        }
+        self
+    }
+
+    /// A training run folder the command reads.
+    pub fn run(mut self, flag: &str, dir: &Path) -> Self {
+        for f in run_files(dir) {
+            self.paths.push((flag.to_string(), f));
+        }
+        self
+    }
+
+    /// A dataset folder the command reads.
+    pub fn dataset(mut self, flag: &str, dir: &Path) -> Self {
+        self.paths.push((flag.to_string(), dir.to_path_buf()));
+        self
+    }
+
+    /// Not an input after all: the one file of an input folder the command is meant to
+    /// write (`uwdt entropy` writes `TEACHER/entropy.json`).
+    pub fn except(mut self, p: &Path) -> Self {
+        self.paths.retain(|(_, q)| q != p);
+        self
+    }
+
+    /// As [`Inputs::check`] for an output folder and the files the command writes in it:
+    /// the folder must not be (or lie inside) an input, nor any of those files be one.
+    pub fn check_folder(&self, flag: &str, dir: &Path, writes: &[PathBuf]) -> Result<()> {
+        let mut outputs: Vec<(&str, &Path)> = vec![(flag, dir)];
+        outputs.extend(writes.iter().map(|w| (flag, w.as_path())));
+        self.check(&outputs)
+    }
+
+    /// Fails if an output replaces one of these inputs or lies inside an input folder (and
+    /// if two outputs are the same file).
+    pub fn check(&self, outputs: &[(&str, &Path)]) -> Result<()> {
+        let inputs: Vec<(&str, &Path)> = self
+            .paths
+            .iter()
+            .map(|(f, p)| (f.as_str(), p.as_path()))
+            .collect();
+        check_outputs_apart(outputs, &inputs)
+    }
+}
+
 /// Reads a TOML configuration file; errors name the file and what it should have been.
 pub fn read_toml<T: serde::de::DeserializeOwned>(p: &Path, what: &str) -> Result<T> {
     let text = std::fs::read_to_string(p)

@@ -62,6 +62,10 @@ pub fn run(a: PipelineArgs) -> Result<()> {
     let root = a.out.clone().unwrap_or_else(|| {
         PathBuf::from("runs").join(default_folder(cfg.preset.name(), &cfg.scenario))
     });
+    // the study rewrites its description, report and summary: never over its own input
+    files::Inputs::new()
+        .file("--config", a.config.as_deref())
+        .check_folder("--out", &root, &written(&root, "study.toml"))?;
     let pool = thread_pool(a.threads)?;
     pool.install(|| uwdt_study::run(&cfg, &root))?;
     Ok(())
@@ -75,6 +79,14 @@ fn default_folder(preset: &str, scenario: &uwdt_sim::ScenarioConfig) -> String {
         Some(n) => format!("{preset}-{n}"),
         None => format!("{preset}-custom"),
     }
+}
+
+/// The files a study writes at its folder's top: its description, report and summary.
+fn written(root: &std::path::Path, description: &str) -> Vec<PathBuf> {
+    [description, "report.md", "summary.json"]
+        .iter()
+        .map(|f| root.join(f))
+        .collect()
 }
 
 /// Where a configuration came from, for its errors.
@@ -131,6 +143,9 @@ pub fn seeds(a: SeedsArgs) -> Result<()> {
             default_folder(cfg.preset.name(), &cfg.scenario)
         ))
     });
+    files::Inputs::new()
+        .file("--config", a.config.as_deref())
+        .check_folder("--out", &root, &written(&root, "seeds.toml"))?;
     let pool = thread_pool(a.threads)?;
     pool.install(|| uwdt_study::seeds::run(&cfg, &root))?;
     Ok(())

@@ -156,6 +156,28 @@ pub fn run_policy(run: &Path, opts: &DtOpts) -> Result<Box<dyn PolicyFactory>> {
     Ok(uwdt_train::open_run(run)?.policy(&play)?)
 }
 
+/// The training run folders a policy name reads: the folder itself, or every member of
+/// `ensemble:RUN,RUN,...`; none for a scripted policy or the expert.
+pub fn run_folders(name: &str) -> Vec<std::path::PathBuf> {
+    match name.strip_prefix("ensemble:") {
+        Some(list) => list
+            .split(',')
+            .filter(|m| !m.is_empty())
+            .map(std::path::PathBuf::from)
+            .collect(),
+        None if Path::new(name).is_dir() => vec![std::path::PathBuf::from(name)],
+        None => Vec::new(),
+    }
+}
+
+/// The inputs of `--policy NAME`: the files of every run folder it names.
+pub fn inputs(name: &str, mut inputs: crate::files::Inputs) -> crate::files::Inputs {
+    for run in run_folders(name) {
+        inputs = inputs.run("--policy", &run);
+    }
+    inputs
+}
+
 /// `ensemble:RUN,RUN,...`: sequence runs deciding together (the mean of their
 /// distributions).
 fn ensemble_policy(list: &str, opts: &DtOpts) -> Result<Box<dyn PolicyFactory>> {

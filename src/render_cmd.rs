@@ -37,6 +37,9 @@ pub fn run(a: RenderArgs) -> Result<()> {
     let factory = policies::parse(&a.policy, &a.mcts, &a.dt)?;
     let scenario = load_scenario(&a.scenario.choice, &net)?;
     files::check_writable(&a.out)?;
+    policies::inputs(&a.policy, files::Inputs::new())
+        .file("--config", a.scenario.choice.config.as_deref())
+        .check(&[("--out", &a.out)])?;
     if !(a.scale.is_finite() && a.scale > 0.5 && a.scale <= 20.0) {
         bail!(
             "--scale must be between 0.5 and 20 pixels per metre, got {}",

@@ -121,9 +121,9 @@ fn run_calibrate(a: CalibrateArgs) -> Result<()> {
     })?;
     if let Some(p) = &a.json {
         files::check_writable(p)?;
-        let inputs: Vec<(&str, &std::path::Path)> =
-            a.config.iter().map(|c| ("--config", c.as_path())).collect();
-        files::check_outputs_apart(&[("--json", p)], &inputs)?;
+        files::Inputs::new()
+            .file("--config", a.config.as_deref())
+            .check(&[("--json", p)])?;
     }
     let n = cfg.candidates().len();
     eprintln!(

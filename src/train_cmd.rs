@@ -123,6 +123,10 @@ pub fn run(cmd: TrainCommand) -> Result<()> {
             if let Some(s) = a.seed {
                 file.cql.seed = s;
             }
+            files::Inputs::new()
+                .dataset("--data", &a.data)
+                .file("--config", a.config.as_deref())
+                .check_folder("--out", &a.run.out, &files::run_files(&a.run.out))?;
             let pool = thread_pool(a.run.threads)?;
             pool.install(|| learners::train_cql(&file, &a.data, &a.run.out, a.run.resume))?;
             Ok(())
@@ -144,6 +148,10 @@ pub fn run(cmd: TrainCommand) -> Result<()> {
                 config: a.scenario_config.clone(),
             };
             let scenario = load_scenario(&choice, &net)?;
+            files::Inputs::new()
+                .file("--config", a.config.as_deref())
+                .file("--scenario-config", a.scenario_config.as_deref())
+                .check_folder("--out", &a.run.out, &files::run_files(&a.run.out))?;
             let pool = thread_pool(a.run.threads)?;
             pool.install(|| learners::train_sac(&file, scenario, &a.run.out, a.run.resume))?;
             Ok(())
@@ -233,6 +241,16 @@ fn train(a: &TrainArgs, learner: Learner, r: Option<f64>, w_max: Option<f64>) ->
     if let Some(w) = w_max {
         file.student.w_max = w;
     }
+    let mut inputs = files::Inputs::new()
+        .dataset("--data", &a.data)
+        .file("--config", a.config.as_deref());
+    for d in &a.also_data {
+        inputs = inputs.dataset("--also-data", d);
+    }
+    if let Learner::Uwdt { teacher } = &learner {
+        inputs = inputs.run("--teacher", teacher);
+    }
+    inputs.check_folder("--out", &a.run.out, &files::run_files(&a.run.out))?;
     let pool = thread_pool(a.run.threads)?;
     pool.install(|| {
         train_sequence(
@@ -275,6 +293,12 @@ pub fn entropy(a: EntropyArgs) -> Result<()> {
         .clone()
         .unwrap_or_else(|| a.teacher.join("entropy.json"));
     files::check_writable(&out)?;
+    // the teacher's own files but the report it is meant to write
+    files::Inputs::new()
+        .run("--teacher", &a.teacher)
+        .except(&a.teacher.join("entropy.json"))
+        .file("--config", a.scenario.choice.config.as_deref())
+        .check(&[("--out", &out)])?;
     let opts = EntropyOptions {
         episodes: a.episodes,
         seed: a.seed,

@@ -562,3 +562,179 @@ fn the_committed_paper_policies_play() {
         assert_eq!(v["overall"]["episodes"], 2, "{method}");
     }
 }
+
+/// No command replaces what it reads: every output flag against every input, files inside
+/// run and dataset folders included — refused before any work, exit 2, the input intact.
+#[test]
+fn no_command_replaces_its_own_input() {
+    let cfg = config("guard", "");
+    let run = tmp("guard-run");
+    ok(train("dt", &run, &cfg, &["--epochs", "1"]));
+    let model = run.join("model.safetensors");
+    let before = bytes(&model);
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let sc = tmp("guard-sc.toml");
+    std::fs::write(&sc, "name = \"tight\"\n").unwrap();
+    let episodes = tmp("guard-episodes.jsonl");
+    ok(uwdt(&[
+        "eval",
+        "--policy",
+        "faster",
+        "--episodes",
+        "2",
+        "--episodes-out",
+        &s(&episodes),
+    ]));
+    let kept = bytes(&episodes);
+    let ensemble = format!("ensemble:{},{}", s(&run), s(&run));
+    let data = s(dataset());
+    let study = tmp("guard-study");
+    std::fs::create_dir_all(&study).unwrap();
+    let study_toml = study.join("study.toml");
+    let printed = ok(uwdt(&["pipeline", "--print-config"])).stdout;
+    std::fs::write(&study_toml, &printed).unwrap();
+    let grid = tmp("guard-grid.toml");
+    let grid_text = ok(uwdt(&["scenario", "calibrate", "--print-config"])).stdout;
+    std::fs::write(&grid, &grid_text).unwrap();
+    let cases: Vec<Vec<String>> = vec![
+        vec![
+            "render".into(),
+            "--policy".into(),
+            s(&run),
+            "--out".into(),
+            s(&model),
+        ],
+        vec![
+            "eval".into(),
+            "--policy".into(),
+            ensemble.clone(),
+            "--json".into(),
+            s(&run.join("config.json")),
+        ],
+        vec![
+            "scenario".into(),
+            "--config".into(),
+            s(&sc),
+            "--out".into(),
+            s(&sc),
+        ],
+        vec![
+            "expert".into(),
+            "relabel".into(),
+            "--episodes".into(),
+            s(&episodes),
+            "--json".into(),
+            s(&episodes),
+        ],
+        vec![
+            "expert".into(),
+            "relabel".into(),
+            "--episodes".into(),
+            s(&episodes),
+            "--labels-out".into(),
+            s(&episodes),
+        ],
+        vec![
+            "entropy".into(),
+            "--teacher".into(),
+            s(&run),
+            "--out".into(),
+            s(&model),
+        ],
+        vec![
+            "train".into(),
+            "dt".into(),
+            "--data".into(),
+            data.clone(),
+            "--out".into(),
+            data.clone(),
+        ],
+        vec![
+            "train".into(),
+            "dt".into(),
+            "--data".into(),
+            data.clone(),
+            "--out".into(),
+            s(&dataset().join("run")),
+        ],
+        vec![
+            "train".into(),
+            "uwdt".into(),
+            "--data".into(),
+            data.clone(),
+            "--teacher".into(),
+            s(&run),
+            "--out".into(),
+            s(&run),
+        ],
+        vec![
+            "train".into(),
+            "cql".into(),
+            "--data".into(),
+            data.clone(),
+            "--out".into(),
+            data.clone(),
+        ],
+        vec![
+            "generate".into(),
+            "--episodes".into(),
+            "1".into(),
+            "--config".into(),
+            s(&sc),
+            "--out".into(),
+            s(&sc),
+        ],
+        vec![
+            "generate".into(),
+            "--episodes".into(),
+            "1".into(),
+            "--dart-epsilon".into(),
+            "0.5".into(),
+            "--dart-noise".into(),
+            "policy".into(),
+            "--behaviour".into(),
+            s(&run),
+            "--out".into(),
+            s(&run.join("checkpoint")),
+        ],
+        vec![
+            "dataset".into(),
+            "merge".into(),
+            data.clone(),
+            "--out".into(),
+            data.clone(),
+        ],
+        vec![
+            "pipeline".into(),
+            "--config".into(),
+            s(&study_toml),
+            "--out".into(),
+            s(&study),
+        ],
+        vec![
+            "scenario".into(),
+            "calibrate".into(),
+            "--config".into(),
+            s(&grid),
+            "--json".into(),
+            s(&grid),
+        ],
+    ];
+    for args in &cases {
+        let args: Vec<&str> = args.iter().map(|a| a.as_str()).collect();
+        let o = uwdt(&args);
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {e}");
+        assert!(
+            e.contains("would overwrite") || e.contains("name the same file"),
+            "{args:?}: {e}"
+        );
+        assert!(!e.contains("panicked"), "{args:?}: {e}");
+    }
+    assert_eq!(bytes(&model), before);
+    assert_eq!(bytes(&episodes), kept);
+    assert_eq!(std::fs::read_to_string(&sc).unwrap(), "name = \"tight\"\n");
+    assert_eq!(std::fs::read(&study_toml).unwrap(), printed);
+    assert_eq!(std::fs::read(&grid).unwrap(), grid_text);
+    assert!(!dataset().join("run").exists());
+}
