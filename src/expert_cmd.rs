@@ -50,8 +50,8 @@ pub struct ConsistencyArgs {
     /// Run seed (the same episodes as `uwdt generate --seed S`).
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Re-plans per state, each with another planner seed.
-    #[arg(long, default_value_t = 4)]
+    /// Re-plans per state, each with another planner seed (1 to 64).
+    #[arg(long, default_value_t = 4, value_parser = crate::bounded::<1, 64>)]
     replans: usize,
     /// Re-plan on worlds whose background vehicles are moved along their heading by a
     /// uniform draw in ± this many metres (0 = the exact state; 1 = half a grid cell).

@@ -122,6 +122,19 @@ fn parse_scenario_name(s: &str) -> Result<ScenarioName, String> {
     s.parse()
 }
 
+/// A count flag's parser: an integer in [LO, HI] (every count a flag takes is bounded, so
+/// that a typo cannot allocate or loop without end; docs/reliability.md lists the bounds).
+fn bounded<const LO: usize, const HI: usize>(s: &str) -> Result<usize, String> {
+    let n: usize = s
+        .parse()
+        .map_err(|_| format!("expected an integer from {LO} to {HI}, got {s:?}"))?;
+    if (LO..=HI).contains(&n) {
+        Ok(n)
+    } else {
+        Err(format!("expected {LO} to {HI}, got {n}"))
+    }
+}
+
 fn parse_density(s: &str) -> Result<Density, String> {
     s.parse()
 }

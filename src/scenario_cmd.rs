@@ -41,7 +41,7 @@ struct SampleArgs {
 #[derive(Args)]
 struct CalibrateArgs {
     /// The grid (TOML, as `--print-config` prints it; default: the grid of
-    /// docs/results/calibration, 900 candidates).
+    /// docs/results/calibration, 732 candidates).
     #[arg(long)]
     config: Option<PathBuf>,
     /// Print the grid's configuration as TOML and exit.
@@ -56,8 +56,8 @@ struct CalibrateArgs {
     /// Write every candidate's fit as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
-    /// Candidates shown in the printed ranking.
-    #[arg(long, default_value_t = 20)]
+    /// Candidates shown in the printed ranking (1 to 10,000).
+    #[arg(long, default_value_t = 20, value_parser = crate::bounded::<1, 10_000>)]
     top: usize,
     /// Worker threads (default: all cores). Results do not depend on it.
     #[arg(long)]

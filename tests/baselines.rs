@@ -208,7 +208,7 @@ fn sac_killed_part_way_resumes_to_the_same_bytes() {
             Some((dir, serde_json::from_str(&text).ok()?))
         })
     };
-    while checkpoint(&c).is_none_or(|(_, p)| p["updates"].as_u64().unwrap() < 20)
+    while checkpoint(&c).is_none_or(|(_, p)| p["progress"]["updates"].as_u64().unwrap() < 20)
         && child.try_wait().unwrap().is_none()
     {
         std::thread::sleep(std::time::Duration::from_millis(2));
@@ -220,7 +220,7 @@ fn sac_killed_part_way_resumes_to_the_same_bytes() {
         "the run was to be killed part-way"
     );
     let (dir, progress) = checkpoint(&c).unwrap();
-    assert_eq!(progress["sums_n"], 1, "{progress}");
+    assert_eq!(progress["progress"]["sums_n"], 1, "{progress}");
     // as if the kill came during a checkpoint swap, after the log had been appended to and
     // the policy rewritten: resuming must use checkpoint.old, cut the log back and
     // rewrite the policy
@@ -242,7 +242,7 @@ fn sac_killed_part_way_resumes_to_the_same_bytes() {
     let o = sac(&c, &cfg, &steps);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--resume"));
-    // a checkpoint that does not replay to its fingerprint is named
+    // an edited progress record (its seal no longer matches) is named
     let d = tmp("sac-damaged");
     std::fs::create_dir_all(d.join("checkpoint")).unwrap();
     for f in ["config.json", "log.jsonl"] {
@@ -253,19 +253,16 @@ fn sac_killed_part_way_resumes_to_the_same_bytes() {
         std::fs::copy(&e, d.join("checkpoint").join(e.file_name().unwrap())).unwrap();
     }
     let pf = d.join("checkpoint/progress.json");
-    let fp = progress["fingerprint"].as_u64().unwrap();
-    let text = std::fs::read_to_string(&pf)
-        .unwrap()
-        .replace(&fp.to_string(), &(fp ^ 1).to_string());
+    let fp = progress["progress"]["fingerprint"].as_u64().unwrap();
+    let sealed = std::fs::read_to_string(&pf).unwrap();
+    let text = sealed.replace(&fp.to_string(), &(fp ^ 1).to_string());
     std::fs::write(&pf, text).unwrap();
     let o = sac(&d, &cfg, &resume_args(&steps));
     assert_eq!(o.status.code(), Some(2));
     let e = String::from_utf8_lossy(&o.stderr);
-    assert!(
-        e.contains("do not replay") && e.contains("checkpoint"),
-        "{e}"
-    );
+    assert!(e.contains("seal") && e.contains("progress.json"), "{e}");
     // a missing tensors file is named
+    std::fs::write(&pf, sealed).unwrap();
     std::fs::remove_file(d.join("checkpoint/opt_q1.safetensors")).unwrap();
     let o = sac(&d, &cfg, &resume_args(&steps));
     assert_eq!(o.status.code(), Some(2));

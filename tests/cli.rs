@@ -440,7 +440,7 @@ fn scenario_state_round_trips_through_json() {
 fn expert_commands_name_their_bad_input() {
     assert_bad_input(
         &uwdt(&["expert", "consistency", "--episodes", "1", "--replans", "0"]),
-        "`replans`",
+        "--replans",
     );
     assert_bad_input(
         &uwdt(&[
@@ -783,4 +783,66 @@ fn no_output_path_replaces_a_fifo() {
             );
         }
     }
+}
+
+/// Every count a flag takes is bounded: a huge one is a clear error naming the flag, exit
+/// 2, before anything is allocated or looped over.
+#[test]
+fn every_count_is_bounded() {
+    let huge = "18446744073709551615";
+    for (args, needle) in [
+        (&["bench", "conv", "--batch", "100000000"][..], "--batch"),
+        (&["bench", "expert", "--decisions", huge], "--decisions"),
+        (&["bench", "sim", "--steps", huge], "--steps"),
+        (&["bench", "train", "--threads", "100000"], "--threads"),
+        (&["bench", "train", "--batch", "0"], "--batch"),
+        (
+            &[
+                "expert",
+                "consistency",
+                "--episodes",
+                "1",
+                "--replans",
+                huge,
+            ],
+            "--replans",
+        ),
+        (
+            &["train", "sac", "--out", "/tmp/never", "--envs", "1000000"],
+            "sac.envs",
+        ),
+        (
+            &["train", "sac", "--out", "/tmp/never", "--env-steps", huge],
+            "sac.env_steps",
+        ),
+        (&["scenario", "calibrate", "--top", "0"], "--top"),
+        (
+            &[
+                "eval",
+                "--policy",
+                "mcts",
+                "--episodes",
+                "1",
+                "--margin-penalty",
+                "1e308",
+            ],
+            "margin_penalty",
+        ),
+        (
+            &[
+                "eval",
+                "--policy",
+                "mcts",
+                "--episodes",
+                "1",
+                "--exploration",
+                "inf",
+            ],
+            "exploration",
+        ),
+    ] {
+        let o = uwdt(args);
+        assert_bad_input(&o, needle);
+    }
+    assert!(!std::path::Path::new("/tmp/never").exists());
 }

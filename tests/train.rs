@@ -283,6 +283,50 @@ fn the_teacher_gives_an_entropy_report_and_trains_a_student_and_both_play() {
             .sum::<u64>(),
         rep["steps"].as_u64().unwrap()
     );
+    // an entropy no distribution over five actions can have is refused, naming the file
+    let report = teacher.join("entropy.json");
+    let kept = bytes(&report);
+    let mut spoilt = rep.clone();
+    spoilt["h_max"] = serde_json::json!(2.0);
+    std::fs::write(&report, serde_json::to_vec(&spoilt).unwrap()).unwrap();
+    let o = uwdt(&[
+        "train",
+        "uwdt",
+        "--data",
+        dataset().to_str().unwrap(),
+        "--teacher",
+        teacher.to_str().unwrap(),
+        "--out",
+        tmp("student-spoilt").to_str().unwrap(),
+        "--config",
+        cfg.to_str().unwrap(),
+    ]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(e.contains("entropy.json") && e.contains("h_max"), "{e}");
+    // a report of another model (another run's, or this one's before it was resumed)
+    let mut other = rep.clone();
+    other["model"] = serde_json::json!("0123456789abcdef");
+    std::fs::write(&report, serde_json::to_vec(&other).unwrap()).unwrap();
+    let o = uwdt(&[
+        "train",
+        "uwdt",
+        "--data",
+        dataset().to_str().unwrap(),
+        "--teacher",
+        teacher.to_str().unwrap(),
+        "--out",
+        tmp("student-other").to_str().unwrap(),
+        "--config",
+        cfg.to_str().unwrap(),
+    ]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(
+        e.contains("entropy.json") && e.contains("field `model`"),
+        "{e}"
+    );
+    std::fs::write(&report, &kept).unwrap();
     ok(uwdt(&[
         "train",
         "uwdt",
@@ -489,8 +533,46 @@ fn damaged_models_and_cut_logs_are_refused() {
         "--episodes",
         "2",
     ]));
-    // the log loses its tail after the checkpoint
+    // two tensors of one shape with their names swapped (the data untouched): the seal
+    // covers the header, so another network never plays
+    std::fs::write(&model, swap_two_tensor_names(&good)).unwrap();
+    let o = uwdt(&["eval", "--policy", run.to_str().unwrap(), "--episodes", "2"]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("mismatch") && e.contains("model.safetensors"),
+        "{e}"
+    );
+    std::fs::write(&model, &good).unwrap();
+    // the progress record claims more epochs than were trained: its seal no longer matches
+    let pf = run.join("checkpoint/progress.json");
+    let kept = bytes(&pf);
+    let text = String::from_utf8(kept.clone()).unwrap();
+    assert!(text.contains("\"epochs_done\": 1"), "{text}");
+    std::fs::write(
+        &pf,
+        text.replace("\"epochs_done\": 1", "\"epochs_done\": 4"),
+    )
+    .unwrap();
+    let o = train("dt", &run, &cfg, &["--epochs", "1", "--resume"]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("progress.json") && e.contains("seal"), "{e}");
+    std::fs::write(&pf, &kept).unwrap();
+    // a same-length edit of a logged number the checkpoint covers
     let log = run.join("log.jsonl");
+    let kept = bytes(&log);
+    let mut edited = kept.clone();
+    let at = edited.iter().position(|b| b.is_ascii_digit()).unwrap();
+    edited[at] = if edited[at] == b'7' { b'8' } else { b'7' };
+    std::fs::write(&log, &edited).unwrap();
+    let o = train("dt", &run, &cfg, &["--epochs", "1", "--resume"]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("log.jsonl") && e.contains("edited"), "{e}");
+    std::fs::write(&log, &kept).unwrap();
+    ok(train("dt", &run, &cfg, &["--epochs", "1", "--resume"]));
+    // the log loses its tail after the checkpoint
     let text = std::fs::read(&log).unwrap();
     std::fs::write(&log, &text[..text.len() / 2]).unwrap();
     let o = train("dt", &run, &cfg, &["--epochs", "1", "--resume"]);
@@ -498,6 +580,42 @@ fn damaged_models_and_cut_logs_are_refused() {
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(e.contains("the checkpoint covers"), "{e}");
     assert!(!bytes(&log).contains(&0), "the log was not padded");
+}
+
+/// A safetensors file with the data offsets of two tensors of the same dtype and shape
+/// exchanged: the same bytes of data under each other's names.
+fn swap_two_tensor_names(file: &[u8]) -> Vec<u8> {
+    let n = u64::from_le_bytes(file[..8].try_into().unwrap()) as usize;
+    let mut header: serde_json::Map<String, serde_json::Value> =
+        serde_json::from_slice(&file[8..8 + n]).unwrap();
+    let names: Vec<String> = header
+        .keys()
+        .filter(|k| *k != "__metadata__")
+        .cloned()
+        .collect();
+    let key = |k: &str| (header[k]["dtype"].clone(), header[k]["shape"].clone());
+    let (a, b) = names
+        .iter()
+        .enumerate()
+        .find_map(|(i, a)| {
+            names[i + 1..]
+                .iter()
+                .find(|b| key(a) == key(b))
+                .map(|b| (a.clone(), b.clone()))
+        })
+        .expect("two tensors of one shape");
+    let oa = header[&a]["data_offsets"].clone();
+    let ob = header[&b]["data_offsets"].clone();
+    header[&a]["data_offsets"] = ob;
+    header[&b]["data_offsets"] = oa;
+    let mut text = serde_json::to_vec(&header).unwrap();
+    while !text.len().is_multiple_of(8) {
+        text.push(b' ');
+    }
+    let mut out = (text.len() as u64).to_le_bytes().to_vec();
+    out.extend_from_slice(&text);
+    out.extend_from_slice(&file[8 + n..]);
+    out
 }
 
 /// `--also-data` trains on the episodes of several datasets (DAgger-style aggregation) and

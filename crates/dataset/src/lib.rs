@@ -319,6 +319,35 @@ impl Meta {
                 message: e.to_string(),
             });
         }
+        let corrupt = |message: String| DatasetError::Corrupt {
+            file: file.clone(),
+            message,
+        };
+        if m.n_shards != m.spec.n_shards() {
+            return Err(corrupt(format!(
+                "n_shards = {} does not match the spec ({} episodes in shards of {}: {} shards)",
+                m.n_shards,
+                m.spec.episodes,
+                m.spec.shard_size,
+                m.spec.n_shards()
+            )));
+        }
+        if let Some((i, n)) = m.part {
+            if !(n >= 1 && i < n && n <= m.n_shards) {
+                return Err(corrupt(format!(
+                    "part = [{i}, {n}]: expected part i of n with i < n and 1 <= n <= n_shards ({})",
+                    m.n_shards
+                )));
+            }
+        }
+        if let Some(c) = &m.counts {
+            if c.episodes > m.spec.episodes || c.crashed > c.episodes || c.arrived > c.episodes {
+                return Err(corrupt(format!(
+                    "counts {c:?}: more episodes than the spec's {}, or more crashed or arrived than episodes",
+                    m.spec.episodes
+                )));
+            }
+        }
         Ok(m)
     }
 

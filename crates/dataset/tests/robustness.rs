@@ -85,3 +85,51 @@ fn a_huge_claimed_episode_count_fails_fast() {
     assert!(format::decode(&reseal(b), Path::new("fuzz.uwds")).is_err());
     assert!(t0.elapsed().as_secs() < 5);
 }
+
+/// A `meta.json` whose counts disagree with its spec (a forged shard count, an impossible
+/// part, more crashes than episodes) is refused naming the field, before anything is
+/// allocated for it.
+#[test]
+fn metadata_counts_are_bounded_by_the_spec() {
+    let spec = DatasetSpec {
+        seed: 1,
+        episodes: 10,
+        shard_size: 5,
+        scenario: ScenarioConfig::tight(),
+        expert: MctsConfig::default(),
+        dart_epsilon: 0.0,
+        dart_noise: Default::default(),
+        behaviour: None,
+    };
+    let good = uwdt_dataset::Meta::new(spec, None);
+    let text = |m: &uwdt_dataset::Meta| serde_json::to_string(m).unwrap();
+    let f = Path::new("meta.json");
+    assert!(uwdt_dataset::Meta::parse(&text(&good), f).is_ok());
+    type Spoil = Box<dyn Fn(&mut uwdt_dataset::Meta)>;
+    let cases: [(&str, Spoil); 4] = [
+        ("n_shards", Box::new(|m| m.n_shards = 1_000_000_000_000_000)),
+        ("part", Box::new(|m| m.part = Some((3, 2)))),
+        ("part", Box::new(|m| m.part = Some((0, 0)))),
+        (
+            "counts",
+            Box::new(|m| {
+                m.counts = Some(uwdt_dataset::Counts {
+                    episodes: 10,
+                    steps: 200,
+                    crashed: 11,
+                    arrived: 0,
+                })
+            }),
+        ),
+    ];
+    for (field, spoil) in cases {
+        let mut m = good.clone();
+        spoil(&mut m);
+        let t0 = std::time::Instant::now();
+        let e = uwdt_dataset::Meta::parse(&text(&m), f)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(field) && e.contains("meta.json"), "{field}: {e}");
+        assert!(t0.elapsed().as_secs() < 1);
+    }
+}

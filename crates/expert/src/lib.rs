@@ -226,20 +226,31 @@ impl MctsConfig {
         if !(self.gamma > 0.0 && self.gamma <= 1.0) {
             return bad("gamma", "must be in (0, 1]");
         }
-        if !(self.exploration.is_finite() && self.exploration >= 0.0) {
-            return bad("exploration", "must be a finite number >= 0");
+        // the planner's values are normalised rewards in [0, 1] per step: its constants are
+        // bounded by what can matter on that scale (a larger one only overflows sums)
+        if !(0.0..=100.0).contains(&self.exploration) {
+            return bad(
+                "exploration",
+                "must be in [0, 100] (values are normalised to [0, 1])",
+            );
         }
-        if !(self.progress_weight.is_finite() && self.progress_weight >= 0.0) {
-            return bad("progress_weight", "must be a finite number >= 0");
+        if !(0.0..=100.0).contains(&self.progress_weight) {
+            return bad("progress_weight", "must be in [0, 100]");
         }
-        if !(self.safety_margin.is_finite() && self.safety_margin >= 0.0) {
-            return bad("safety_margin", "must be a finite number of metres >= 0");
+        if !(0.0..=100.0).contains(&self.safety_margin) {
+            return bad("safety_margin", "must be in [0, 100] metres");
         }
-        if !(self.margin_penalty.is_finite() && self.margin_penalty >= 0.0) {
-            return bad("margin_penalty", "must be a finite number >= 0");
+        if !(0.0..=100.0).contains(&self.margin_penalty) {
+            return bad(
+                "margin_penalty",
+                "must be in [0, 100] (a step earns at most 1)",
+            );
         }
-        if !(self.value_tolerance.is_finite() && self.value_tolerance >= 0.0) {
-            return bad("value_tolerance", "must be a finite number >= 0");
+        if !(0.0..=1.0).contains(&self.value_tolerance) {
+            return bad(
+                "value_tolerance",
+                "must be in [0, 1] (values are normalised to [0, 1])",
+            );
         }
         if self.particles > MAX_PARTICLES {
             return bad("particles", "must be in [0, 10000] belief draws");

@@ -1,18 +1,27 @@
-//! Safetensors files that carry their own checksum: the 64-bit FNV-1a of the tensor data
-//! is stored in the header's `__metadata__` (key `uwdt_fnv1a64`), which every safetensors
-//! reader ignores, and checked on every load — a flipped byte in a model or a checkpoint is
-//! an error naming the file, never a silently different policy. Files written before the
-//! seal (no key) still load.
+//! Safetensors files that carry their own checksum, stored in the header's `__metadata__`
+//! (which every safetensors reader ignores) and checked on every load: a flipped byte in a
+//! model or a checkpoint, or two tensor names swapped, is an error naming the file, never a
+//! silently different policy.
+//!
+//! The seal (`uwdt_seal`) is the 64-bit FNV-1a of the header in a canonical form (keys
+//! sorted, the seal itself left out) followed by the tensor data, so it covers every
+//! tensor's name, dtype, shape and offsets as well as its bytes. Files sealed by earlier
+//! versions (`uwdt_fnv1a64`, the data alone) still load, their data checked; a file with
+//! neither is refused: every file uwdt writes is sealed, so an unsealed one was written by
+//! something else or had its seal removed.
 
 use candle_core::{Device, Tensor};
+use serde_json::Value;
 use std::collections::HashMap;
 use std::path::Path;
 
-/// The metadata key of the checksum.
-pub const KEY: &str = "uwdt_fnv1a64";
+/// The metadata key of the seal (header and data).
+pub const KEY: &str = "uwdt_seal";
+/// The metadata key of the seal of earlier versions (data only).
+pub const LEGACY_KEY: &str = "uwdt_fnv1a64";
 
 /// Header length, header JSON and data of a safetensors byte string.
-fn split(bytes: &[u8]) -> Result<(serde_json::Map<String, serde_json::Value>, &[u8]), String> {
+fn split(bytes: &[u8]) -> Result<(serde_json::Map<String, Value>, &[u8]), String> {
     let n = bytes
         .get(..8)
         .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")))
@@ -22,24 +31,43 @@ fn split(bytes: &[u8]) -> Result<(serde_json::Map<String, serde_json::Value>, &[
         .and_then(|n| n.checked_add(8))
         .filter(|&e| e <= bytes.len())
         .ok_or_else(|| format!("header length {n} runs past the end of the file"))?;
-    let header: serde_json::Map<String, serde_json::Value> =
+    let header: serde_json::Map<String, Value> =
         serde_json::from_slice(&bytes[8..end]).map_err(|e| format!("header is not JSON: {e}"))?;
     Ok((header, &bytes[end..]))
 }
 
-/// `bytes` (a safetensors file) with the checksum of its data written into the header.
+/// The seal of a header (its seals left out) and data.
+fn seal_of(header: &serde_json::Map<String, Value>, data: &[u8]) -> String {
+    let mut h = header.clone();
+    if let Some(Value::Object(meta)) = h.get_mut("__metadata__") {
+        meta.remove(KEY);
+        meta.remove(LEGACY_KEY);
+    }
+    let mut bytes = uwdt_store::canonical_json(&Value::Object(h)).into_bytes();
+    bytes.extend_from_slice(data);
+    format!("{:016x}", uwdt_store::fnv1a64(&bytes))
+}
+
+/// `bytes` (a safetensors file) with its seal written into the header.
 pub fn seal(bytes: &[u8]) -> Result<Vec<u8>, String> {
     let (mut header, data) = split(bytes)?;
-    let sum = format!("{:016x}", uwdt_store::fnv1a64(data));
     let meta = header
         .entry("__metadata__")
-        .or_insert_with(|| serde_json::Value::Object(Default::default()));
-    meta.as_object_mut()
-        .ok_or("__metadata__ is not an object")?
-        .insert(KEY.into(), serde_json::Value::String(sum));
+        .or_insert_with(|| Value::Object(Default::default()));
+    let meta = meta
+        .as_object_mut()
+        .ok_or("__metadata__ is not an object")?;
+    meta.remove(LEGACY_KEY);
+    meta.remove(KEY);
+    let sum = seal_of(&header, data);
+    header
+        .get_mut("__metadata__")
+        .and_then(Value::as_object_mut)
+        .expect("inserted above")
+        .insert(KEY.into(), Value::String(sum));
     let mut text = serde_json::to_vec(&header).expect("JSON");
     // the data section stays 8-byte aligned, as safetensors writers keep it
-    while text.len() % 8 != 0 {
+    while !text.len().is_multiple_of(8) {
         text.push(b' ');
     }
     let mut out = Vec::with_capacity(8 + text.len() + data.len());
@@ -49,20 +77,24 @@ pub fn seal(bytes: &[u8]) -> Result<Vec<u8>, String> {
     Ok(out)
 }
 
-/// Checks a sealed file's checksum (files without one pass).
+/// Checks a file's seal: the header and data under `uwdt_seal`, the data under an earlier
+/// version's `uwdt_fnv1a64`; a file with neither is refused.
 pub fn verify(bytes: &[u8]) -> Result<(), String> {
     let (header, data) = split(bytes)?;
-    let Some(want) = header
-        .get("__metadata__")
-        .and_then(|m| m.get(KEY))
-        .and_then(|v| v.as_str())
-    else {
-        return Ok(());
+    let meta = header.get("__metadata__").and_then(Value::as_object);
+    let get = |key: &str| meta.and_then(|m| m.get(key)).and_then(Value::as_str);
+    let (want, got) = if let Some(want) = get(KEY) {
+        (want, seal_of(&header, data))
+    } else if let Some(want) = get(LEGACY_KEY) {
+        (want, format!("{:016x}", uwdt_store::fnv1a64(data)))
+    } else {
+        return Err(format!(
+            "not sealed: its header's __metadata__ has no `{KEY}` (every model and checkpoint uwdt writes carries one; this file was written by something else or its seal was removed)"
+        ));
     };
-    let got = format!("{:016x}", uwdt_store::fnv1a64(data));
     if got != want {
         return Err(format!(
-            "checksum mismatch (header {want}, data {got}): the file is damaged"
+            "checksum mismatch (sealed {want}, file {got}): the file is damaged or was edited"
         ));
     }
     Ok(())
@@ -115,11 +147,64 @@ mod tests {
         std::fs::write(&p, &bytes).unwrap();
         let e = load(&p).unwrap_err();
         assert!(e.contains("checksum mismatch"), "{e}");
-        // an unsealed file (written before the seal) still loads
+        // an unsealed file is refused; one sealed by an earlier version (data only) loads
         candle_core::safetensors::save(&map, &p).unwrap();
-        assert!(load(&p).is_ok());
+        assert!(load(&p).unwrap_err().contains("not sealed"));
+        let plain = std::fs::read(&p).unwrap();
+        let (mut header, data) = split(&plain).unwrap();
+        header.insert(
+            "__metadata__".into(),
+            serde_json::json!({ LEGACY_KEY: format!("{:016x}", uwdt_store::fnv1a64(data)) }),
+        );
+        let mut text = serde_json::to_vec(&header).unwrap();
+        while !text.len().is_multiple_of(8) {
+            text.push(b' ');
+        }
+        let mut legacy = (text.len() as u64).to_le_bytes().to_vec();
+        legacy.extend_from_slice(&text);
+        legacy.extend_from_slice(data);
+        assert!(load_bytes(&legacy).is_ok());
         // a header that claims to be longer than the file
         std::fs::write(&p, 1_000_000u64.to_le_bytes()).unwrap();
         assert!(load(&p).unwrap_err().contains("runs past"));
+    }
+
+    /// The seal covers the header: two tensors of one shape with their names swapped (the
+    /// data untouched), a dtype or shape rewritten, or the seal moved to another key, are
+    /// refused.
+    #[test]
+    fn the_seal_covers_names_shapes_and_its_own_key() {
+        let t = |v: f32| Tensor::from_vec(vec![v; 4], 4, &Device::Cpu).unwrap();
+        let map: HashMap<String, Tensor> = [("a".to_string(), t(1.0)), ("b".to_string(), t(2.0))]
+            .into_iter()
+            .collect();
+        let d = std::env::temp_dir().join(format!("uwdt-sealed-h-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let p = d.join("m.safetensors");
+        save(&map, &p).unwrap();
+        let good = std::fs::read(&p).unwrap();
+        assert!(load_bytes(&good).is_ok());
+        let find = |b: &[u8], what: &str| {
+            b.windows(what.len())
+                .position(|w| w == what.as_bytes())
+                .unwrap_or_else(|| panic!("{what} in the header"))
+        };
+        let edit = |from: &str, to: &str| -> Vec<u8> {
+            assert_eq!(from.len(), to.len());
+            let i = find(&good, from);
+            let mut b = good.clone();
+            b[i..i + from.len()].copy_from_slice(to.as_bytes());
+            b
+        };
+        // the names swapped: "a" and "b" as JSON keys
+        let (i, j) = (find(&good, "\"a\":"), find(&good, "\"b\":"));
+        let mut swapped = good.clone();
+        swapped[i + 1] = b'b';
+        swapped[j + 1] = b'a';
+        let e = load_bytes(&swapped).unwrap_err();
+        assert!(e.contains("mismatch"), "{e}");
+        assert!(load_bytes(&edit("F32", "F16")).is_err());
+        let renamed = edit(KEY, "uwdt_xxxx");
+        assert!(load_bytes(&renamed).unwrap_err().contains("not sealed"));
     }
 }

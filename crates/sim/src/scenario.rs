@@ -79,6 +79,9 @@ pub type LaneSpec = (String, String, usize);
 pub const MAX_INTERACT: usize = 64;
 /// Most placement draws per vehicle.
 pub const MAX_SPAWN_TRIES: usize = 10_000;
+/// One lap of the outer ring lane (radius 24 m) [m]: the farthest upstream an interacting
+/// vehicle can start.
+pub const RING_LAP: f64 = 150.0;
 
 /// The named scenarios (`docs/scenario.md`): `calibrated`, the paper's regime recovered
 /// from its own Table I (`uwdt scenario calibrate`), and `tight`, the scenario uwdt was
@@ -489,23 +492,86 @@ impl ScenarioConfig {
         if !(dlo.is_finite() && dhi.is_finite() && dlo <= dhi) {
             return Err(bad("idm_delta_range", "expected [lo, hi] with lo <= hi"));
         }
-        for (name, x) in [
-            ("bg_speed_std", self.bg_speed_std),
-            ("bg_longitudinal_std", self.bg_longitudinal_std),
-            ("spawn_min_distance", self.spawn_min_distance),
+        // physical quantities, each within what is meaningful on this road (a vehicle's
+        // speed is at most MAX_SPEED; a lane is at most a few hundred metres long)
+        let max_speed = crate::vehicle::MAX_SPEED;
+        for (name, x, lo, hi, unit) in [
+            ("ego_speed", self.ego_speed, 0.0, max_speed, "m/s"),
+            ("bg_speed_mean", self.bg_speed_mean, 0.0, max_speed, "m/s"),
+            ("bg_speed_std", self.bg_speed_std, 0.0, 10.0, "m/s"),
+            (
+                "bg_longitudinal_std",
+                self.bg_longitudinal_std,
+                0.0,
+                20.0,
+                "m",
+            ),
+            (
+                "spawn_min_distance",
+                self.spawn_min_distance,
+                0.0,
+                40.0,
+                "m",
+            ),
         ] {
-            if !(x.is_finite() && x >= 0.0) {
-                return Err(bad(name, format!("must be a finite number >= 0, got {x}")));
+            if !(lo..=hi).contains(&x) {
+                return Err(bad(
+                    name,
+                    format!("must be in [{lo}, {hi}] {unit}, got {x}"),
+                ));
             }
+        }
+        if !(0.0 < dlo && dhi <= 20.0) {
+            return Err(bad(
+                "idm_delta_range",
+                format!("expected 0 < lo <= hi <= 20 (the IDM exponent; highway-env's is [3.5, 4.5]), got [{dlo}, {dhi}]"),
+            ));
+        }
+        if uhi > RING_LAP {
+            return Err(bad(
+                "interact_upstream_range",
+                format!(
+                    "hi must be at most {RING_LAP} m (one lap of the outer ring lane), got {uhi}"
+                ),
+            ));
         }
         if self.ego_target_speeds.len() < 2
             || self.ego_target_speeds.windows(2).any(|w| !(w[0] < w[1]))
+            || self
+                .ego_target_speeds
+                .iter()
+                .any(|v| !(0.0..=max_speed).contains(v))
         {
             return Err(bad(
                 "ego_target_speeds",
-                "needs at least two increasing speeds",
+                format!("needs at least two increasing speeds in [0, {max_speed}] m/s"),
             ));
         }
+        // longitudinal positions: on their lanes (a little before or past an end is allowed,
+        // as highway-env's make_on_lane allows it)
+        let along = |spec: &LaneSpec, field: &str, xs: &[f64]| -> Result<(), ScenarioError> {
+            let len = net.lane(self.lane(net, spec, field)?).length;
+            for &x in xs {
+                if !(-len..=2.0 * len).contains(&x) {
+                    return Err(bad(
+                        field,
+                        format!("{x} m is off its lane (length {len:.1} m): expected -{len:.1} to {:.1}", 2.0 * len),
+                    ));
+                }
+            }
+            Ok(())
+        };
+        along(&self.ego_lane, "ego_longitudinal", &[self.ego_longitudinal])?;
+        along(
+            &self.circ_lane,
+            "circ_longitudinals",
+            &self.circ_longitudinals,
+        )?;
+        along(
+            &self.exit_lane,
+            "exit_longitudinals",
+            &self.exit_longitudinals,
+        )?;
         if !(1..=MAX_SPAWN_TRIES).contains(&self.spawn_max_tries) {
             return Err(bad(
                 "spawn_max_tries",
@@ -544,6 +610,22 @@ impl ScenarioConfig {
             MAX_INTERACT,
             "interacting vehicles",
         )?;
+        // (after the counts, so a count out of range is named as such)
+        // room for every interacting vehicle: they stand in single file (two lanes 4 m apart
+        // are closer than the spacing), at least spawn_min_distance apart
+        let wanted = self.force_n_interact.unwrap_or(self.n_interact_range[1]);
+        if self.spawn_min_distance > 0.0 {
+            let room = ((uhi - ulo) / self.spawn_min_distance).floor() as usize + 1;
+            if wanted > room {
+                return Err(bad(
+                    "spawn_min_distance",
+                    format!(
+                        "{} m leaves room for {room} interacting vehicles in the window [{ulo}, {uhi}] m, but up to {wanted} are asked for",
+                        self.spawn_min_distance
+                    ),
+                ));
+            }
+        }
         Ok(())
     }
 
@@ -969,5 +1051,122 @@ mod tests {
         // tight's dictionary is the one every recorded state has: no new keys
         let t = env_config_to_highway_env(&ScenarioConfig::tight().env);
         assert!(!t.contains_key("arrival_roads") && !t.contains_key("speed_reward"));
+    }
+
+    /// Every float is bounded by what is physically meaningful, not only "finite": each
+    /// impossible number is refused naming its field (found by the hardening probe: some
+    /// of these panicked while stepping, others ran and printed NaN).
+    #[test]
+    fn impossible_numbers_are_refused_naming_the_field() {
+        let t = ScenarioConfig::tight;
+        let mut cases: Vec<(&str, ScenarioConfig)> = vec![
+            (
+                "bg_longitudinal_std",
+                ScenarioConfig {
+                    bg_longitudinal_std: 1e308,
+                    ..t()
+                },
+            ),
+            (
+                "ego_speed",
+                ScenarioConfig {
+                    ego_speed: f64::INFINITY,
+                    ..t()
+                },
+            ),
+            (
+                "ego_speed",
+                ScenarioConfig {
+                    ego_speed: -1.0,
+                    ..t()
+                },
+            ),
+            (
+                "bg_speed_mean",
+                ScenarioConfig {
+                    bg_speed_mean: 1e300,
+                    ..t()
+                },
+            ),
+            (
+                "bg_speed_std",
+                ScenarioConfig {
+                    bg_speed_std: f64::NAN,
+                    ..t()
+                },
+            ),
+            (
+                "ego_longitudinal",
+                ScenarioConfig {
+                    ego_longitudinal: -1e308,
+                    ..t()
+                },
+            ),
+            (
+                "circ_longitudinals",
+                ScenarioConfig {
+                    circ_longitudinals: vec![1e9, 90.0],
+                    ..t()
+                },
+            ),
+            (
+                "exit_longitudinals",
+                ScenarioConfig {
+                    exit_longitudinals: vec![f64::NAN],
+                    ..t()
+                },
+            ),
+            (
+                "spawn_min_distance",
+                ScenarioConfig {
+                    spawn_min_distance: 1e6,
+                    ..t()
+                },
+            ),
+            (
+                "spawn_min_distance",
+                ScenarioConfig {
+                    spawn_min_distance: 30.0,
+                    ..t()
+                },
+            ),
+            (
+                "idm_delta_range",
+                ScenarioConfig {
+                    idm_delta_range: [0.0, 4.0],
+                    ..t()
+                },
+            ),
+            (
+                "interact_upstream_range",
+                ScenarioConfig {
+                    interact_upstream_range: [8.0, 1e9],
+                    ..t()
+                },
+            ),
+            (
+                "ego_target_speeds",
+                ScenarioConfig {
+                    ego_target_speeds: vec![0.0, 8.0, 1e300],
+                    ..t()
+                },
+            ),
+        ];
+        let mut env = t();
+        env.env.reward_speed_range = [f64::NAN, 16.0];
+        cases.push(("reward_speed_range", env));
+        let mut env = t();
+        env.env.collision_reward = -1e308;
+        cases.push(("collision_reward", env));
+        for (field, cfg) in cases {
+            let e = field_of(&cfg);
+            assert!(e.contains(field), "{field}: {e}");
+        }
+        for n in ScenarioName::ALL {
+            assert!(
+                n.config().validate(&RoadNetwork::roundabout()).is_ok(),
+                "{n}"
+            );
+        }
     }
 }

@@ -106,6 +106,23 @@ impl EnvConfig {
                 self.duration
             ));
         }
+        for (name, w) in [
+            ("collision_reward", self.collision_reward),
+            ("high_speed_reward", self.high_speed_reward),
+            ("lane_change_reward", self.lane_change_reward),
+        ] {
+            if !(-100.0..=100.0).contains(&w) {
+                return Err(format!("{name} must be in [-100, 100], got {w}"));
+            }
+        }
+        let [slo, shi] = self.reward_speed_range;
+        let speed = 0.0..=crate::vehicle::MAX_SPEED;
+        if !(speed.contains(&slo) && speed.contains(&shi) && slo <= shi) {
+            return Err(format!(
+                "reward_speed_range must be [lo, hi] with 0 <= lo <= hi <= {} m/s, got [{slo}, {shi}]",
+                crate::vehicle::MAX_SPEED
+            ));
+        }
         let (lo, hi) = self.reward_bounds();
         if self.normalize_reward && !(hi > lo) {
             return Err(

@@ -287,6 +287,44 @@ pub fn fnv1a64(bytes: &[u8]) -> u64 {
     h.finish()
 }
 
+/// `v` as compact JSON text with every object's keys sorted: the same bytes whatever
+/// order a writer put them in, for hashing what was parsed back.
+pub fn canonical_json(v: &serde_json::Value) -> String {
+    fn walk(v: &serde_json::Value, out: &mut String) {
+        use serde_json::Value;
+        match v {
+            Value::Object(m) => {
+                let mut keys: Vec<&String> = m.keys().collect();
+                keys.sort();
+                out.push('{');
+                for (i, k) in keys.into_iter().enumerate() {
+                    if i > 0 {
+                        out.push(',');
+                    }
+                    out.push_str(&Value::String(k.clone()).to_string());
+                    out.push(':');
+                    walk(&m[k], out);
+                }
+                out.push('}');
+            }
+            Value::Array(a) => {
+                out.push('[');
+                for (i, x) in a.iter().enumerate() {
+                    if i > 0 {
+                        out.push(',');
+                    }
+                    walk(x, out);
+                }
+                out.push(']');
+            }
+            other => out.push_str(&other.to_string()),
+        }
+    }
+    let mut out = String::new();
+    walk(v, &mut out);
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -420,5 +458,18 @@ mod tests {
         let link_to_dev = d.join("null");
         std::os::unix::fs::symlink("/dev/null", &link_to_dev).unwrap();
         assert!(write_atomic(&link_to_dev, b"x").is_err());
+    }
+
+    #[test]
+    fn canonical_json_ignores_key_order_and_nothing_else() {
+        let a: serde_json::Value =
+            serde_json::from_str(r#"{"b":[1,{"y":2,"x":"é"}],"a":0.1}"#).unwrap();
+        let b: serde_json::Value =
+            serde_json::from_str(r#"{"a":0.1,"b":[1,{"x":"é","y":2}]}"#).unwrap();
+        assert_eq!(canonical_json(&a), r#"{"a":0.1,"b":[1,{"x":"é","y":2}]}"#);
+        assert_eq!(canonical_json(&a), canonical_json(&b));
+        let c: serde_json::Value =
+            serde_json::from_str(r#"{"a":0.1,"b":[{"x":"é","y":2},1]}"#).unwrap();
+        assert_ne!(canonical_json(&a), canonical_json(&c));
     }
 }

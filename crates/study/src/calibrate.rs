@@ -84,8 +84,8 @@ pub struct CalibrationConfig {
 }
 
 impl Default for CalibrationConfig {
-    /// The grid `docs/results/calibration/` was made with: 75 windows × 3 lane choices ×
-    /// 2 speed terms × 2 arrival points = 900 candidates, 2,000 episodes each; the best 10
+    /// The grid `docs/results/calibration/` was made with: 61 windows × 3 lane choices ×
+    /// 2 speed terms × 2 arrival points = 732 candidates, 2,000 episodes each; the best 10
     /// refined on 10,000.
     fn default() -> Self {
         let los = [
@@ -95,7 +95,9 @@ impl Default for CalibrationConfig {
         let windows = los
             .iter()
             .flat_map(|&lo| his.iter().map(move |&hi| [lo, hi]))
-            .filter(|[lo, hi]| hi - lo >= 8.0)
+            // room for four interacting vehicles in single file, 8 m apart (narrower windows
+            // could not place them all: `ScenarioConfig::validate` refuses them)
+            .filter(|[lo, hi]| hi - lo >= 24.0)
             .collect();
         Self {
             base: ScenarioName::Tight,
@@ -672,7 +674,7 @@ mod tests {
     fn the_default_grid_is_valid_and_changes_only_its_choices() {
         let cfg = CalibrationConfig::default();
         cfg.validate().unwrap();
-        assert_eq!(cfg.candidates().len(), 900);
+        assert_eq!(cfg.candidates().len(), 732);
         let base = ScenarioConfig::tight();
         let c = &cfg.candidates()[5];
         let mut s = c.scenario(&base);

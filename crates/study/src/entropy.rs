@@ -24,6 +24,9 @@ pub struct EntropyOptions {
 pub fn measure(teacher: &Path, o: &EntropyOptions) -> Result<(EntropyReport, EvalSummary)> {
     let net = Arc::new(RoadNetwork::roundabout());
     let factory = uwdt_train::open_run(teacher)?.policy(&uwdt_train::PlayOptions::default())?;
+    // the fingerprint of the model played, taken again once played: a report never names
+    // weights it did not measure (a teacher resumed meanwhile)
+    let model = uwdt_train::teacher::model_fingerprint(teacher)?;
     crate::check_episodes(o.episodes)?;
     eprintln!(
         "uwdt entropy: teacher {} | {} greedy episodes | seed {}",
@@ -40,6 +43,12 @@ pub fn measure(teacher: &Path, o: &EntropyOptions) -> Result<(EntropyReport, Eva
     let bar = crate::progress::bar(o.episodes as u64, "episodes");
     let records = evaluate(&opts, &net, factory.as_ref(), &|_| bar.inc(1))?;
     bar.finish_and_clear();
+    if uwdt_train::teacher::model_fingerprint(teacher)? != model {
+        return Err(StudyError::Config(format!(
+            "{} changed while its entropy was measured (a teacher still training?): measure it again once it has finished",
+            teacher.join("model.safetensors").display()
+        )));
+    }
     let mut h: Vec<f64> = records
         .iter()
         .flat_map(|r| r.steps.iter().filter_map(|s| s.entropy))
@@ -59,6 +68,7 @@ pub fn measure(teacher: &Path, o: &EntropyOptions) -> Result<(EntropyReport, Eva
     let summary = EvalSummary::of(&factory.name(), o.seed, o.density, &records);
     let report = EntropyReport {
         teacher: teacher.to_path_buf(),
+        model: Some(model),
         episodes: o.episodes,
         seed: o.seed,
         steps: h.len(),

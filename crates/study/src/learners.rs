@@ -166,6 +166,9 @@ pub fn train_cql(
     out: &Path,
     resume: bool,
 ) -> Result<uwdt_train::cql::CqlSummary> {
+    // every setting checked before the dataset is read or the run folder made
+    file.net.validate().map_err(uwdt_train::TrainError::from)?;
+    file.cql.validate()?;
     let dataset = Arc::new(open_dataset(data)?);
     let transitions = uwdt_train::transitions::DatasetTransitions::new(dataset.clone());
     let config = uwdt_train::cql::CqlRunConfig {
@@ -209,6 +212,8 @@ pub fn train_sac(
     out: &Path,
     resume: bool,
 ) -> Result<uwdt_train::sac::SacSummary> {
+    file.net.validate().map_err(uwdt_train::TrainError::from)?;
+    file.sac.validate()?;
     let config = uwdt_train::sac::SacRunConfig {
         uwdt_version: env!("CARGO_PKG_VERSION").into(),
         algorithm: "sac".into(),

@@ -64,11 +64,23 @@ impl Default for CqlConfig {
 impl CqlConfig {
     pub fn validate(&self) -> Result<(), TrainError> {
         let bad = |f: &str, m: &str| Err(TrainError::Config(format!("cql.{f}: {m}")));
-        if self.updates == 0 {
-            return bad("updates", "must be at least 1");
-        }
-        if self.batch_size == 0 {
-            return bad("batch_size", "must be at least 1");
+        for (f, v, most) in [
+            ("updates", self.updates, crate::MAX_UPDATES),
+            ("batch_size", self.batch_size, crate::MAX_BATCH),
+            (
+                "target_update_interval",
+                self.target_update_interval,
+                crate::MAX_UPDATES,
+            ),
+            (
+                "checkpoint_every",
+                self.checkpoint_every,
+                crate::MAX_UPDATES,
+            ),
+        ] {
+            if !(1..=most).contains(&v) {
+                return bad(f, &format!("must be in [1, {most}], got {v}"));
+            }
         }
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
             return bad("learning_rate", "must be > 0");

@@ -31,6 +31,13 @@ pub use weights::{EntropyRange, EntropyWeights, WeightError};
 
 use std::path::PathBuf;
 
+/// Most epochs of a sequence learner (the paper: 20; the paper preset: 30).
+pub const MAX_EPOCHS: usize = 100_000;
+/// Largest mini-batch of any learner (the paper: 16).
+pub const MAX_BATCH: usize = 4096;
+/// Most updates (CQL) or environment steps (SAC) of a run, and the longest intervals.
+pub const MAX_UPDATES: usize = 100_000_000;
+
 /// Why training cannot go on.
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {

@@ -2,6 +2,11 @@
 //! first and checked on resume, an append-only `log.jsonl` cut back to the last
 //! checkpoint, and a `checkpoint/` folder of named tensors files + `progress.json`,
 //! replaced as a whole.
+//!
+//! `progress.json` is sealed and bound to what it covers: it records the FNV-1a of the log
+//! up to the checkpoint and of each tensors file beside it, and a seal over all of that, so
+//! a resume refuses an edited progress record (more epochs claimed), an edited log line of
+//! the same length, or a tensors file from another checkpoint.
 
 use crate::TrainError;
 use candle_core::Tensor;
@@ -83,6 +88,8 @@ pub(crate) struct RunDir {
     _lock: uwdt_store::FolderLock,
     log: std::fs::File,
     log_bytes: u64,
+    /// FNV-1a of the log's first `log_bytes` bytes.
+    log_hash: uwdt_store::Fnv1a,
 }
 
 /// Tensors files of a checkpoint, by file stem.
@@ -188,6 +195,7 @@ impl RunDir {
             )?;
         }
         let mut restored: Option<Restored<P>> = None;
+        let mut log_check: Option<(String, PathBuf)> = None;
         if resume {
             let dir = [out.join("checkpoint"), out.join("checkpoint.old")]
                 .into_iter()
@@ -195,22 +203,33 @@ impl RunDir {
             if let Some(dir) = dir {
                 let pf = dir.join("progress.json");
                 let text = std::fs::read_to_string(&pf).map_err(io(&pf))?;
-                let progress: P = serde_json::from_str(&text).map_err(|e| TrainError::Io {
-                    file: pf.clone(),
-                    message: e.to_string(),
+                let record = Record::read(&text, &pf)?;
+                let progress: P = serde_json::from_value(record.progress.clone()).map_err(|e| {
+                    TrainError::Io {
+                        file: pf.clone(),
+                        message: format!("field `progress`: {e}"),
+                    }
                 })?;
                 let mut tensors = Tensors::new();
-                for entry in std::fs::read_dir(&dir).map_err(io(&dir))? {
-                    let p = entry.map_err(io(&dir))?.path();
-                    if p.extension().is_some_and(|e| e == "safetensors") {
-                        let stem = p.file_stem().expect("file").to_string_lossy().into_owned();
-                        let t = uwdt_nn::sealed::load(&p).map_err(|message| TrainError::Io {
+                for (stem, want) in &record.tensors {
+                    let p = dir.join(format!("{stem}.safetensors"));
+                    let bytes = std::fs::read(&p).map_err(io(&p))?;
+                    let got = hex(uwdt_store::fnv1a64(&bytes));
+                    if &got != want {
+                        return Err(TrainError::Resume(format!(
+                            "{} is not the file {} was written with (FNV-1a {got}, recorded {want}): the checkpoint was edited or mixed with another; start the run again in a new folder",
+                            p.display(),
+                            pf.display()
+                        )));
+                    }
+                    let t =
+                        uwdt_nn::sealed::load_bytes(&bytes).map_err(|message| TrainError::Io {
                             file: p.clone(),
                             message,
                         })?;
-                        tensors.insert(stem, t);
-                    }
+                    tensors.insert(stem.clone(), t);
                 }
+                log_check = Some((record.log, pf.clone()));
                 restored = Some(Restored {
                     progress,
                     tensors,
@@ -235,12 +254,34 @@ impl RunDir {
             )));
         }
         log.set_len(log_bytes).map_err(io(&log_file))?;
+        let mut log_hash = uwdt_store::Fnv1a::default();
+        if let Some((want, pf)) = log_check {
+            use std::io::Read;
+            let mut f = std::fs::File::open(&log_file).map_err(io(&log_file))?;
+            let mut buf = vec![0u8; 1 << 16];
+            loop {
+                let n = f.read(&mut buf).map_err(io(&log_file))?;
+                if n == 0 {
+                    break;
+                }
+                log_hash.write(&buf[..n]);
+            }
+            let got = hex(log_hash.finish());
+            if got != want {
+                return Err(TrainError::Resume(format!(
+                    "{} is not the log {} covers (FNV-1a {got} of its first {log_bytes} bytes, recorded {want}): a line was edited after the checkpoint; start the run again in a new folder",
+                    log_file.display(),
+                    pf.display()
+                )));
+            }
+        }
         Ok((
             Self {
                 out: out.to_path_buf(),
                 _lock: lock,
                 log,
                 log_bytes,
+                log_hash,
             },
             restored,
         ))
@@ -257,6 +298,7 @@ impl RunDir {
         let f = self.out.join("log.jsonl");
         self.log.write_all(line.as_bytes()).map_err(io(&f))?;
         self.log_bytes += line.len() as u64;
+        self.log_hash.write(line.as_bytes());
         Ok(())
     }
 
@@ -270,7 +312,7 @@ impl RunDir {
         self.log
             .sync_data()
             .map_err(io(&self.out.join("log.jsonl")))?;
-        write_checkpoint(&self.out, progress, tensors)
+        write_checkpoint(&self.out, progress, self.log_hash.finish(), tensors)
     }
 
     /// Writes a JSON file of the run atomically.
@@ -295,6 +337,7 @@ pub(crate) trait HasLogBytes {
 pub(crate) fn write_checkpoint<P: Serialize>(
     out: &Path,
     progress: &P,
+    log_hash: u64,
     tensors: &Tensors,
 ) -> Result<(), TrainError> {
     let tmp = out.join("checkpoint.tmp");
@@ -303,19 +346,23 @@ pub(crate) fn write_checkpoint<P: Serialize>(
         std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
     }
     std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
+    let mut files = std::collections::BTreeMap::new();
     for (stem, map) in tensors {
         let f = tmp.join(format!("{stem}.safetensors"));
         uwdt_nn::sealed::save(map, &f).map_err(|message| TrainError::Io {
             file: f.clone(),
             message,
         })?;
+        let bytes = std::fs::read(&f).map_err(io(&f))?;
+        files.insert(stem.clone(), hex(uwdt_store::fnv1a64(&bytes)));
     }
     let pf = tmp.join("progress.json");
-    std::fs::write(
-        &pf,
-        serde_json::to_string_pretty(progress).expect("serialisable"),
-    )
-    .map_err(io(&pf))?;
+    let record = Record {
+        progress: serde_json::to_value(progress).expect("serialisable"),
+        log: hex(log_hash),
+        tensors: files,
+    };
+    std::fs::write(&pf, record.sealed()).map_err(io(&pf))?;
     if !cur.exists() && old.exists() {
         // an earlier swap was interrupted: keep its checkpoint until this one is in place
         std::fs::rename(&old, &cur).map_err(io(&old))?;
@@ -331,6 +378,59 @@ pub(crate) fn write_checkpoint<P: Serialize>(
         std::fs::remove_dir_all(&old).map_err(io(&old))?;
     }
     Ok(())
+}
+
+fn hex(h: u64) -> String {
+    format!("{h:016x}")
+}
+
+/// `progress.json` as written: the trainer's progress, the FNV-1a of the log it covers and
+/// of each tensors file (by stem), and `seal`, the FNV-1a of the rest in canonical JSON.
+#[derive(Serialize, serde::Deserialize)]
+struct Record {
+    progress: serde_json::Value,
+    log: String,
+    tensors: std::collections::BTreeMap<String, String>,
+}
+
+impl Record {
+    fn seal_of(v: &serde_json::Value) -> String {
+        hex(uwdt_store::fnv1a64(
+            uwdt_store::canonical_json(v).as_bytes(),
+        ))
+    }
+
+    /// The record as JSON text with its seal.
+    fn sealed(&self) -> String {
+        let mut v = serde_json::to_value(self).expect("serialisable");
+        let seal = Self::seal_of(&v);
+        v["seal"] = serde_json::Value::String(seal);
+        serde_json::to_string_pretty(&v).expect("serialisable")
+    }
+
+    /// A record read back from `file`, its seal checked.
+    fn read(text: &str, file: &Path) -> Result<Self, TrainError> {
+        let bad = |message: String| TrainError::Io {
+            file: file.to_path_buf(),
+            message,
+        };
+        let mut v: serde_json::Value =
+            serde_json::from_str(text).map_err(|e| bad(format!("not JSON: {e}")))?;
+        let Some(serde_json::Value::String(want)) =
+            v.as_object_mut().and_then(|m| m.remove("seal"))
+        else {
+            return Err(bad(
+                "field `seal`: missing (a checkpoint of an earlier uwdt, or an edited one); start the run again in a new folder".into(),
+            ));
+        };
+        let got = Self::seal_of(&v);
+        if got != want {
+            return Err(bad(format!(
+                "field `seal`: {want}, but the record's FNV-1a is {got}: the progress record was edited; start the run again in a new folder"
+            )));
+        }
+        serde_json::from_value(v).map_err(|e| bad(format!("not a progress record: {e}")))
+    }
 }
 
 #[cfg(test)]

@@ -160,19 +160,26 @@ impl Default for SacConfig {
     }
 }
 
+/// Most environments SAC steps in parallel.
+pub const MAX_ENVS: usize = 4096;
+/// Largest replay buffer [transitions].
+pub const MAX_BUFFER: usize = 10_000_000;
+
 impl SacConfig {
     pub fn validate(&self) -> Result<(), TrainError> {
         let bad = |f: &str, m: &str| Err(TrainError::Config(format!("sac.{f}: {m}")));
-        for (f, v) in [
-            ("env_steps", self.env_steps),
-            ("envs", self.envs),
-            ("update_every", self.update_every),
-            ("batch_size", self.batch_size),
-            ("buffer_capacity", self.buffer_capacity),
-            ("log_every", self.log_every),
+        // each bounded before anything is allocated for it (the replay buffer holds poses,
+        // about 1 KB a transition: 10 million is 10 GB)
+        for (f, v, most) in [
+            ("env_steps", self.env_steps, crate::MAX_UPDATES),
+            ("envs", self.envs, MAX_ENVS),
+            ("update_every", self.update_every, crate::MAX_UPDATES),
+            ("batch_size", self.batch_size, crate::MAX_BATCH),
+            ("buffer_capacity", self.buffer_capacity, MAX_BUFFER),
+            ("log_every", self.log_every, crate::MAX_UPDATES),
         ] {
-            if v == 0 {
-                return bad(f, "must be at least 1");
+            if !(1..=most).contains(&v) {
+                return bad(f, &format!("must be in [1, {most}], got {v}"));
             }
         }
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {

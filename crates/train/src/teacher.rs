@@ -12,6 +12,11 @@ use std::path::{Path, PathBuf};
 #[derive(Serialize, Deserialize)]
 pub struct EntropyReport {
     pub teacher: PathBuf,
+    /// FNV-1a of the teacher's `model.safetensors` when it was measured: a student trains
+    /// only on the model the entropy describes (absent in reports of earlier versions,
+    /// which a student refuses).
+    #[serde(default)]
+    pub model: Option<String>,
     pub episodes: usize,
     pub seed: u64,
     pub steps: usize,
@@ -39,10 +44,41 @@ impl EntropyReport {
 
     pub fn read(path: &Path) -> Result<Self, TrainError> {
         let text = std::fs::read_to_string(path).map_err(io(path))?;
-        serde_json::from_str(&text).map_err(|e| TrainError::Io {
+        let r: Self = serde_json::from_str(&text).map_err(|e| TrainError::Io {
             file: path.to_path_buf(),
             message: format!("not an entropy report: {e}"),
-        })
+        })?;
+        r.check().map_err(|message| TrainError::Io {
+            file: path.to_path_buf(),
+            message,
+        })?;
+        Ok(r)
+    }
+
+    /// What an entropy over the simulator's actions can be: 0 ≤ H_min ≤ mean ≤ H_max ≤
+    /// ln |A|, a finite spread, a decision for each entropy.
+    fn check(&self) -> Result<(), String> {
+        let most = (uwdt_sim::MetaAction::ALL.len() as f64).ln() + 1e-9;
+        let (lo, hi) = (self.h_min, self.h_max);
+        if !(0.0 <= lo && lo <= hi && hi <= most) {
+            return Err(format!(
+                "h_min = {lo}, h_max = {hi}: expected 0 <= h_min <= h_max <= ln 5 = {:.4} nats",
+                most
+            ));
+        }
+        if !(lo - 1e-9 <= self.mean && self.mean <= hi + 1e-9) {
+            return Err(format!(
+                "mean = {}: expected it between h_min and h_max",
+                self.mean
+            ));
+        }
+        if !(self.std.is_finite() && self.std >= 0.0) || self.steps == 0 {
+            return Err(format!(
+                "std = {}, steps = {}: expected a finite std >= 0 over at least one decision",
+                self.std, self.steps
+            ));
+        }
+        Ok(())
     }
 
     /// Writes the report to `path` atomically.
@@ -53,6 +89,13 @@ impl EntropyReport {
         })?;
         write_atomic(path, text.as_bytes())
     }
+}
+
+/// The FNV-1a (hex) of `run/model.safetensors`: what an entropy report is bound to.
+pub fn model_fingerprint(run: &Path) -> Result<String, TrainError> {
+    let f = run.join("model.safetensors");
+    let bytes = std::fs::read(&f).map_err(io(&f))?;
+    Ok(format!("{:016x}", uwdt_store::fnv1a64(&bytes)))
 }
 
 /// The frozen teacher in `run` with the entropy weights its `entropy.json` gives under the
@@ -75,6 +118,16 @@ pub fn load_teacher(
         )));
     }
     let report = EntropyReport::read(&ef)?;
+    let now = model_fingerprint(run)?;
+    if report.model.as_deref() != Some(now.as_str()) {
+        return Err(TrainError::Config(format!(
+            "{}: field `model` is {}, but {} is now {now}: the entropy was measured on another model (an unfinished or resumed teacher, or another run's report); run `uwdt entropy --teacher {}` again",
+            ef.display(),
+            report.model.as_deref().unwrap_or("absent"),
+            run.join("model.safetensors").display(),
+            run.display()
+        )));
+    }
     let range = EntropyRange {
         h_min: report.h_min,
         h_max: report.h_max,

@@ -114,11 +114,21 @@ impl Default for TrainConfig {
 impl TrainConfig {
     pub fn validate(&self) -> Result<(), TrainError> {
         let bad = |f: &str, m: &str| Err(TrainError::Config(format!("train.{f}: {m}")));
-        if self.epochs == 0 {
-            return bad("epochs", "must be at least 1");
+        if !(1..=crate::MAX_EPOCHS).contains(&self.epochs) {
+            return bad(
+                "epochs",
+                &format!("must be in [1, {}], got {}", crate::MAX_EPOCHS, self.epochs),
+            );
         }
-        if self.batch_size == 0 {
-            return bad("batch_size", "must be at least 1");
+        if !(1..=crate::MAX_BATCH).contains(&self.batch_size) {
+            return bad(
+                "batch_size",
+                &format!(
+                    "must be in [1, {}], got {}",
+                    crate::MAX_BATCH,
+                    self.batch_size
+                ),
+            );
         }
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
             return bad("learning_rate", "must be > 0");
