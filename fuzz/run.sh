@@ -17,7 +17,7 @@ cd "$(dirname "$0")"
 secs="${1:-60}"
 shift || true
 export RUSTC_BOOTSTRAP=1
-targets=(scenario_toml train_toml state_json trace_json npy shard meta_json checkpoint)
+targets=(scenario_toml train_toml state_json trace_json npy shard meta_json checkpoint progress_json)
 if [ "$#" -gt 0 ]; then targets=("$@"); fi
 cargo fuzz build -s none --release
 for t in "${targets[@]}"; do

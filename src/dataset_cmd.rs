@@ -129,7 +129,7 @@ pub fn generate(a: GenerateArgs) -> Result<()> {
             None => None,
             Some(run) => {
                 let model = run.join("model.safetensors");
-                let bytes = std::fs::read(&model).with_context(|| {
+                let bytes = uwdt_store::read(&model).with_context(|| {
                     format!(
                         "--behaviour: cannot read {} (a trained run folder?)",
                         model.display()
@@ -226,11 +226,15 @@ pub fn run(cmd: DatasetCommand) -> Result<()> {
             }
             inputs.check_folder("--out", &out, &[out.join("meta.json")])?;
             let m = uwdt_dataset::merge(&parts, &out)?;
+            let c = m.counts.unwrap_or_default();
             eprintln!(
-                "merged {} parts into {}: {:?}",
+                "merged {} parts into {}: {} episodes, {} steps, {} crashed, {} arrived",
                 parts.len(),
                 out.display(),
-                m.counts.unwrap_or_default()
+                c.episodes,
+                c.steps,
+                c.crashed,
+                c.arrived
             );
             Ok(())
         }

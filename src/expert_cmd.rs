@@ -87,9 +87,9 @@ fn cmd_relabel(a: RelabelArgs) -> Result<()> {
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
     {
-        episodes.push(serde_json::from_str(line).with_context(|| {
-            format!(
-                "{} line {}: not an episode record (as `uwdt eval --episodes-out` writes)",
+        episodes.push(uwdt_store::from_json(line).map_err(|e| {
+            anyhow::anyhow!(
+                "{} line {}: not an episode record (as `uwdt eval --episodes-out` writes): {e}",
                 a.episodes.display(),
                 i + 1
             )

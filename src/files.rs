@@ -12,18 +12,25 @@ fn parent_of(p: &Path) -> PathBuf {
 
 /// Fails now, before any long computation, if `p` cannot be written.
 pub fn check_writable(p: &Path) -> Result<()> {
-    let dir = parent_of(p);
+    if p.is_dir() {
+        anyhow::bail!("cannot write {}: it is a folder", p.display());
+    }
+    // the file a write replaces: `p`, or a symbolic link's final target, whose folder is
+    // where the temporary goes
+    let dest = uwdt_store::destination(p).context("cannot write")?;
+    let dir = parent_of(&dest);
     if !dir.is_dir() {
+        let target = if dest != p {
+            format!(" (a link to {})", dest.display())
+        } else {
+            String::new()
+        };
         anyhow::bail!(
-            "cannot write {}: folder {} does not exist",
+            "cannot write {}{target}: folder {} does not exist",
             p.display(),
             dir.display()
         );
     }
-    if p.is_dir() {
-        anyhow::bail!("cannot write {}: it is a folder", p.display());
-    }
-    uwdt_store::destination(p).context("cannot write")?;
     let probe = dir.join(format!(".uwdt-write-test-{}", std::process::id()));
     std::fs::File::create(&probe).with_context(|| {
         format!(
@@ -76,6 +83,24 @@ pub fn check_outputs_apart(outputs: &[(&str, &Path)], inputs: &[(&str, &Path)]) 
                     "{fa} {} would overwrite {fi} {}: write the output elsewhere",
                     a.display(),
                     input.display()
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Fails if two of the datasets a command reads are one folder: each would count twice.
+pub fn check_distinct(inputs: &[(&str, &Path)]) -> Result<()> {
+    let all: Vec<(&str, PathBuf, &Path)> =
+        inputs.iter().map(|(f, p)| (*f, resolved(p), *p)).collect();
+    for (i, (fa, a, pa)) in all.iter().enumerate() {
+        for (fb, b, pb) in &all[i + 1..] {
+            if a == b {
+                anyhow::bail!(
+                    "{fa} {} and {fb} {} are the same dataset: give each dataset once",
+                    pa.display(),
+                    pb.display()
                 );
             }
         }
@@ -167,6 +192,36 @@ impl Inputs {
 pub fn read_toml<T: serde::de::DeserializeOwned>(p: &Path, what: &str) -> Result<T> {
     let text = std::fs::read_to_string(p)
         .with_context(|| format!("cannot read config file {}", p.display()))?;
+    // TOML's nan and inf are no setting of uwdt's, and would reach a JSON table as null
+    // (then named as a type error): refuse them by key first
+    if let Ok(table) = toml::from_str::<toml::Value>(&text) {
+        if let Some(key) = non_finite(&table, "") {
+            anyhow::bail!(
+                "config file {}: `{key}` is not a finite number: every setting is a finite value in its range",
+                p.display()
+            );
+        }
+    }
     toml::from_str(&text)
         .with_context(|| format!("config file {} is not a valid {what}", p.display()))
+}
+
+/// The dotted key of the first `nan` or `inf` in a TOML value.
+fn non_finite(v: &toml::Value, at: &str) -> Option<String> {
+    let join = |k: &str| {
+        if at.is_empty() {
+            k.to_string()
+        } else {
+            format!("{at}.{k}")
+        }
+    };
+    match v {
+        toml::Value::Float(x) if !x.is_finite() => Some(format!("{at} = {x}")),
+        toml::Value::Table(t) => t.iter().find_map(|(k, v)| non_finite(v, &join(k))),
+        toml::Value::Array(a) => a
+            .iter()
+            .enumerate()
+            .find_map(|(i, v)| non_finite(v, &format!("{at}[{i}]"))),
+        _ => None,
+    }
 }

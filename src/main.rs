@@ -188,6 +188,20 @@ fn main() -> ExitCode {
     if std::env::var_os("CANDLE_BARRIER_POOL_SPIN_LIMIT").is_none() {
         std::env::set_var("CANDLE_BARRIER_POOL_SPIN_LIMIT", "200");
     }
+    // every path uwdt is given ends up in a JSON or TOML record (run folders, stage marks,
+    // reports), which hold UTF-8 text: a path that is not is refused before anything is
+    // written (never a panic half-way, a lock left behind)
+    if let Some((i, a)) = std::env::args_os()
+        .enumerate()
+        .skip(1)
+        .find(|(_, a)| a.to_str().is_none())
+    {
+        eprintln!(
+            "error: argument {i} ({}) is not valid UTF-8: uwdt records the paths it is given in its JSON and TOML files, which hold UTF-8 text; rename the file or folder",
+            a.to_string_lossy()
+        );
+        return ExitCode::from(2);
+    }
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Eval(a) => eval_cmd::run(a),

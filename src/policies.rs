@@ -216,7 +216,9 @@ pub fn parse(name: &str, mcts: &MctsOpts, dt: &DtOpts) -> Result<Box<dyn PolicyF
         return ensemble_policy(list, dt);
     }
     let path = Path::new(name);
-    if path.join("config.json").is_file() {
+    // whatever config.json is (a folder, a FIFO), the run's loader names it: never read as
+    // a scripted name
+    if std::fs::symlink_metadata(path.join("config.json")).is_ok() {
         if mcts.any_set() {
             bail!("the MCTS options (--budget, --horizon, --gamma, --exploration, --rollout, --reuse-tree, --progress-weight, --decision, --value-tolerance, --expansion, --belief, --safety-margin, --margin-penalty, --visibility, --particles, --legacy-expert) apply only to --policy mcts");
         }
@@ -233,6 +235,9 @@ pub fn parse(name: &str, mcts: &MctsOpts, dt: &DtOpts) -> Result<Box<dyn PolicyF
     }
     match ScriptedKind::parse(name) {
         Some(k) => Ok(Box::new(ScriptedPolicy::new(k))),
+        None if path.is_dir() => {
+            bail!("--policy {name}: the folder is not a training run (it holds no config.json)")
+        }
         None => {
             bail!("unknown policy {name:?}: expected one of idle, faster, slower, random, mcts, a training run folder (with config.json), or ensemble:RUN,RUN,...")
         }

@@ -241,6 +241,12 @@ fn train(a: &TrainArgs, learner: Learner, r: Option<f64>, w_max: Option<f64>) ->
     if let Some(w) = w_max {
         file.student.w_max = w;
     }
+    if r.is_some() || w_max.is_some() {
+        file.student.validate().context("the flags --r / --w-max")?;
+    }
+    let mut datasets: Vec<(&str, &std::path::Path)> = vec![("--data", &a.data)];
+    datasets.extend(a.also_data.iter().map(|d| ("--also-data", d.as_path())));
+    files::check_distinct(&datasets)?;
     let mut inputs = files::Inputs::new()
         .dataset("--data", &a.data)
         .file("--config", a.config.as_deref());

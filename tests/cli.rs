@@ -537,6 +537,39 @@ fn consistency_and_relabel_run_end_to_end() {
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&r).unwrap()).unwrap();
     assert_eq!(v["report"]["episodes"], 6, "{v}");
+    // a record that cannot be replayed is refused before any planning, naming it; a value
+    // of the wrong type is named by its field
+    let text = std::fs::read_to_string(&eps).unwrap();
+    let mut lines: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let last = lines.len() - 1;
+    lines[last]["steps"][0]["action"] = serde_json::json!(9);
+    let bad_eps = tmp("bad-episodes.jsonl");
+    let write = |lines: &[serde_json::Value]| {
+        let t: Vec<String> = lines.iter().map(|l| l.to_string()).collect();
+        std::fs::write(&bad_eps, t.join("\n")).unwrap();
+    };
+    write(&lines);
+    let relabel = || {
+        uwdt(&[
+            "expert",
+            "relabel",
+            "--episodes",
+            bad_eps.to_str().unwrap(),
+            "--budget",
+            "100000",
+            "--horizon",
+            "20",
+        ])
+    };
+    let t0 = std::time::Instant::now();
+    assert_bad_input(&relabel(), "action 9 is not 0..=4");
+    assert!(t0.elapsed().as_secs() < 30, "the planner ran first");
+    lines[last]["steps"][0]["action"] = serde_json::json!("left");
+    write(&lines);
+    assert_bad_input(&relabel(), "field `steps[0].action`");
 }
 
 /// A reader that goes away (`| head`) ends the program quietly; a full disk is an error
@@ -845,4 +878,136 @@ fn every_count_is_bounded() {
         assert_bad_input(&o, needle);
     }
     assert!(!std::path::Path::new("/tmp/never").exists());
+}
+
+/// A FIFO (or a device) where a folder's file should be — a dataset shard, `meta.json`, a
+/// run's model, a trace's grid — is refused at once, naming it, never waited on.
+#[test]
+fn a_fifo_inside_a_folder_is_refused_not_waited_on() {
+    let mkfifo = |p: &std::path::Path| {
+        let _ = std::fs::remove_file(p);
+        std::process::Command::new("mkfifo")
+            .arg(p)
+            .status()
+            .is_ok_and(|s| s.success())
+    };
+    let probe = tmp("probe.fifo");
+    if !mkfifo(&probe) {
+        return; // no mkfifo on this system
+    }
+    let data = tmp("fifo-in-data");
+    let _ = std::fs::remove_dir_all(&data);
+    let o = uwdt(&[
+        "generate",
+        "--episodes",
+        "2",
+        "--budget",
+        "4",
+        "--horizon",
+        "2",
+        "--out",
+        data.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let shard = std::fs::read_dir(&data)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|x| x == "uwds"))
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    for victim in [shard.clone(), data.join("meta.json")] {
+        let kept = std::fs::read(&victim).unwrap();
+        assert!(mkfifo(&victim));
+        let o = uwdt(&["dataset", "stats", data.to_str().unwrap()]);
+        assert_bad_input(&o, "FIFO");
+        assert!(stderr(&o).contains(victim.file_name().unwrap().to_str().unwrap()));
+        std::fs::remove_file(&victim).unwrap();
+        std::fs::write(&victim, kept).unwrap();
+    }
+    // a trace whose grid file is a FIFO
+    let traces = tmp("fifo-traces");
+    let _ = std::fs::remove_dir_all(&traces);
+    std::fs::create_dir_all(&traces).unwrap();
+    let fixtures = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/traces");
+    for f in ["seed100_idle.json", "network.json"] {
+        std::fs::copy(fixtures.join(f), traces.join(f)).unwrap();
+    }
+    assert!(mkfifo(&traces.join("seed100_idle_grid.npy")));
+    let o = uwdt(&["parity", "--fixtures", traces.to_str().unwrap()]);
+    assert_bad_input(&o, "seed100_idle_grid.npy");
+    assert!(stderr(&o).contains("FIFO"), "{}", stderr(&o));
+    assert!(t0.elapsed().as_secs() < 60);
+}
+
+/// A path that is not UTF-8 (which no JSON or TOML record can hold) is refused before
+/// anything is made: no folder, no lock, no panic.
+#[test]
+fn a_non_utf8_path_is_refused_before_anything_is_written() {
+    use std::os::unix::ffi::OsStrExt;
+    let dir = tmp("non-utf8");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad = dir.join(std::ffi::OsStr::from_bytes(b"data-\xff"));
+    let run = dir.join("run");
+    let cases: [Vec<&std::ffi::OsStr>; 2] = [
+        vec![
+            "generate".as_ref(),
+            "--episodes".as_ref(),
+            "2".as_ref(),
+            "--out".as_ref(),
+            bad.as_os_str(),
+        ],
+        vec![
+            "train".as_ref(),
+            "dt".as_ref(),
+            "--data".as_ref(),
+            bad.as_os_str(),
+            "--out".as_ref(),
+            run.as_os_str(),
+        ],
+    ];
+    for args in cases {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_uwdt"))
+            .args(args)
+            .output()
+            .unwrap();
+        assert_bad_input(&o, "not valid UTF-8");
+    }
+    assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0);
+}
+
+/// TOML's `nan` and `inf` in any configuration are named by key (not reported as a type
+/// error of a null, which is what they would become in a JSON table).
+#[test]
+fn non_finite_settings_are_named_by_key() {
+    let p = tmp("nan.toml");
+    std::fs::write(
+        &p,
+        "name = \"tight\"\nego_speed = 8.0\n[env]\nreward_speed_range = [nan, 16.0]\n",
+    )
+    .unwrap();
+    let o = uwdt(&[
+        "eval",
+        "--policy",
+        "idle",
+        "--episodes",
+        "1",
+        "--config",
+        p.to_str().unwrap(),
+    ]);
+    assert_bad_input(&o, "env.reward_speed_range[0]");
+    assert!(stderr(&o).contains("nan.toml"));
+    std::fs::write(&p, "[train]\nlearning_rate = inf\n").unwrap();
+    let o = uwdt(&[
+        "train",
+        "dt",
+        "--data",
+        "/nonexistent",
+        "--out",
+        tmp("nan-run").to_str().unwrap(),
+        "--config",
+        p.to_str().unwrap(),
+    ]);
+    assert_bad_input(&o, "train.learning_rate");
+    assert!(!tmp("nan-run").exists());
 }

@@ -624,7 +624,20 @@ fn swap_two_tensor_names(file: &[u8]) -> Vec<u8> {
 fn also_data_joins_datasets() {
     let cfg = config("also", "");
     let run = tmp("also");
-    let d = dataset().to_str().unwrap().to_string();
+    let other = tmp("also-data");
+    let _ = std::fs::remove_dir_all(&other);
+    ok(uwdt(&[
+        "generate",
+        "--episodes",
+        "6",
+        "--seed",
+        "4",
+        "--budget",
+        "4",
+        "--out",
+        other.to_str().unwrap(),
+    ]));
+    let d = other.to_str().unwrap().to_string();
     ok(train(
         "dt",
         &run,
@@ -633,8 +646,9 @@ fn also_data_joins_datasets() {
     ));
     let c: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run.join("config.json")).unwrap()).unwrap();
-    let one = c["data"]["also"][0]["episodes"].as_u64().unwrap();
-    assert_eq!(c["data"]["episodes"].as_u64().unwrap(), 2 * one, "{c}");
+    let also = c["data"]["also"][0]["episodes"].as_u64().unwrap();
+    assert_eq!(also, 6, "{c}");
+    assert_eq!(c["data"]["episodes"].as_u64().unwrap(), 12 + also, "{c}");
     assert_eq!(c["data"]["also"].as_array().unwrap().len(), 1);
     // a plain run's configuration has no `also` at all (earlier runs stay as they were)
     let plain = tmp("also-plain");
@@ -855,4 +869,99 @@ fn no_command_replaces_its_own_input() {
     assert_eq!(std::fs::read(&study_toml).unwrap(), printed);
     assert_eq!(std::fs::read(&grid).unwrap(), grid_text);
     assert!(!dataset().join("run").exists());
+}
+
+/// Another command's folder, a file or a user's folder as `--out` is refused by name before
+/// any work, and a refusal says what differs (hardening round 2, class 7).
+#[test]
+fn outputs_that_are_another_commands_folder_are_refused_by_name() {
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let bad = |o: &Output, needle: &str| {
+        let e = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert_eq!(o.status.code(), Some(2), "{e}");
+        assert!(e.contains(needle), "stderr should mention {needle:?}: {e}");
+        assert!(!e.contains("panicked"), "{e}");
+    };
+    let cfg = config("folders", "");
+    let run = tmp("folders-run");
+    ok(train("dt", &run, &cfg, &["--epochs", "1"]));
+    let gen = |out: &Path, seed: &str| {
+        uwdt(&[
+            "generate",
+            "--episodes",
+            "2",
+            "--budget",
+            "4",
+            "--horizon",
+            "2",
+            "--seed",
+            seed,
+            "--out",
+            &s(out),
+        ])
+    };
+    // generate into a user's folder, a file, a run; a dataset of other arguments
+    let user = tmp("folders-user");
+    std::fs::create_dir_all(&user).unwrap();
+    std::fs::write(user.join("notes.txt"), "mine").unwrap();
+    bad(&gen(&user, "0"), "holds files but no dataset");
+    assert_eq!(std::fs::read_dir(&user).unwrap().count(), 1);
+    let file = tmp("folders-file");
+    std::fs::write(&file, "mine").unwrap();
+    bad(&gen(&file, "0"), "is a file");
+    bad(&gen(&run, "0"), "holds files but no dataset");
+    let data = tmp("folders-data");
+    let _ = std::fs::remove_dir_all(&data);
+    ok(gen(&data, "0"));
+    bad(&gen(&data, "1"), "spec.seed: 0 → 1");
+    // a study into a dataset, a run or a file
+    for (out, what) in [
+        (&data, "a dataset"),
+        (&run, "a training run"),
+        (&file, "a file"),
+    ] {
+        bad(
+            &uwdt(&["pipeline", "--out", &s(out), "--episodes", "2"]),
+            what,
+        );
+    }
+    assert_eq!(std::fs::read(&file).unwrap(), b"mine");
+    // the same dataset twice
+    let d = s(dataset());
+    let o = train("dt", &tmp("folders-twice"), &cfg, &["--also-data", &d]);
+    bad(&o, "are the same dataset");
+    // a non-empty --out without --resume is not a failed resume
+    let o = train("dt", &user, &cfg, &["--epochs", "1"]);
+    bad(&o, "exists and is not empty: pass --resume");
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("cannot resume"));
+    // a run whose config.json is a folder is named as the run, not as an unknown policy
+    let odd = tmp("folders-odd-run");
+    std::fs::create_dir_all(odd.join("config.json")).unwrap();
+    let o = uwdt(&["eval", "--policy", &s(&odd), "--episodes", "1"]);
+    bad(&o, "config.json");
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("unknown policy"));
+    // an entropy report of the wrong type names its field
+    let teacher = tmp("folders-teacher");
+    let _ = std::fs::remove_dir_all(&teacher);
+    ok(train("dt", &teacher, &cfg, &["--epochs", "1"]));
+    ok(uwdt(&[
+        "entropy",
+        "--teacher",
+        &s(&teacher),
+        "--episodes",
+        "1",
+        "--seed",
+        "5",
+    ]));
+    let ej = teacher.join("entropy.json");
+    let mut v: serde_json::Value = serde_json::from_slice(&bytes(&ej)).unwrap();
+    v["h_max"] = serde_json::json!("high");
+    std::fs::write(&ej, v.to_string()).unwrap();
+    let o = train(
+        "uwdt",
+        &tmp("folders-student"),
+        &cfg,
+        &["--teacher", &s(&teacher), "--epochs", "1"],
+    );
+    bad(&o, "field `h_max`");
 }

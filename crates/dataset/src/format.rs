@@ -163,6 +163,100 @@ pub struct ShardHeader {
     pub checksum: u64,
 }
 
+/// Largest |x|, |y| of a pose [m]: ten kilometres, far beyond the roundabout's roads.
+pub const MAX_COORDINATE: f64 = 1e4;
+/// Largest |speed| of a recorded vehicle or step [m/s]: above the simulator's 40 m/s limit
+/// by more than one step's acceleration can add.
+pub const MAX_RECORDED_SPEED: f64 = 50.0;
+/// Largest |reward| of a step: the reward weights are bounded by 100 each.
+pub const MAX_REWARD: f64 = 1e4;
+
+/// What a well-formed episode cannot be, checked behind the checksum: a record made by a
+/// faulty writer or re-sealed by hand is refused naming the field, not learned from.
+fn check_values(e: &EpisodeData) -> Result<(), String> {
+    if e.steps.is_empty() {
+        return Err("no steps (every episode records at least one decision)".into());
+    }
+    if e.roles.first() != Some(&Role::Ego)
+        || e.roles.iter().filter(|r| **r == Role::Ego).count() != 1
+    {
+        return Err(format!(
+            "roles {:?}: expected the ego first and only once",
+            e.roles.iter().take(8).collect::<Vec<_>>()
+        ));
+    }
+    if e.n_interact as usize > uwdt_sim::scenario::MAX_INTERACT {
+        return Err(format!(
+            "n_interact = {}: expected at most {}",
+            e.n_interact,
+            uwdt_sim::scenario::MAX_INTERACT
+        ));
+    }
+    let count = |role: Role| e.roles.iter().filter(|r| **r == role).count();
+    if count(Role::Circulating) != e.n_circ as usize
+        || count(Role::Interacting) != e.n_interact as usize
+    {
+        return Err(format!(
+            "n_circ = {}, n_interact = {}, but the roles list {} circulating and {} interacting vehicles",
+            e.n_circ,
+            e.n_interact,
+            count(Role::Circulating),
+            count(Role::Interacting)
+        ));
+    }
+    let within = |x: f64, most: f64| x.is_finite() && x.abs() <= most;
+    for (i, p) in e.poses.iter().enumerate() {
+        let (t, v) = (i / e.roles.len(), i % e.roles.len());
+        if !(within(p.position[0], MAX_COORDINATE)
+            && within(p.position[1], MAX_COORDINATE)
+            && within(p.heading, 1e6)
+            && within(p.speed, MAX_RECORDED_SPEED))
+        {
+            return Err(format!(
+                "pose of vehicle {v} at t = {t}: position {:?}, heading {}, speed {}: expected finite, |x|, |y| <= {MAX_COORDINATE} m, |speed| <= {MAX_RECORDED_SPEED} m/s",
+                p.position, p.heading, p.speed
+            ));
+        }
+    }
+    let net = network();
+    for (t, s) in e.steps.iter().enumerate() {
+        if !(within(s.reward, MAX_REWARD) && within(s.raw_reward, MAX_REWARD)) {
+            return Err(format!(
+                "step {t}: reward {}, raw_reward {}: expected finite, at most {MAX_REWARD} in size",
+                s.reward, s.raw_reward
+            ));
+        }
+        if !within(s.speed, MAX_RECORDED_SPEED) {
+            return Err(format!(
+                "step {t}: speed {}: expected finite, at most {MAX_RECORDED_SPEED} m/s in size",
+                s.speed
+            ));
+        }
+        let (road, id) = s.lane;
+        if road as usize >= net.roads.len() || id >= net.n_lanes(road as _) {
+            return Err(format!(
+                "step {t}: lane ({road}, {id}): not a lane of the roundabout ({} roads, at most 2 lanes each)",
+                net.roads.len()
+            ));
+        }
+        if s.values.iter().any(|v| !v.is_finite()) {
+            return Err(format!("step {t}: values {:?}: expected finite", s.values));
+        }
+        if t + 1 < e.steps.len() && (s.terminated || s.truncated) {
+            return Err(format!(
+                "step {t}: terminated or truncated before the episode's last step"
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The road the records' lane indices refer to, made once.
+fn network() -> &'static uwdt_sim::road::RoadNetwork {
+    static NET: std::sync::OnceLock<uwdt_sim::road::RoadNetwork> = std::sync::OnceLock::new();
+    NET.get_or_init(uwdt_sim::road::RoadNetwork::roundabout)
+}
+
 /// Decodes and verifies a shard (`file` names it in errors).
 pub fn decode(
     bytes: &[u8],
@@ -270,7 +364,7 @@ pub fn decode(
                     values,
                 });
             }
-            eps.push(EpisodeData {
+            let e = EpisodeData {
                 index,
                 seed,
                 n_circ,
@@ -280,7 +374,9 @@ pub fn decode(
                 roles,
                 poses,
                 steps,
-            });
+            };
+            check_values(&e).map_err(|m| format!("episode {index}: {m}"))?;
+            eps.push(e);
         }
         if r.at != r.b.len() {
             return Err(format!(

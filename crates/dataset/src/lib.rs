@@ -279,14 +279,14 @@ impl Meta {
 
     pub fn read(dir: &Path) -> Result<Self, DatasetError> {
         let file = dir.join(META);
-        let text = std::fs::read_to_string(&file).map_err(io(&file))?;
+        let text = uwdt_store::read_to_string(&file).map_err(io(&file))?;
         Self::parse(&text, &file)
     }
 
     /// Parses and checks the text of a `meta.json` (`file` names it in errors).
     pub fn parse(text: &str, file: &Path) -> Result<Self, DatasetError> {
         let file = file.to_path_buf();
-        let m: Meta = serde_json::from_str(text).map_err(|e| DatasetError::Corrupt {
+        let m: Meta = uwdt_store::from_json(text).map_err(|e| DatasetError::Corrupt {
             file: file.clone(),
             message: format!("not a dataset metadata file: {e}"),
         })?;
@@ -459,7 +459,7 @@ fn read_shard_summed(
     k: usize,
 ) -> Result<(u64, Vec<EpisodeData>), DatasetError> {
     let file = dir.join(shard_name(k));
-    let bytes = std::fs::read(&file).map_err(io(&file))?;
+    let bytes = uwdt_store::read(&file).map_err(io(&file))?;
     let (h, eps) = format::decode(&bytes, &file)?;
     let want = meta.spec.config_hash();
     if h.config_hash != want {
@@ -537,6 +537,7 @@ pub fn generate_with(
             message: "dart_noise = \"policy\" needs a behaviour policy, and only it".into(),
         });
     }
+    check_output_folder(dir)?;
     std::fs::create_dir_all(dir).map_err(io(dir))?;
     // one generator per folder: a second one fails at once, naming the first
     let _lock = uwdt_store::lock_folder(dir, "generate")?;
@@ -545,9 +546,16 @@ pub fn generate_with(
     if mfile.exists() {
         let old = Meta::read(dir)?;
         if old.spec != meta.spec || old.part != meta.part {
+            let differ = uwdt_store::differing_fields(
+                &serde_json::json!({"spec": &old.spec, "part": old.part}),
+                &serde_json::json!({"spec": &meta.spec, "part": meta.part}),
+            );
             return Err(DatasetError::Mismatch {
                 file: mfile,
-                message: "this folder holds a dataset made with other arguments (seed, episodes, shard size, scenario, expert or part); use another --out".into(),
+                message: format!(
+                    "this folder holds a dataset made with other arguments ({}); use another --out",
+                    differ.join(", ")
+                ),
             });
         }
     } else {
@@ -595,13 +603,43 @@ pub fn generate_with(
     Ok(report)
 }
 
+/// A folder a dataset may be written into: absent, empty, or a dataset already (one to
+/// resume, or to refuse with its differences). Anything else is a user's folder.
+fn check_output_folder(dir: &Path) -> Result<(), DatasetError> {
+    let refuse = |message: &str| {
+        Err(DatasetError::Mismatch {
+            file: dir.to_path_buf(),
+            message: message.into(),
+        })
+    };
+    match std::fs::metadata(dir) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+        Err(e) => Err(io(dir)(e)),
+        Ok(m) if !m.is_dir() => {
+            refuse("is a file, not a folder: a dataset is a folder of shards; use another --out")
+        }
+        Ok(_) if dir.join(META).exists() => Ok(()),
+        Ok(_) => {
+            let foreign = std::fs::read_dir(dir).map_err(io(dir))?.flatten().any(|e| {
+                let p = e.path();
+                !uwdt_store::is_temporary(&p) && e.file_name() != uwdt_store::LOCK_FILE
+            });
+            if foreign {
+                refuse("holds files but no dataset (no meta.json): a dataset is written only into an empty folder or one it resumes; use another --out")
+            } else {
+                Ok(())
+            }
+        }
+    }
+}
+
 /// Verifies every shard of the folder and writes the complete metadata (counts, checksum).
 pub fn finish(dir: &Path, meta: &Meta) -> Result<Meta, DatasetError> {
     let mut counts = Counts::default();
     let mut sums = Vec::new();
     for k in meta.shards() {
         let file = dir.join(shard_name(k));
-        let bytes = std::fs::read(&file).map_err(io(&file))?;
+        let bytes = uwdt_store::read(&file).map_err(io(&file))?;
         let (h, eps) = format::decode(&bytes, &file)?;
         if h.config_hash != meta.spec.config_hash() {
             return Err(DatasetError::Mismatch {
@@ -698,10 +736,18 @@ pub fn merge(parts: &[PathBuf], out: &Path) -> Result<Meta, DatasetError> {
         match &spec {
             None => spec = Some((m.spec.clone(), mfile.clone())),
             Some((s, first)) if *s != m.spec => {
+                let differ = match (serde_json::to_value(s), serde_json::to_value(&m.spec)) {
+                    (Ok(a), Ok(b)) => uwdt_store::differing_fields(&a, &b),
+                    _ => Vec::new(),
+                };
                 return Err(DatasetError::Mismatch {
                     file: mfile,
-                    message: format!("made with other arguments than {}", first.display()),
-                })
+                    message: format!(
+                        "made with other arguments than {} ({})",
+                        first.display(),
+                        differ.join(", ")
+                    ),
+                });
             }
             _ => {}
         }
@@ -746,7 +792,7 @@ pub fn merge(parts: &[PathBuf], out: &Path) -> Result<Meta, DatasetError> {
         let m = Meta::read(dir)?;
         read_shard(dir, &m, *k)?;
         let (src, dst) = (dir.join(shard_name(*k)), out.join(shard_name(*k)));
-        let bytes = std::fs::read(&src).map_err(io(&src))?;
+        let bytes = uwdt_store::read(&src).map_err(io(&src))?;
         write_atomic(&dst, &bytes)?;
     }
     finish(out, &meta)

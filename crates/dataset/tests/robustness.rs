@@ -133,3 +133,57 @@ fn metadata_counts_are_bounded_by_the_spec() {
         assert!(t0.elapsed().as_secs() < 1);
     }
 }
+
+/// Records no simulator writes, behind a valid checksum (a faulty writer, or a shard
+/// re-sealed by hand): each is refused naming what is wrong, not learned from.
+#[test]
+fn impossible_values_behind_a_valid_checksum_are_refused() {
+    let (_, good) = format::decode(shard(), Path::new("s.uwds")).unwrap();
+    type Spoil = Box<dyn Fn(&mut uwdt_dataset::EpisodeData)>;
+    let cases: Vec<(&str, Spoil)> = vec![
+        ("reward", Box::new(|e| e.steps[0].reward = f64::NAN)),
+        (
+            "reward",
+            Box::new(|e| e.steps[1].raw_reward = f64::INFINITY),
+        ),
+        ("pose", Box::new(|e| e.poses[3].position[0] = f64::NAN)),
+        ("pose", Box::new(|e| e.poses[0].speed = 1e300)),
+        ("speed", Box::new(|e| e.steps[0].speed = f64::NEG_INFINITY)),
+        ("lane", Box::new(|e| e.steps[0].lane = (0, 255))),
+        ("lane", Box::new(|e| e.steps[0].lane = (250, 0))),
+        ("n_interact", Box::new(|e| e.n_interact = 250)),
+        ("n_circ", Box::new(|e| e.n_circ = e.n_circ.wrapping_add(1))),
+        (
+            "no steps",
+            Box::new(|e| {
+                e.steps.clear();
+                e.poses.truncate(e.roles.len());
+            }),
+        ),
+        (
+            "ego",
+            Box::new(|e| {
+                e.roles[0] = uwdt_sim::Role::Exiting;
+            }),
+        ),
+        ("values", Box::new(|e| e.steps[0].values[2] = f64::NAN)),
+        ("terminated", Box::new(|e| e.steps[0].terminated = true)),
+    ];
+    // not impossible: struck on the step the exit is reached (`tight` records such episodes)
+    let mut both = good.clone();
+    both[1].crashed = true;
+    both[1].arrived = true;
+    assert!(format::decode(&format::encode(0, 0, &both), Path::new("s.uwds")).is_ok());
+    for (needle, spoil) in cases {
+        let mut eps = good.clone();
+        spoil(&mut eps[1]);
+        let bytes = format::encode(0, 0, &eps);
+        let e = format::decode(&bytes, Path::new("s.uwds"))
+            .expect_err(needle)
+            .to_string();
+        assert!(
+            e.contains(needle) && e.contains("s.uwds") && e.contains("episode"),
+            "{needle}: {e}"
+        );
+    }
+}

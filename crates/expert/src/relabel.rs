@@ -65,7 +65,9 @@ pub enum RelabelError {
 }
 
 /// The expert's labels along every episode (in the given order), planning as the expert
-/// would in an episode of that seed (its planner is seeded by the episode seed).
+/// would in an episode of that seed (its planner is seeded by the episode seed). Every
+/// record is replayed without the planner first, so that one that does not match this
+/// scenario is refused before any planning is done.
 pub fn relabel(
     expert: &MctsConfig,
     scenario: &ScenarioConfig,
@@ -75,55 +77,84 @@ pub fn relabel(
 ) -> Result<Vec<Vec<Relabel>>, RelabelError> {
     expert.validate()?;
     scenario.validate(net)?;
+    // cheap: a draw and the recorded actions, no planning
+    episodes
+        .par_iter()
+        .try_for_each(|e| replay(scenario, net, e, &mut |_| Ok(())))?;
     episodes
         .par_iter()
         .map(|e| {
-            let bad = |message: String| RelabelError::Replay {
-                index: e.index,
-                seed: e.seed,
-                message,
-            };
-            // an episode of `uwdt eval --density D` was drawn with that restriction
-            let matches = |s: &uwdt_sim::Scenario| {
-                s.info.n_interact == e.n_interact && s.info.n_circ == e.n_circ
-            };
-            let mut s = scenario.sample(net, e.seed, None)?;
-            if !matches(&s) {
-                s = scenario.sample(net, e.seed, Some(e.density))?;
-            }
-            if !matches(&s) {
-                return Err(bad(format!(
-                    "the scenario drawn from this seed has N_circ {} and N_interact {}, the record {} and {} (recorded with another scenario configuration?)",
-                    s.info.n_circ, s.info.n_interact, e.n_circ, e.n_interact
-                )));
-            }
-            let mut world = s.world;
             let mut p = MctsPolicy::new(expert.clone())?;
             p.begin_episode(e.seed);
             let mut out = Vec::with_capacity(e.steps.len());
-            for (t, step) in e.steps.iter().enumerate() {
-                let action = MetaAction::from_id(step.action)
-                    .ok_or_else(|| bad(format!("step {t}: action {} is not 0..=4", step.action)))?;
-                let class = effect_classes(&world);
-                let b = p.plan(&world).0.id();
-                out.push(Relabel {
-                    action: action.id(),
-                    expert: b,
-                    agrees: class[b] == class[action.id()],
-                });
-                let r = world.step(action);
-                if r.info.crashed != step.crashed {
-                    return Err(bad(format!(
-                        "step {t}: the replay {} where the record {}",
-                        if r.info.crashed { "crashes" } else { "does not crash" },
-                        if step.crashed { "does" } else { "does not" }
-                    )));
-                }
-            }
+            replay(scenario, net, e, &mut |world| {
+                let class = effect_classes(world);
+                let b = p.plan(world).0.id();
+                out.push((b, class));
+                Ok(())
+            })?;
             progress();
-            Ok(out)
+            Ok(out
+                .into_iter()
+                .zip(&e.steps)
+                .map(|((b, class), step)| Relabel {
+                    action: step.action,
+                    expert: b,
+                    agrees: class[b] == class[step.action],
+                })
+                .collect())
         })
         .collect()
+}
+
+/// Replays the record `e` in `scenario`, calling `before(world)` before each step; fails,
+/// naming the record, where the replay departs from what was recorded.
+fn replay(
+    scenario: &ScenarioConfig,
+    net: &Arc<RoadNetwork>,
+    e: &EpisodeRecord,
+    before: &mut dyn FnMut(&uwdt_sim::World) -> Result<(), RelabelError>,
+) -> Result<(), RelabelError> {
+    let bad = |message: String| RelabelError::Replay {
+        index: e.index,
+        seed: e.seed,
+        message,
+    };
+    // an episode of `uwdt eval --density D` was drawn with that restriction
+    let matches =
+        |s: &uwdt_sim::Scenario| s.info.n_interact == e.n_interact && s.info.n_circ == e.n_circ;
+    let mut s = scenario.sample(net, e.seed, None)?;
+    if !matches(&s) {
+        s = scenario.sample(net, e.seed, Some(e.density))?;
+    }
+    if !matches(&s) {
+        return Err(bad(format!(
+            "the scenario drawn from this seed has N_circ {} and N_interact {}, the record {} and {} (recorded with another scenario configuration?)",
+            s.info.n_circ, s.info.n_interact, e.n_circ, e.n_interact
+        )));
+    }
+    if e.steps.is_empty() {
+        return Err(bad("the record has no steps".into()));
+    }
+    let mut world = s.world;
+    for (t, step) in e.steps.iter().enumerate() {
+        let action = MetaAction::from_id(step.action)
+            .ok_or_else(|| bad(format!("step {t}: action {} is not 0..=4", step.action)))?;
+        before(&world)?;
+        let r = world.step(action);
+        if r.info.crashed != step.crashed {
+            return Err(bad(format!(
+                "step {t}: the replay {} where the record {}",
+                if r.info.crashed {
+                    "crashes"
+                } else {
+                    "does not crash"
+                },
+                if step.crashed { "does" } else { "does not" }
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// Summarises [`relabel`]'s labels.

@@ -107,8 +107,10 @@ impl ModelConfig {
                 "need at least one layer, each with at least 1 channel",
             );
         }
-        if self.kernel == 0 || self.stride == 0 {
-            return bad("kernel", "kernel and stride must be at least 1");
+        for (field, v) in [("kernel", self.kernel), ("stride", self.stride)] {
+            if v == 0 {
+                return bad(field, "must be at least 1");
+            }
         }
         // every size bounded before anything is computed from it (far above the paper's
         // network, far below what would exhaust memory)
@@ -159,19 +161,28 @@ impl ModelConfig {
                 return bad(field, "must be in [0, 1)");
             }
         }
-        if self.batch_norm_eps.is_nan()
-            || self.batch_norm_eps <= 0.0
-            || !(0.0..=1.0).contains(&self.batch_norm_momentum)
-        {
-            return bad("batch_norm_eps", "eps must be > 0 and momentum in [0, 1]");
+        if !(self.batch_norm_eps > 0.0 && self.batch_norm_eps.is_finite()) {
+            return bad("batch_norm_eps", "must be a finite number > 0");
         }
-        if self.d_model == 0 || self.heads == 0 || !self.d_model.is_multiple_of(self.heads) {
-            return bad("heads", "d_model must be a positive multiple of heads");
+        if !(0.0..=1.0).contains(&self.batch_norm_momentum) {
+            return bad("batch_norm_momentum", "must be in [0, 1]");
         }
-        if self.context == 0 || self.layers == 0 || self.mlp_ratio == 0 || self.max_timestep == 0 {
+        for (field, v) in [
+            ("d_model", self.d_model),
+            ("heads", self.heads),
+            ("context", self.context),
+            ("layers", self.layers),
+            ("mlp_ratio", self.mlp_ratio),
+            ("max_timestep", self.max_timestep),
+        ] {
+            if v == 0 {
+                return bad(field, "must be at least 1");
+            }
+        }
+        if !self.d_model.is_multiple_of(self.heads) {
             return bad(
-                "context",
-                "context, layers, mlp_ratio and max_timestep must be at least 1",
+                "heads",
+                "must divide d_model (each head takes d_model / heads dimensions)",
             );
         }
         if self.actions < 2 {

@@ -112,7 +112,7 @@ pub fn save(tensors: &HashMap<String, Tensor>, path: &Path) -> Result<(), String
 
 /// Reads the tensors of `path`, verifying its seal.
 pub fn load(path: &Path) -> Result<HashMap<String, Tensor>, String> {
-    let bytes = std::fs::read(path).map_err(|e| e.to_string())?;
+    let bytes = uwdt_store::read(path).map_err(|e| e.to_string())?;
     load_bytes(&bytes)
 }
 

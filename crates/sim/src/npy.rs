@@ -105,7 +105,7 @@ pub fn parse(bytes: &[u8]) -> Result<NpyF32, NpyError> {
 /// Reads an `.npy` file.
 pub fn read(path: &std::path::Path) -> Result<NpyF32, NpyError> {
     let mut bytes = Vec::new();
-    std::fs::File::open(path)?.read_to_end(&mut bytes)?;
+    uwdt_store::open_regular(path)?.read_to_end(&mut bytes)?;
     parse(&bytes)
 }
 

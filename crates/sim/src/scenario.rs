@@ -421,7 +421,9 @@ impl ScenarioConfig {
 
     /// Checks every field against the network; the error names the first bad one.
     pub fn validate(&self, net: &RoadNetwork) -> Result<(), ScenarioError> {
-        self.env.validate().map_err(|m| bad("env", m))?;
+        self.env
+            .check()
+            .map_err(|(field, m)| bad(&format!("env.{field}"), m))?;
         self.lane(net, &self.ego_lane, "ego_lane")?;
         self.lane(net, &self.circ_lane, "circ_lane")?;
         self.lane(net, &self.exit_lane, "exit_lane")?;
@@ -620,8 +622,9 @@ impl ScenarioConfig {
                 return Err(bad(
                     "spawn_min_distance",
                     format!(
-                        "{} m leaves room for {room} interacting vehicles in the window [{ulo}, {uhi}] m, but up to {wanted} are asked for",
-                        self.spawn_min_distance
+                        "{} m leaves room for {room} interacting vehicles in `interact_upstream_range` [{ulo}, {uhi}] m, but `{}` asks for up to {wanted}: widen the window, or lower the spacing or the count",
+                        self.spawn_min_distance,
+                        if self.force_n_interact.is_some() { "force_n_interact" } else { "n_interact_range" }
                     ),
                 ));
             }

@@ -78,26 +78,24 @@ pub struct TraceJson {
     pub steps: Vec<StepJson>,
 }
 
-/// Why a trace could not be checked (as opposed to a mismatch, which is a result).
+/// Why a trace could not be checked (as opposed to a mismatch, which is a result). The
+/// cause is part of the message, not a `source`, so an error chain prints it once.
 #[derive(Debug, thiserror::Error)]
 pub enum TraceError {
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         path: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
-    #[error("{path}: not a trace in schema 1: {source}")]
+    #[error("{path}: not a trace in schema 1: {error}")]
     Json {
         path: PathBuf,
-        source: serde_json::Error,
+        error: serde_json::Error,
     },
-    #[error("{path}: initial_state.{source}")]
-    State { path: PathBuf, source: StateError },
-    #[error("{path}: {source}")]
-    Npy {
-        path: PathBuf,
-        source: npy::NpyError,
-    },
+    #[error("{path}: initial_state.{error}")]
+    State { path: PathBuf, error: StateError },
+    #[error("{path}: {error}")]
+    Npy { path: PathBuf, error: npy::NpyError },
     #[error("{path}: {message}")]
     Invalid { path: PathBuf, message: String },
 }
@@ -211,18 +209,18 @@ impl Checker<'_> {
 
 /// Loads a trace file.
 pub fn load_trace(path: &Path) -> Result<TraceJson, TraceError> {
-    let text = std::fs::read_to_string(path).map_err(|source| TraceError::Io {
+    let text = uwdt_store::read_to_string(path).map_err(|error| TraceError::Io {
         path: path.to_path_buf(),
-        source,
+        error,
     })?;
     parse_trace(&text, path)
 }
 
 /// Parses and checks a trace's text (`path` names it in errors).
 pub fn parse_trace(text: &str, path: &Path) -> Result<TraceJson, TraceError> {
-    let t: TraceJson = serde_json::from_str(text).map_err(|source| TraceError::Json {
+    let t: TraceJson = serde_json::from_str(text).map_err(|error| TraceError::Json {
         path: path.to_path_buf(),
-        source,
+        error,
     })?;
     let invalid = |message: String| TraceError::Invalid {
         path: path.to_path_buf(),
@@ -274,9 +272,9 @@ pub fn initial_world(
 ) -> Result<World, TraceError> {
     t.initial_state
         .to_world(Arc::clone(net))
-        .map_err(|source| TraceError::State {
+        .map_err(|error| TraceError::State {
             path: path.to_path_buf(),
-            source,
+            error,
         })
 }
 
@@ -305,9 +303,9 @@ pub fn check_trace(
     let grids = match &t.grid_file {
         Some(g) if !t.grid_steps.is_empty() => {
             let gpath = path.with_file_name(g);
-            let a = npy::read(&gpath).map_err(|source| TraceError::Npy {
+            let a = npy::read(&gpath).map_err(|error| TraceError::Npy {
                 path: gpath.clone(),
-                source,
+                error,
             })?;
             let grid = OccupancyGrid::new(GridConfig::default());
             let expect: Vec<usize> = [t.grid_steps.len()]

@@ -85,26 +85,50 @@ impl EnvConfig {
         n
     }
 
-    /// Checks the values are usable; names the offending field.
+    /// Checks the values are usable; the message starts with the offending field's name.
     pub fn validate(&self) -> Result<(), String> {
-        if self.simulation_frequency == 0 || self.policy_frequency == 0 {
-            return Err("simulation_frequency and policy_frequency must be positive".into());
+        self.check().map_err(|(_, m)| m)
+    }
+
+    /// [`EnvConfig::validate`], with the offending field's key apart from the message.
+    pub fn check(&self) -> Result<(), (&'static str, String)> {
+        let bad = |field: &'static str, m: String| Err((field, m));
+        if self.simulation_frequency == 0 {
+            return bad(
+                "simulation_frequency",
+                "simulation_frequency must be positive".into(),
+            );
+        }
+        if self.policy_frequency == 0 {
+            return bad(
+                "policy_frequency",
+                "policy_frequency must be positive".into(),
+            );
         }
         // bounded so that an episode's length (and its frames) is bounded
         if self.simulation_frequency > MAX_FREQUENCY {
-            return Err(format!(
-                "simulation_frequency {} is too large (at most {MAX_FREQUENCY} Hz)",
-                self.simulation_frequency
-            ));
+            return bad(
+                "simulation_frequency",
+                format!(
+                    "simulation_frequency {} is too large (at most {MAX_FREQUENCY} Hz)",
+                    self.simulation_frequency
+                ),
+            );
         }
         if self.policy_frequency > self.simulation_frequency {
-            return Err("policy_frequency must not exceed simulation_frequency".into());
+            return bad(
+                "policy_frequency",
+                "policy_frequency must not exceed simulation_frequency".into(),
+            );
         }
         if !(self.duration.is_finite() && self.duration > 0.0 && self.duration <= MAX_DURATION) {
-            return Err(format!(
-                "duration must be a positive number of seconds, at most {MAX_DURATION}, got {}",
-                self.duration
-            ));
+            return bad(
+                "duration",
+                format!(
+                    "duration must be a positive number of seconds, at most {MAX_DURATION}, got {}",
+                    self.duration
+                ),
+            );
         }
         for (name, w) in [
             ("collision_reward", self.collision_reward),
@@ -112,20 +136,24 @@ impl EnvConfig {
             ("lane_change_reward", self.lane_change_reward),
         ] {
             if !(-100.0..=100.0).contains(&w) {
-                return Err(format!("{name} must be in [-100, 100], got {w}"));
+                return bad(name, format!("{name} must be in [-100, 100], got {w}"));
             }
         }
         let [slo, shi] = self.reward_speed_range;
         let speed = 0.0..=crate::vehicle::MAX_SPEED;
         if !(speed.contains(&slo) && speed.contains(&shi) && slo <= shi) {
-            return Err(format!(
-                "reward_speed_range must be [lo, hi] with 0 <= lo <= hi <= {} m/s, got [{slo}, {shi}]",
-                crate::vehicle::MAX_SPEED
-            ));
+            return bad(
+                "reward_speed_range",
+                format!(
+                    "reward_speed_range must be [lo, hi] with 0 <= lo <= hi <= {} m/s, got [{slo}, {shi}]",
+                    crate::vehicle::MAX_SPEED
+                ),
+            );
         }
         let (lo, hi) = self.reward_bounds();
         if self.normalize_reward && !(hi > lo) {
-            return Err(
+            return bad(
+                "normalize_reward",
                 "normalize_reward needs high_speed_reward > collision_reward + lane_change_reward"
                     .into(),
             );

@@ -5,8 +5,14 @@
 //!   new one, never half of one. A destination that exists and is not a regular file (a
 //!   FIFO, a device, a folder) is refused, never replaced; a symbolic link is written
 //!   through: its final target is what gets replaced.
+//! - [`read`] / [`read_to_string`] / [`open_regular`]: the reads of files found inside a
+//!   dataset or run folder, which refuse anything but a regular file: a FIFO in place of a
+//!   shard would block forever, a device never end. (Files a user names on the command
+//!   line, such as a `--config`, may be pipes: `--config <(uwdt config)` works.)
 //! - [`fnv1a64`] / [`Fnv1a`]: 64-bit FNV-1a, the checksum of dataset shards, of stage
-//!   settings and of replay fingerprints.
+//!   settings and of replay fingerprints; [`canonical_json`], the text a seal hashes.
+//! - [`from_json`]: the JSON reader of uwdt's own files, whose type errors name the field;
+//!   [`differing_fields`]: what a refusal to resume with other settings names.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -79,6 +85,51 @@ fn non_regular_kind(meta: &std::fs::Metadata) -> Option<&'static str> {
     Some("special file")
 }
 
+/// An error unless `path` (links followed) is a regular file.
+fn check_regular(path: &Path) -> std::io::Result<()> {
+    match non_regular_kind(&std::fs::metadata(path)?) {
+        None => Ok(()),
+        Some(kind) => Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            format!("a {kind}, not a regular file: refusing to read it (a FIFO would block, a device never end)"),
+        )),
+    }
+}
+
+/// An error unless `path` is absent or (links followed) a regular file: checked before a
+/// file is opened for appending, which on a FIFO would block.
+pub fn regular_or_absent(path: &Path) -> std::io::Result<()> {
+    match std::fs::metadata(path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+        Err(e) => Err(e),
+        Ok(m) => match non_regular_kind(&m) {
+            None => Ok(()),
+            Some(kind) => Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                format!("a {kind}, not a regular file: refusing to write into it"),
+            )),
+        },
+    }
+}
+
+/// Opens `path` for reading once it is known to be a regular file.
+pub fn open_regular(path: &Path) -> std::io::Result<std::fs::File> {
+    check_regular(path)?;
+    std::fs::File::open(path)
+}
+
+/// `std::fs::read` of a regular file only.
+pub fn read(path: &Path) -> std::io::Result<Vec<u8>> {
+    check_regular(path)?;
+    std::fs::read(path)
+}
+
+/// `std::fs::read_to_string` of a regular file only.
+pub fn read_to_string(path: &Path) -> std::io::Result<String> {
+    check_regular(path)?;
+    std::fs::read_to_string(path)
+}
+
 /// The file a write to `path` replaces: `path` itself, or the final target of a symbolic
 /// link. Errors if that exists and is not a regular file.
 pub fn destination(path: &Path) -> Result<PathBuf, StoreError> {
@@ -148,11 +199,13 @@ impl AtomicFile {
         };
         let n = COUNTER.fetch_add(1, Ordering::Relaxed);
         let tmp = dir.join(format!(".uwdt-{}-{n}.tmp", std::process::id()));
+        // an error names the destination, never the hidden temporary (a user never asked
+        // for that file)
         let file = std::fs::OpenOptions::new()
             .write(true)
             .create_new(true)
             .open(&tmp)
-            .map_err(io(&tmp))?;
+            .map_err(io(&dest))?;
         Ok(Self {
             dest,
             tmp,
@@ -226,6 +279,7 @@ pub const LOCK_FILE: &str = ".uwdt.lock";
 /// another process holds it, fails at once with [`StoreError::Busy`] naming that holder.
 pub fn lock_folder(dir: &Path, what: &str) -> Result<FolderLock, StoreError> {
     let path = dir.join(LOCK_FILE);
+    regular_or_absent(&path).map_err(io(&path))?;
     let mut file = std::fs::OpenOptions::new()
         .read(true)
         .write(true)
@@ -325,9 +379,92 @@ pub fn canonical_json(v: &serde_json::Value) -> String {
     out
 }
 
+/// Parses JSON text into `T`; a type error names the field it is in (`field `a.b[2]`:
+/// ...`), a syntax error its line and column.
+pub fn from_json<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, String> {
+    let mut de = serde_json::Deserializer::from_str(text);
+    let v = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.into_inner();
+        if path == "." || inner.is_syntax() || inner.is_eof() {
+            inner.to_string()
+        } else {
+            format!("field `{path}`: {inner}")
+        }
+    })?;
+    de.end().map_err(|e| e.to_string())?;
+    Ok(v)
+}
+
+/// The fields in which two JSON documents differ, as `path: saved → now` with dotted paths
+/// into objects (at most five): what a refusal to resume or reuse names.
+pub fn differing_fields(saved: &serde_json::Value, now: &serde_json::Value) -> Vec<String> {
+    use serde_json::Value;
+    fn walk(at: &str, a: &Value, b: &Value, out: &mut Vec<String>) {
+        match (a, b) {
+            (Value::Object(x), Value::Object(y)) => {
+                let mut keys: Vec<&String> = x.keys().chain(y.keys()).collect();
+                keys.sort();
+                keys.dedup();
+                for k in keys {
+                    let p = if at.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{at}.{k}")
+                    };
+                    walk(
+                        &p,
+                        x.get(k).unwrap_or(&Value::Null),
+                        y.get(k).unwrap_or(&Value::Null),
+                        out,
+                    );
+                }
+            }
+            _ if a != b => out.push(format!("{at}: {a} → {b}")),
+            _ => {}
+        }
+    }
+    let mut out = Vec::new();
+    walk("", saved, now, &mut out);
+    out.truncate(5);
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_json_type_error_names_its_field() {
+        #[derive(serde::Deserialize, Debug)]
+        #[allow(dead_code)]
+        struct Inner {
+            h: f64,
+        }
+        #[derive(serde::Deserialize, Debug)]
+        #[allow(dead_code)]
+        struct Outer {
+            a: Vec<Inner>,
+        }
+        let e = from_json::<Outer>(r#"{"a": [{"h": 1}, {"h": "x"}]}"#).unwrap_err();
+        assert!(e.starts_with("field `a[1].h`: invalid type"), "{e}");
+        let e = from_json::<Outer>(r#"{"a": ["#).unwrap_err();
+        assert!(e.contains("line 1"), "{e}");
+        assert!(from_json::<Outer>(r#"{"a": []} x"#).is_err());
+        assert!(from_json::<Outer>(r#"{"a": [{"h": 2}]}"#).is_ok());
+    }
+
+    #[test]
+    fn a_refusal_names_the_fields_that_differ() {
+        let a =
+            serde_json::json!({"sac": {"reward": "normalized", "seed": 0}, "net": {"hidden": 256}});
+        let b = serde_json::json!({"sac": {"reward": "raw", "seed": 0}, "net": {"hidden": 256}});
+        assert_eq!(
+            differing_fields(&a, &b),
+            vec!["sac.reward: \"normalized\" → \"raw\"".to_string()]
+        );
+        assert!(differing_fields(&a, &a).is_empty());
+    }
 
     fn scratch(name: &str) -> PathBuf {
         let d = std::env::temp_dir().join(format!("uwdt-store-{name}-{}", std::process::id()));

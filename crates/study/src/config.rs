@@ -15,7 +15,8 @@ pub enum Preset {
     Quick,
     /// The paper's scale: its 5,400 expert episodes (4,320 of them with recovery states),
     /// 30 epochs at η = 3e-4 with criticality weighting (Table III's η and epochs learn
-    /// only FASTER here: `docs/method.md`), 100 episodes per density group.
+    /// only FASTER here: `docs/method.md`); evaluated on 100 episodes per density group and 2,000
+    /// mixed (uwdt's choice: the paper gives no count, its ± imply 400).
     Paper,
 }
 
@@ -194,6 +195,13 @@ impl StudyConfig {
             ],
         )?;
         check_recovery(&self.dataset_recovery, self.dataset_seed)?;
+        check_scenario(&self.scenario)?;
+        if !(0.0..=1.0).contains(&self.dataset_dart_epsilon) {
+            return Err(StudyError::Config(format!(
+                "field `dataset_dart_epsilon`: expected a probability in [0, 1], got {}",
+                self.dataset_dart_epsilon
+            )));
+        }
         Ok(self.baselines.validate()?)
     }
 
@@ -233,6 +241,13 @@ impl RecoverySet {
     }
 }
 
+/// The study's scenario against the road, named as the study's field.
+pub(crate) fn check_scenario(scenario: &uwdt_sim::ScenarioConfig) -> Result<()> {
+    scenario
+        .validate(&uwdt_sim::RoadNetwork::roundabout())
+        .map_err(|e| StudyError::Config(format!("table `[scenario]`: {e}")))
+}
+
 /// The recovery sets' own checks, each error naming the set's field.
 pub(crate) fn check_recovery(sets: &[RecoverySet], dataset_seed: u64) -> Result<()> {
     let mut seeds = vec![dataset_seed];
@@ -250,15 +265,14 @@ pub(crate) fn check_recovery(sets: &[RecoverySet], dataset_seed: u64) -> Result<
         if !(set.dart_epsilon >= lowest && set.dart_epsilon <= 1.0) {
             return bad(
                 "dart_epsilon",
-                format!(
-                    "a probability in {} 1], got {}",
-                    if other_regime {
-                        "[0,"
-                    } else {
-                        "(0, (0 only for a set of another `scenario`)"
-                    },
-                    set.dart_epsilon
-                ),
+                if other_regime {
+                    format!("a probability in [0, 1], got {}", set.dart_epsilon)
+                } else {
+                    format!(
+                        "a probability in (0, 1] (0 only for a set of another `scenario`), got {}",
+                        set.dart_epsilon
+                    )
+                },
             );
         }
         if set.dart_noise == uwdt_dataset::DartNoise::Policy {
@@ -298,6 +312,7 @@ pub(crate) fn check_common(
         .map_err(uwdt_train::TrainError::from)?;
     check_plays_simulator(sequence.model.grid, sequence.model.actions)?;
     sequence.train.validate()?;
+    sequence.student.validate()?;
     if eval_seed
         .checked_add(crate::methods::GROUPS.len() as u64)
         .is_none()

@@ -23,7 +23,16 @@ pub struct EntropyOptions {
 /// entropy of its decisions; the summary is of the same episodes.
 pub fn measure(teacher: &Path, o: &EntropyOptions) -> Result<(EntropyReport, EvalSummary)> {
     let net = Arc::new(RoadNetwork::roundabout());
-    let factory = uwdt_train::open_run(teacher)?.policy(&uwdt_train::PlayOptions::default())?;
+    let run = uwdt_train::open_run(teacher)?;
+    // only a sequence model has an action distribution whose entropy weights a student
+    if !matches!(run.kind, uwdt_train::RunKind::Sequence(_)) {
+        return Err(StudyError::Config(format!(
+            "--teacher {}: a {} run, not a DT, UWDT or BC run (only those give an action distribution to measure)",
+            teacher.display(),
+            run.algorithm().to_uppercase()
+        )));
+    }
+    let factory = run.policy(&uwdt_train::PlayOptions::default())?;
     // the fingerprint of the model played, taken again once played: a report never names
     // weights it did not measure (a teacher resumed meanwhile)
     let model = uwdt_train::teacher::model_fingerprint(teacher)?;

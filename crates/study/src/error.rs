@@ -16,11 +16,11 @@ pub enum StudyError {
         source: std::io::Error,
     },
     /// A file the study reads is not what it should be.
-    #[error("{} is not {what}", path.display())]
+    #[error("{} is not {what}: {message}", path.display())]
     Parse {
         path: PathBuf,
         what: &'static str,
-        source: serde_json::Error,
+        message: String,
     },
     /// Settings that could not be written out as TOML or JSON.
     #[error("cannot serialise {what}: {message}")]
@@ -96,9 +96,13 @@ impl StudyError {
     pub(crate) fn parse(
         what: &'static str,
         path: impl Into<PathBuf>,
-    ) -> impl FnOnce(serde_json::Error) -> Self {
+    ) -> impl FnOnce(String) -> Self {
         let path = path.into();
-        move |source| StudyError::Parse { path, what, source }
+        move |message| StudyError::Parse {
+            path,
+            what,
+            message,
+        }
     }
 
     pub(crate) fn toml(what: &'static str) -> impl FnOnce(toml::ser::Error) -> Self {
@@ -131,6 +135,6 @@ pub(crate) fn read_json<T: serde::de::DeserializeOwned>(
     path: &std::path::Path,
     what: &'static str,
 ) -> Result<T> {
-    let text = std::fs::read_to_string(path).map_err(StudyError::io("cannot read", path))?;
-    serde_json::from_str(&text).map_err(StudyError::parse(what, path))
+    let text = uwdt_store::read_to_string(path).map_err(StudyError::io("cannot read", path))?;
+    uwdt_store::from_json(&text).map_err(StudyError::parse(what, path))
 }

@@ -20,19 +20,24 @@ use uwdt_sim::RoadNetwork;
 /// pool, and writes `root/report.md`; returns its path.
 pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
     let t_all = std::time::Instant::now();
+    // before anything is made: another command's folder is refused as it is
+    let mut st = Stages::open(
+        root,
+        &["study.toml", "report.md", "summary.json"],
+        &["figures"],
+    )?;
     std::fs::create_dir_all(root).map_err(StudyError::io("cannot create", root))?;
     let threads = rayon::current_num_threads();
     let text = cfg.to_toml()?;
     eprintln!(
-        "uwdt pipeline --preset {:?} into {} | {} threads",
-        cfg.preset,
+        "uwdt pipeline --preset {} into {} | {} threads",
+        cfg.preset.name(),
         root.display(),
         threads
     );
     eprintln!("study configuration:\n{text}");
     let net = Arc::new(RoadNetwork::roundabout());
     cfg.scenario.validate(&net)?;
-    let mut st = Stages::new(root);
     let spec = dataset_spec(cfg);
     let StudyData {
         main: data,

@@ -115,6 +115,7 @@ impl SeedsConfig {
             ],
         )?;
         crate::config::check_recovery(&self.dataset_recovery, self.dataset_seed)?;
+        crate::config::check_scenario(&self.scenario)?;
         let field = |name: &str, what: &str| {
             Err(StudyError::Config(format!(
                 "field `{name}`: expected {what}"
@@ -203,6 +204,8 @@ fn cell_name(r: f64, w: f64) -> String {
 pub fn run(cfg: &SeedsConfig, root: &Path) -> Result<PathBuf> {
     let t_all = std::time::Instant::now();
     cfg.validate()?;
+    // before anything is made: another command's folder is refused as it is
+    let mut st = Stages::open(root, &["seeds.toml", "report.md", "summary.json"], &[])?;
     std::fs::create_dir_all(root).map_err(StudyError::io("cannot create", root))?;
     let threads = rayon::current_num_threads();
     let text = cfg.to_toml()?;
@@ -217,7 +220,6 @@ pub fn run(cfg: &SeedsConfig, root: &Path) -> Result<PathBuf> {
     );
     let net = Arc::new(RoadNetwork::roundabout());
     cfg.scenario.validate(&net)?;
-    let mut st = Stages::new(root);
     let spec = expert_dataset(
         cfg.dataset_seed,
         cfg.dataset_episodes,

@@ -43,6 +43,43 @@ impl Stages {
         }
     }
 
+    /// [`Stages::new`] for a study's `--out`, refused when it is another command's folder
+    /// (a dataset or a training run) or a file: a study writes beside its stages, and
+    /// nothing a user owns is mixed into one. `finals` are the files and `final_dirs` the
+    /// folders the study writes last, checked now rather than after hours of stages.
+    pub fn open(root: &Path, finals: &[&str], final_dirs: &[&str]) -> Result<Self> {
+        let not = |what: &str| {
+            Err(StudyError::Config(format!(
+                "--out {} is {what}, not a study folder: a study writes its stages into a folder of its own; use another --out",
+                root.display()
+            )))
+        };
+        if root.exists() && !root.is_dir() {
+            return not("a file");
+        }
+        if root.join(uwdt_dataset::META).exists() {
+            return not("a dataset (it holds meta.json)");
+        }
+        if root.join("config.json").exists() || root.join("model.safetensors").exists() {
+            return not("a training run (it holds config.json or model.safetensors)");
+        }
+        for name in finals {
+            let f = root.join(name);
+            uwdt_store::regular_or_absent(&f)
+                .map_err(StudyError::io("cannot write the study's output", &f))?;
+        }
+        for name in final_dirs {
+            let d = root.join(name);
+            if d.exists() && !d.is_dir() {
+                return Err(StudyError::Config(format!(
+                    "{} is not a folder: the study writes its figures there; move it away",
+                    d.display()
+                )));
+            }
+        }
+        Ok(Self::new(root))
+    }
+
     /// Runs `stage` into `root/name` unless it is already done with the same `hash` and
     /// its outputs pass `verify`. `work(dir, resume)` gets `resume = true` when an
     /// unfinished attempt is there and the stage can resume it.

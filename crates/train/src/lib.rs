@@ -23,6 +23,7 @@ pub mod transitions;
 pub mod weights;
 
 pub use run::{open_run, PlayOptions, Run, RunKind};
+pub use run_dir::{check_progress_record, reseal_progress_record};
 pub use sequence::{returns_to_go, Sequences};
 pub use trainer::{
     train, Objective, RunConfig, StudentConfig, Summary, Teacher, TrainConfig, TrainObserver,

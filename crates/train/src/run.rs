@@ -46,18 +46,18 @@ fn bad(file: &Path, message: String) -> TrainError {
 /// `"algorithm"` field; a configuration without one is a sequence model's (DT, UWDT, BC).
 pub fn open_run(dir: &Path) -> Result<Run, TrainError> {
     let f = dir.join("config.json");
-    let text = std::fs::read_to_string(&f).map_err(|e| bad(&f, e.to_string()))?;
+    let text = uwdt_store::read_to_string(&f).map_err(|e| bad(&f, e.to_string()))?;
     let raw: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| bad(&f, format!("not JSON: {e}")))?;
     let kind = match raw.get("algorithm") {
-        None => RunKind::Sequence(Box::new(serde_json::from_value(raw).map_err(|e| {
+        None => RunKind::Sequence(Box::new(uwdt_store::from_json(&text).map_err(|e| {
             bad(&f, format!("not a uwdt run config (DT, UWDT or BC): {e}"))
         })?)),
         Some(serde_json::Value::String(a)) if a == "cql" => RunKind::Cql(Box::new(
-            serde_json::from_value(raw).map_err(|e| bad(&f, format!("not a CQL run config: {e}")))?,
+            uwdt_store::from_json(&text).map_err(|e| bad(&f, format!("not a CQL run config: {e}")))?,
         )),
         Some(serde_json::Value::String(a)) if a == "sac" => RunKind::Sac(Box::new(
-            serde_json::from_value(raw).map_err(|e| bad(&f, format!("not a SAC run config: {e}")))?,
+            uwdt_store::from_json(&text).map_err(|e| bad(&f, format!("not a SAC run config: {e}")))?,
         )),
         Some(other) => {
             return Err(bad(
@@ -66,6 +66,13 @@ pub fn open_run(dir: &Path) -> Result<Run, TrainError> {
             ))
         }
     };
+    // the network it describes, checked here so that an edited size is named with the file
+    let net = match &kind {
+        RunKind::Sequence(c) => c.model.validate(),
+        RunKind::Cql(c) => c.net.validate(),
+        RunKind::Sac(c) => c.net.validate(),
+    };
+    net.map_err(|e| bad(&f, e.to_string()))?;
     Ok(Run {
         dir: dir.to_path_buf(),
         kind,

@@ -45,40 +45,12 @@ pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TrainError> 
     uwdt_store::write_atomic(path, bytes).map_err(store_error)
 }
 
-/// The fields in which two configurations differ, as `path: saved → now` (at most five).
+/// The fields in which two configurations differ (`uwdt_store::differing_fields`).
 fn differing_fields<C: Serialize>(saved: &C, now: &C) -> Vec<String> {
-    fn walk(at: &str, a: &serde_json::Value, b: &serde_json::Value, out: &mut Vec<String>) {
-        match (a, b) {
-            (serde_json::Value::Object(x), serde_json::Value::Object(y)) => {
-                let mut keys: Vec<&String> = x.keys().chain(y.keys()).collect();
-                keys.sort();
-                keys.dedup();
-                for k in keys {
-                    let null = serde_json::Value::Null;
-                    let p = if at.is_empty() {
-                        k.clone()
-                    } else {
-                        format!("{at}.{k}")
-                    };
-                    walk(
-                        &p,
-                        x.get(k).unwrap_or(&null),
-                        y.get(k).unwrap_or(&null),
-                        out,
-                    );
-                }
-            }
-            _ if a != b => out.push(format!("{at}: {a} → {b}")),
-            _ => {}
-        }
+    match (serde_json::to_value(saved), serde_json::to_value(now)) {
+        (Ok(a), Ok(b)) => uwdt_store::differing_fields(&a, &b),
+        _ => Vec::new(),
     }
-    let (Ok(a), Ok(b)) = (serde_json::to_value(saved), serde_json::to_value(now)) else {
-        return Vec::new();
-    };
-    let mut out = Vec::new();
-    walk("", &a, &b, &mut out);
-    out.truncate(5);
-    out
 }
 
 /// An open run folder.
@@ -149,9 +121,22 @@ impl RunDir {
         P: Serialize + DeserializeOwned + HasLogBytes,
     {
         let cfg_file = out.join("config.json");
+        // before anything is made: a configuration that cannot be recorded is an error
+        let config_text = serde_json::to_string_pretty(config).map_err(|e| {
+            TrainError::Config(format!(
+                "cannot record the run's configuration in {}: {e} (every path in it must be UTF-8 text)",
+                cfg_file.display()
+            ))
+        })?;
+        if out.exists() && !out.is_dir() {
+            return Err(TrainError::Config(format!(
+                "the output folder {} is a file: a run is a folder; choose another --out",
+                out.display()
+            )));
+        }
         if resume {
-            let text = std::fs::read_to_string(&cfg_file).map_err(io(&cfg_file))?;
-            let saved: C = serde_json::from_str(&text).map_err(|e| TrainError::Io {
+            let text = uwdt_store::read_to_string(&cfg_file).map_err(io(&cfg_file))?;
+            let saved: C = uwdt_store::from_json(&text).map_err(|e| TrainError::Io {
                 file: cfg_file.clone(),
                 message: format!("not a run configuration of this kind: {e}"),
             })?;
@@ -182,17 +167,18 @@ impl RunDir {
         if !resume {
             let mut entries = std::fs::read_dir(out).map_err(io(out))?;
             if entries.any(|e| e.map_or(true, |e| e.file_name() != uwdt_store::LOCK_FILE)) {
-                return Err(TrainError::Resume(format!(
-                    "{} exists and is not empty: pass --resume to continue it, or choose another --out",
+                return Err(TrainError::Config(format!(
+                    "the output folder {} exists and is not empty: pass --resume to continue the run in it, or choose another --out",
                     out.display()
                 )));
             }
-            write_atomic(
-                &cfg_file,
-                serde_json::to_string_pretty(config)
-                    .expect("serialisable")
-                    .as_bytes(),
-            )?;
+            write_atomic(&cfg_file, config_text.as_bytes())?;
+        }
+        // the files a run writes last, checked before its first update rather than after
+        // its last
+        for name in ["model.safetensors", "summary.json"] {
+            let f = out.join(name);
+            uwdt_store::regular_or_absent(&f).map_err(io(&f))?;
         }
         let mut restored: Option<Restored<P>> = None;
         let mut log_check: Option<(String, PathBuf)> = None;
@@ -202,7 +188,7 @@ impl RunDir {
                 .find(|d| d.join("progress.json").exists());
             if let Some(dir) = dir {
                 let pf = dir.join("progress.json");
-                let text = std::fs::read_to_string(&pf).map_err(io(&pf))?;
+                let text = uwdt_store::read_to_string(&pf).map_err(io(&pf))?;
                 let record = Record::read(&text, &pf)?;
                 let progress: P = serde_json::from_value(record.progress.clone()).map_err(|e| {
                     TrainError::Io {
@@ -213,7 +199,7 @@ impl RunDir {
                 let mut tensors = Tensors::new();
                 for (stem, want) in &record.tensors {
                     let p = dir.join(format!("{stem}.safetensors"));
-                    let bytes = std::fs::read(&p).map_err(io(&p))?;
+                    let bytes = uwdt_store::read(&p).map_err(io(&p))?;
                     let got = hex(uwdt_store::fnv1a64(&bytes));
                     if &got != want {
                         return Err(TrainError::Resume(format!(
@@ -239,6 +225,7 @@ impl RunDir {
         }
         let log_file = out.join("log.jsonl");
         let log_bytes = restored.as_ref().map_or(0, |r| r.progress.log_bytes());
+        uwdt_store::regular_or_absent(&log_file).map_err(io(&log_file))?;
         let log = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
@@ -257,7 +244,7 @@ impl RunDir {
         let mut log_hash = uwdt_store::Fnv1a::default();
         if let Some((want, pf)) = log_check {
             use std::io::Read;
-            let mut f = std::fs::File::open(&log_file).map_err(io(&log_file))?;
+            let mut f = uwdt_store::open_regular(&log_file).map_err(io(&log_file))?;
             let mut buf = vec![0u8; 1 << 16];
             loop {
                 let n = f.read(&mut buf).map_err(io(&log_file))?;
@@ -380,6 +367,23 @@ pub(crate) fn write_checkpoint<P: Serialize>(
     Ok(())
 }
 
+/// Reads a `progress.json`'s text as `--resume` does first: its seal checked, its fields
+/// parsed (the `progress_json` fuzz target's entry; `file` names it in errors).
+pub fn check_progress_record(text: &str, file: &Path) -> Result<(), TrainError> {
+    Record::read(text, file).map(|_| ())
+}
+
+/// `text` (a JSON object) with its `seal` recomputed, so that a mutation reaches the parser
+/// behind the seal (for the fuzz target); `None` if it is not a JSON object.
+pub fn reseal_progress_record(text: &str) -> Option<String> {
+    let mut v: serde_json::Value = serde_json::from_str(text).ok()?;
+    let m = v.as_object_mut()?;
+    m.remove("seal");
+    let seal = Record::seal_of(&v);
+    v["seal"] = serde_json::Value::String(seal);
+    Some(v.to_string())
+}
+
 fn hex(h: u64) -> String {
     format!("{h:016x}")
 }
@@ -430,22 +434,5 @@ impl Record {
             )));
         }
         serde_json::from_value(v).map_err(|e| bad(format!("not a progress record: {e}")))
-    }
-}
-
-#[cfg(test)]
-mod differing_tests {
-    use super::differing_fields;
-
-    #[test]
-    fn a_refused_resume_names_the_fields_that_differ() {
-        let a =
-            serde_json::json!({"sac": {"reward": "normalized", "seed": 0}, "net": {"hidden": 256}});
-        let b = serde_json::json!({"sac": {"reward": "raw", "seed": 0}, "net": {"hidden": 256}});
-        assert_eq!(
-            differing_fields(&a, &b),
-            vec!["sac.reward: \"normalized\" → \"raw\"".to_string()]
-        );
-        assert!(differing_fields(&a, &a).is_empty());
     }
 }

@@ -23,7 +23,8 @@ impl TrainFile {
     pub fn validate(&self) -> Result<(), TrainError> {
         self.model.validate()?;
         check_plays_simulator(self.model.grid, self.model.actions)?;
-        self.train.validate()
+        self.train.validate()?;
+        self.student.validate()
     }
 }
 

@@ -43,8 +43,8 @@ impl EntropyReport {
     }
 
     pub fn read(path: &Path) -> Result<Self, TrainError> {
-        let text = std::fs::read_to_string(path).map_err(io(path))?;
-        let r: Self = serde_json::from_str(&text).map_err(|e| TrainError::Io {
+        let text = uwdt_store::read_to_string(path).map_err(io(path))?;
+        let r: Self = uwdt_store::from_json(&text).map_err(|e| TrainError::Io {
             file: path.to_path_buf(),
             message: format!("not an entropy report: {e}"),
         })?;
@@ -94,7 +94,7 @@ impl EntropyReport {
 /// The FNV-1a (hex) of `run/model.safetensors`: what an entropy report is bound to.
 pub fn model_fingerprint(run: &Path) -> Result<String, TrainError> {
     let f = run.join("model.safetensors");
-    let bytes = std::fs::read(&f).map_err(io(&f))?;
+    let bytes = uwdt_store::read(&f).map_err(io(&f))?;
     Ok(format!("{:016x}", uwdt_store::fnv1a64(&bytes)))
 }
 

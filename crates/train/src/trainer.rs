@@ -133,16 +133,16 @@ impl TrainConfig {
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
             return bad("learning_rate", "must be > 0");
         }
-        let finite_nonneg = |v: f64| v >= 0.0 && v.is_finite();
-        let betas_ok = self.betas.iter().all(|b| (0.0..1.0).contains(b));
-        if !(finite_nonneg(self.weight_decay)
-            && finite_nonneg(self.adam_eps)
-            && self.adam_eps > 0.0
-            && betas_ok)
-        {
+        if !(self.weight_decay >= 0.0 && self.weight_decay.is_finite()) {
+            return bad("weight_decay", "must be a finite number >= 0");
+        }
+        if !(self.adam_eps > 0.0 && self.adam_eps.is_finite()) {
+            return bad("adam_eps", "must be a finite number > 0");
+        }
+        if !self.betas.iter().all(|b| (0.0..1.0).contains(b)) {
             return bad(
-                "weight_decay",
-                "weight_decay ≥ 0, adam_eps > 0 and betas in [0, 1) required",
+                "betas",
+                &format!("must be two numbers in [0, 1), got {:?}", self.betas),
             );
         }
         if !(0.0..=1.0).contains(&self.warmup_ratio) {
@@ -192,6 +192,30 @@ pub struct StudentConfig {
     pub w_max: f64,
     /// Entropies are floored here (nats).
     pub h_floor: f64,
+}
+
+impl StudentConfig {
+    /// The weighting's own settings (the teacher's entropy range is checked when its
+    /// report is read), so that a bad one is refused before any work.
+    pub fn validate(&self) -> Result<(), TrainError> {
+        let bad = |f: &str, m: String| Err(TrainError::Config(format!("student.{f}: {m}")));
+        if !(self.r > 1.0 && self.r.is_finite()) {
+            return bad("r", format!("must be a finite ratio > 1, got {}", self.r));
+        }
+        if !(self.w_max >= 1.0 && self.w_max.is_finite()) {
+            return bad(
+                "w_max",
+                format!("must be a finite ceiling >= 1, got {}", self.w_max),
+            );
+        }
+        if !(self.h_floor > 0.0 && self.h_floor.is_finite()) {
+            return bad(
+                "h_floor",
+                format!("must be a finite entropy > 0 nats, got {}", self.h_floor),
+            );
+        }
+        Ok(())
+    }
 }
 
 impl Default for StudentConfig {
@@ -726,7 +750,7 @@ pub fn train(
         None => {
             // resumed a finished run: report from the log's last epoch line
             let log_file = out.join("log.jsonl");
-            let text = std::fs::read_to_string(&log_file).map_err(io(&log_file))?;
+            let text = uwdt_store::read_to_string(&log_file).map_err(io(&log_file))?;
             let line = text
                 .lines()
                 .rev()
@@ -771,7 +795,7 @@ fn save_checkpoint(
     // the run's policy: the last finished epoch's weights
     let cur = run.out.join("checkpoint");
     let from = cur.join("model.safetensors");
-    let bytes = std::fs::read(&from).map_err(io(&from))?;
+    let bytes = uwdt_store::read(&from).map_err(io(&from))?;
     write_atomic(&run.out.join("model.safetensors"), &bytes)
 }
 

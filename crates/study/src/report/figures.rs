@@ -81,9 +81,9 @@ fn log_lines<T: serde::de::DeserializeOwned>(
         missing.push(src.to_string());
         return Ok(Vec::new());
     }
-    let text = std::fs::read_to_string(&f).map_err(StudyError::io("cannot read", &f))?;
+    let text = uwdt_store::read_to_string(&f).map_err(StudyError::io("cannot read", &f))?;
     text.lines()
-        .map(|l| serde_json::from_str(l).map_err(StudyError::parse("a training log", &f)))
+        .map(|l| uwdt_store::from_json(l).map_err(StudyError::parse("a training log", &f)))
         .collect()
 }
 

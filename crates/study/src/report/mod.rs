@@ -101,7 +101,7 @@ pub(crate) fn data_description(
 
 /// The header: what the study is, where it ran, how long each stage took.
 fn header(md: &mut String, cfg: &StudyConfig, st: &Stages, threads: usize) {
-    let _ = writeln!(md, "# uwdt study report — preset `{:?}`\n", cfg.preset);
+    let _ = writeln!(md, "# uwdt study report — preset `{}`\n", cfg.preset.name());
     if cfg.preset == Preset::Quick {
         let _ = writeln!(
             md,
