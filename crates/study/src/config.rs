@@ -202,7 +202,9 @@ impl StudyConfig {
                 self.dataset_dart_epsilon
             )));
         }
-        Ok(self.baselines.validate()?)
+        self.baselines
+            .validate()
+            .map_err(|e| StudyError::Config(format!("table `[baselines]`: {e}")))
     }
 
     /// The study as TOML, the form `--config` reads.
@@ -305,14 +307,26 @@ pub(crate) fn check_common(
     eval_seed: u64,
     counts: &[(&str, usize)],
 ) -> Result<()> {
-    expert.validate()?;
+    // each named as the study file spells it: `[expert]`, `[sequence.model]`, ...
+    let within = |table: &str| {
+        let table = table.to_string();
+        move |e: &dyn std::fmt::Display| StudyError::Config(format!("table `[{table}]`: {e}"))
+    };
+    expert.validate().map_err(|e| within("expert")(&e))?;
     sequence
         .model
         .validate()
-        .map_err(uwdt_train::TrainError::from)?;
-    check_plays_simulator(sequence.model.grid, sequence.model.actions)?;
-    sequence.train.validate()?;
-    sequence.student.validate()?;
+        .map_err(|e| within("sequence")(&e))?;
+    check_plays_simulator(sequence.model.grid, sequence.model.actions)
+        .map_err(|e| within("sequence")(&e))?;
+    sequence
+        .train
+        .validate()
+        .map_err(|e| within("sequence")(&e))?;
+    sequence
+        .student
+        .validate()
+        .map_err(|e| within("sequence")(&e))?;
     if eval_seed
         .checked_add(crate::methods::GROUPS.len() as u64)
         .is_none()
@@ -341,6 +355,33 @@ mod tests {
             dart_noise: uwdt_dataset::DartNoise::Faster,
             scenario: None,
         }
+    }
+
+    /// A bad value in a sub-table is named as the study file spells it: its table first.
+    #[test]
+    fn a_bad_value_is_named_by_its_table() {
+        let good = StudyConfig::of(Preset::Quick, ScenarioName::Calibrated);
+        let mut c = good.clone();
+        c.sequence.train.epochs = 0;
+        let e = c.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("table `[sequence]`") && e.contains("epochs"),
+            "{e}"
+        );
+        let mut c = good.clone();
+        c.expert.budget = 0;
+        let e = c.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("table `[expert]`") && e.contains("budget"),
+            "{e}"
+        );
+        let mut c = good;
+        c.baselines.cql.batch_size = 0;
+        let e = c.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("table `[baselines]`") && e.contains("batch_size"),
+            "{e}"
+        );
     }
 
     /// Recovery sets are written only when there are some (earlier study files and
