@@ -676,7 +676,7 @@ fn a_run_folder_in_use_is_refused_naming_its_holder() {
 /// the model format or of a run configuration's fields must not strand them).
 #[test]
 fn the_committed_paper_policies_play() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/results/paper/policies");
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/results/tight/policies");
     for method in ["dt", "uwdt", "bc", "cql", "sac"] {
         let j = tmp(&format!("committed-{method}.json"));
         ok(uwdt(&[
