@@ -996,6 +996,11 @@ fn non_finite_settings_are_named_by_key() {
         p.to_str().unwrap(),
     ]);
     assert_bad_input(&o, "env.reward_speed_range[0]");
+    assert!(
+        stderr(&o).contains("is not a finite number"),
+        "{}",
+        stderr(&o)
+    );
     assert!(stderr(&o).contains("nan.toml"));
     std::fs::write(&p, "[train]\nlearning_rate = inf\n").unwrap();
     let o = uwdt(&[
@@ -1009,5 +1014,10 @@ fn non_finite_settings_are_named_by_key() {
         p.to_str().unwrap(),
     ]);
     assert_bad_input(&o, "train.learning_rate");
+    assert!(
+        stderr(&o).contains("is not a finite number"),
+        "{}",
+        stderr(&o)
+    );
     assert!(!tmp("nan-run").exists());
 }

@@ -163,17 +163,21 @@ pub struct ShardHeader {
     pub checksum: u64,
 }
 
-/// Largest |x|, |y| of a pose [m]: ten kilometres, far beyond the roundabout's roads.
-pub const MAX_COORDINATE: f64 = 1e4;
-/// Largest |speed| of a recorded vehicle or step [m/s]: above the simulator's 40 m/s limit
-/// by more than one step's acceleration can add.
-pub const MAX_RECORDED_SPEED: f64 = 50.0;
+/// Largest |x|, |y| of a pose [m]: 10,000 km. A vehicle past the end of its route drives on,
+/// so an hour-long episode (the longest a scenario allows) can take one hundreds of
+/// kilometres away; this bound is far beyond any of that, and catches only the absurd.
+pub const MAX_COORDINATE: f64 = 1e7;
+/// Largest |speed| of a recorded vehicle or step [m/s]. Starting speeds are normal draws,
+/// not clipped (mean ≤ 40 m/s, standard deviation ≤ 10 by the scenario's bounds), so a
+/// valid episode may start above the simulator's 40 m/s limit; 1,000 m/s is 96 standard
+/// deviations beyond the largest mean.
+pub const MAX_RECORDED_SPEED: f64 = 1e3;
 /// Largest |reward| of a step: the reward weights are bounded by 100 each.
 pub const MAX_REWARD: f64 = 1e4;
 
 /// What a well-formed episode cannot be, checked behind the checksum: a record made by a
 /// faulty writer or re-sealed by hand is refused naming the field, not learned from.
-fn check_values(e: &EpisodeData) -> Result<(), String> {
+pub(crate) fn check_values(e: &EpisodeData) -> Result<(), String> {
     if e.steps.is_empty() {
         return Err("no steps (every episode records at least one decision)".into());
     }
@@ -192,12 +196,14 @@ fn check_values(e: &EpisodeData) -> Result<(), String> {
             uwdt_sim::scenario::MAX_INTERACT
         ));
     }
+    // circulating vehicles always find their places; an interacting one that finds no room
+    // in `spawn_max_tries` is left out, so `n_interact` (the count drawn) may exceed those placed
     let count = |role: Role| e.roles.iter().filter(|r| **r == role).count();
     if count(Role::Circulating) != e.n_circ as usize
-        || count(Role::Interacting) != e.n_interact as usize
+        || count(Role::Interacting) > e.n_interact as usize
     {
         return Err(format!(
-            "n_circ = {}, n_interact = {}, but the roles list {} circulating and {} interacting vehicles",
+            "n_circ = {}, n_interact = {} (drawn), but the roles list {} circulating and {} interacting vehicles",
             e.n_circ,
             e.n_interact,
             count(Role::Circulating),

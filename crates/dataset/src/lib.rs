@@ -596,6 +596,13 @@ pub fn generate_with(
                 },
             )
             .collect::<Result<_, _>>()?;
+        // what a reader would refuse is never written: a faulty writer fails here, at once
+        for (i, e) in eps.iter().enumerate() {
+            format::check_values(e).map_err(|m| DatasetError::Corrupt {
+                file: file.clone(),
+                message: format!("episode {i} as generated: {m}"),
+            })?;
+        }
         write_atomic(&file, &format::encode(hash, k as u32, &eps))?;
         report.shards_written += 1;
     }

@@ -152,6 +152,14 @@ fn impossible_values_behind_a_valid_checksum_are_refused() {
         ("lane", Box::new(|e| e.steps[0].lane = (0, 255))),
         ("lane", Box::new(|e| e.steps[0].lane = (250, 0))),
         ("n_interact", Box::new(|e| e.n_interact = 250)),
+        (
+            "n_interact",
+            Box::new(|e| {
+                // more interacting vehicles placed than drawn
+                e.roles[1] = uwdt_sim::Role::Interacting;
+                e.n_interact = 0;
+            }),
+        ),
         ("n_circ", Box::new(|e| e.n_circ = e.n_circ.wrapping_add(1))),
         (
             "no steps",
@@ -174,6 +182,12 @@ fn impossible_values_behind_a_valid_checksum_are_refused() {
     both[1].crashed = true;
     both[1].arrived = true;
     assert!(format::decode(&format::encode(0, 0, &both), Path::new("s.uwds")).is_ok());
+    // nor these: an interacting vehicle left out for want of room (fewer placed than drawn),
+    // and a background vehicle drawn faster than the simulator's 40 m/s limit
+    let mut legit = good.clone();
+    legit[1].n_interact += 1;
+    legit[1].poses[1].speed = 60.0;
+    assert!(format::decode(&format::encode(0, 0, &legit), Path::new("s.uwds")).is_ok());
     for (needle, spoil) in cases {
         let mut eps = good.clone();
         spoil(&mut eps[1]);

@@ -117,12 +117,17 @@ impl Stages {
                 expected: hash.into(),
             });
         }
-        // a folder left empty (killed before its command wrote anything but its lock)
-        // starts afresh
+        // a folder left empty (killed before its command wrote anything but its lock or a
+        // temporary) starts afresh
         let started = dir.exists()
             && std::fs::read_dir(&dir)
                 .map_err(StudyError::io("cannot read", &dir))?
-                .any(|e| e.map_or(true, |e| e.file_name() != uwdt_store::LOCK_FILE));
+                .any(|e| {
+                    e.map_or(true, |e| {
+                        e.file_name() != uwdt_store::LOCK_FILE
+                            && !uwdt_store::is_temporary(&e.path())
+                    })
+                });
         let resume = started && resumable;
         if dir.exists() && !resumable {
             std::fs::remove_dir_all(&dir)
