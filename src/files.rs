@@ -63,22 +63,32 @@ fn resolved(p: &Path) -> PathBuf {
     }
 }
 
+/// The first two of `paths` that are one file (after resolving), by index.
+fn same_file(paths: &[(&str, &Path)]) -> Option<(usize, usize, PathBuf)> {
+    let all: Vec<PathBuf> = paths.iter().map(|(_, p)| resolved(p)).collect();
+    (0..all.len()).find_map(|i| {
+        (i + 1..all.len())
+            .find(|&j| all[i] == all[j])
+            .map(|j| (i, j, all[i].clone()))
+    })
+}
+
 /// Fails if two of `outputs` name the same file, or an output is one of `inputs` or lies
 /// inside an input folder: an output must never overwrite what the command reads.
 pub fn check_outputs_apart(outputs: &[(&str, &Path)], inputs: &[(&str, &Path)]) -> Result<()> {
-    let outs: Vec<(&str, PathBuf)> = outputs.iter().map(|(f, p)| (*f, resolved(p))).collect();
-    for (i, (fa, a)) in outs.iter().enumerate() {
-        for (fb, b) in &outs[i + 1..] {
-            if a == b {
-                anyhow::bail!(
-                    "{fa} and {fb} name the same file {}: give each its own",
-                    a.display()
-                );
-            }
-        }
+    if let Some((i, j, p)) = same_file(outputs) {
+        anyhow::bail!(
+            "{} and {} name the same file {}: give each its own",
+            outputs[i].0,
+            outputs[j].0,
+            p.display()
+        );
+    }
+    for (fa, a) in outputs {
+        let a = resolved(a);
         for (fi, input) in inputs {
             let input = resolved(input);
-            if *a == input || a.starts_with(&input) {
+            if a == input || a.starts_with(&input) {
                 anyhow::bail!(
                     "{fa} {} would overwrite {fi} {}: write the output elsewhere",
                     a.display(),
@@ -92,18 +102,14 @@ pub fn check_outputs_apart(outputs: &[(&str, &Path)], inputs: &[(&str, &Path)]) 
 
 /// Fails if two of the datasets a command reads are one folder: each would count twice.
 pub fn check_distinct(inputs: &[(&str, &Path)]) -> Result<()> {
-    let all: Vec<(&str, PathBuf, &Path)> =
-        inputs.iter().map(|(f, p)| (*f, resolved(p), *p)).collect();
-    for (i, (fa, a, pa)) in all.iter().enumerate() {
-        for (fb, b, pb) in &all[i + 1..] {
-            if a == b {
-                anyhow::bail!(
-                    "{fa} {} and {fb} {} are the same dataset: give each dataset once",
-                    pa.display(),
-                    pb.display()
-                );
-            }
-        }
+    if let Some((i, j, _)) = same_file(inputs) {
+        anyhow::bail!(
+            "{} {} and {} {} are the same dataset: give each dataset once",
+            inputs[i].0,
+            inputs[i].1.display(),
+            inputs[j].0,
+            inputs[j].1.display()
+        );
     }
     Ok(())
 }

@@ -65,7 +65,11 @@ pub fn run(a: PipelineArgs) -> Result<()> {
     // the study rewrites its description, report and summary: never over its own input
     files::Inputs::new()
         .file("--config", a.config.as_deref())
-        .check_folder("--out", &root, &written(&root, "study.toml"))?;
+        .check_folder(
+            "--out",
+            &root,
+            &written(&root, &uwdt_study::pipeline::OUTPUTS),
+        )?;
     let pool = thread_pool(a.threads)?;
     pool.install(|| uwdt_study::run(&cfg, &root))?;
     Ok(())
@@ -81,12 +85,9 @@ fn default_folder(preset: &str, scenario: &uwdt_sim::ScenarioConfig) -> String {
     }
 }
 
-/// The files a study writes at its folder's top: its description, report and summary.
-fn written(root: &std::path::Path, description: &str) -> Vec<PathBuf> {
-    [description, "report.md", "summary.json"]
-        .iter()
-        .map(|f| root.join(f))
-        .collect()
+/// The files a study writes at its folder's top (`uwdt_study::pipeline::OUTPUTS`, ...).
+fn written(root: &std::path::Path, outputs: &[&str]) -> Vec<PathBuf> {
+    outputs.iter().map(|f| root.join(f)).collect()
 }
 
 /// Where a configuration came from, for its errors.
@@ -145,7 +146,7 @@ pub fn seeds(a: SeedsArgs) -> Result<()> {
     });
     files::Inputs::new()
         .file("--config", a.config.as_deref())
-        .check_folder("--out", &root, &written(&root, "seeds.toml"))?;
+        .check_folder("--out", &root, &written(&root, &uwdt_study::seeds::OUTPUTS))?;
     let pool = thread_pool(a.threads)?;
     pool.install(|| uwdt_study::seeds::run(&cfg, &root))?;
     Ok(())

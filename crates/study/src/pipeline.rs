@@ -18,14 +18,14 @@ use uwdt_sim::RoadNetwork;
 
 /// Runs (or resumes) the study `cfg` in the folder `root`, in the current rayon thread
 /// pool, and writes `root/report.md`; returns its path.
+/// The files the pipeline writes at its folder's top, last: its description, report and
+/// summary (beside `figures/`).
+pub const OUTPUTS: [&str; 3] = ["study.toml", "report.md", "summary.json"];
+
 pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
     let t_all = std::time::Instant::now();
     // before anything is made: another command's folder is refused as it is
-    let mut st = Stages::open(
-        root,
-        &["study.toml", "report.md", "summary.json"],
-        &["figures"],
-    )?;
+    let mut st = Stages::open(root, &OUTPUTS, &["figures"])?;
     std::fs::create_dir_all(root).map_err(StudyError::io("cannot create", root))?;
     let threads = rayon::current_num_threads();
     let text = cfg.to_toml()?;

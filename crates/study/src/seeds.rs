@@ -200,12 +200,16 @@ fn cell_name(r: f64, w: f64) -> String {
     format!("uwdt-r{}-w{}", number(r), number(w))
 }
 
+/// The files the multi-seed study writes at its folder's top, last: its description,
+/// report and summary.
+pub const OUTPUTS: [&str; 3] = ["seeds.toml", "report.md", "summary.json"];
+
 /// Runs (or resumes) the multi-seed study in `root`; returns the report's path.
 pub fn run(cfg: &SeedsConfig, root: &Path) -> Result<PathBuf> {
     let t_all = std::time::Instant::now();
     cfg.validate()?;
     // before anything is made: another command's folder is refused as it is
-    let mut st = Stages::open(root, &["seeds.toml", "report.md", "summary.json"], &[])?;
+    let mut st = Stages::open(root, &OUTPUTS, &[])?;
     std::fs::create_dir_all(root).map_err(StudyError::io("cannot create", root))?;
     let threads = rayon::current_num_threads();
     let text = cfg.to_toml()?;
