@@ -897,17 +897,7 @@ fn a_fifo_inside_a_folder_is_refused_not_waited_on() {
     }
     let data = tmp("fifo-in-data");
     let _ = std::fs::remove_dir_all(&data);
-    let o = uwdt(&[
-        "generate",
-        "--episodes",
-        "2",
-        "--budget",
-        "4",
-        "--horizon",
-        "2",
-        "--out",
-        data.to_str().unwrap(),
-    ]);
+    let o = common::generate_tiny(&data, &[]);
     assert!(o.status.success(), "{}", stderr(&o));
     let shard = std::fs::read_dir(&data)
         .unwrap()

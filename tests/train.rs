@@ -885,21 +885,7 @@ fn outputs_that_are_another_commands_folder_are_refused_by_name() {
     let cfg = config("folders", "");
     let run = tmp("folders-run");
     ok(train("dt", &run, &cfg, &["--epochs", "1"]));
-    let gen = |out: &Path, seed: &str| {
-        uwdt(&[
-            "generate",
-            "--episodes",
-            "2",
-            "--budget",
-            "4",
-            "--horizon",
-            "2",
-            "--seed",
-            seed,
-            "--out",
-            &s(out),
-        ])
-    };
+    let gen = |out: &Path, seed: &str| common::generate_tiny(out, &["--seed", seed]);
     // generate into a user's folder, a file, a run; a dataset of other arguments
     let user = tmp("folders-user");
     std::fs::create_dir_all(&user).unwrap();

@@ -12,6 +12,25 @@ pub fn uwdt(args: &[&str]) -> Output {
         .expect("run uwdt")
 }
 
+/// `uwdt generate` of a two-episode dataset with a tiny expert into `out` (`extra` appended):
+/// the smallest real dataset a test can make.
+pub fn generate_tiny(out: &std::path::Path, extra: &[&str]) -> Output {
+    let out = out.to_str().expect("a UTF-8 scratch path");
+    let mut args = vec![
+        "generate",
+        "--episodes",
+        "2",
+        "--budget",
+        "4",
+        "--horizon",
+        "2",
+        "--out",
+        out,
+    ];
+    args.extend_from_slice(extra);
+    uwdt(&args)
+}
+
 /// The output of a run that must succeed (its stderr on failure).
 pub fn ok(o: Output) -> Output {
     assert!(
