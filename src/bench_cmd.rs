@@ -30,10 +30,10 @@ pub enum BenchCommand {
 #[derive(Args)]
 pub struct TrainBenchArgs {
     /// Windows per training step (1 to 4,096).
-    #[arg(long, default_value_t = 16, value_parser = crate::bounded::<1, 4096>)]
+    #[arg(long, default_value_t = 16, value_parser = crate::options::bounded::<1, 4096>)]
     batch: usize,
     /// Timed training steps (median reported; 1 to 10,000).
-    #[arg(long, default_value_t = 20, value_parser = crate::bounded::<1, 10_000>)]
+    #[arg(long, default_value_t = 20, value_parser = crate::options::bounded::<1, 10_000>)]
     runs: usize,
     /// Print the result as JSON on stdout.
     #[arg(long)]
@@ -45,28 +45,28 @@ pub struct TrainBenchArgs {
     #[arg(long, default_value = "bench/pytorch_reference.py")]
     reference_script: PathBuf,
     /// Threads for both (PyTorch: torch.set_num_threads; 1 to 256).
-    #[arg(long, default_value_t = 2, value_parser = crate::bounded::<1, 256>)]
+    #[arg(long, default_value_t = 2, value_parser = crate::options::bounded::<1, 256>)]
     threads: usize,
     /// Alternating rounds (PyTorch, uwdt, PyTorch, uwdt, ...); the ratio reported is the
     /// median of the rounds' ratios (this machine's speed drifts between runs).
-    #[arg(long, default_value_t = 4, value_parser = crate::bounded::<1, 1000>)]
+    #[arg(long, default_value_t = 4, value_parser = crate::options::bounded::<1, 1000>)]
     rounds: usize,
 }
 
 #[derive(Args)]
 pub struct ConvArgs {
     /// Images per call (the training step's B × K = 16 × 20 = 320; 1 to 16,384).
-    #[arg(long, default_value_t = 320, value_parser = crate::bounded::<1, 16_384>)]
+    #[arg(long, default_value_t = 320, value_parser = crate::options::bounded::<1, 16_384>)]
     batch: usize,
     /// Timed runs per measurement (median reported; 1 to 10,000).
-    #[arg(long, default_value_t = 5, value_parser = crate::bounded::<1, 10_000>)]
+    #[arg(long, default_value_t = 5, value_parser = crate::options::bounded::<1, 10_000>)]
     runs: usize,
 }
 
 #[derive(Args)]
 pub struct ExpertArgs {
     /// Decisions to time (along expert episodes of consecutive seeds; 1 to 100,000).
-    #[arg(long, default_value_t = 200, value_parser = crate::bounded::<1, 100_000>)]
+    #[arg(long, default_value_t = 200, value_parser = crate::options::bounded::<1, 100_000>)]
     decisions: usize,
     #[command(flatten)]
     mcts: crate::policies::MctsOpts,
@@ -77,7 +77,7 @@ pub struct ExpertArgs {
     #[arg(long)]
     reference_python: Option<PathBuf>,
     /// Decisions timed in Python (1 to 10,000).
-    #[arg(long, default_value_t = 5, value_parser = crate::bounded::<1, 10_000>)]
+    #[arg(long, default_value_t = 5, value_parser = crate::options::bounded::<1, 10_000>)]
     reference_decisions: usize,
     /// Folder holding the reference scenario `scenario.py` and `mcts_speed.py` (used with
     /// --reference-python).
@@ -88,10 +88,10 @@ pub struct ExpertArgs {
 #[derive(Args)]
 pub struct SimArgs {
     /// Decision steps per run and configuration (1 to 10,000,000).
-    #[arg(long, default_value_t = 20_000, value_parser = crate::bounded::<1, 10_000_000>)]
+    #[arg(long, default_value_t = 20_000, value_parser = crate::options::bounded::<1, 10_000_000>)]
     steps: usize,
     /// Runs per configuration (the median is reported; 1 to 1,000).
-    #[arg(long, default_value_t = 5, value_parser = crate::bounded::<1, 1000>)]
+    #[arg(long, default_value_t = 5, value_parser = crate::options::bounded::<1, 1000>)]
     runs: usize,
     /// Print the result as JSON on stdout.
     #[arg(long)]

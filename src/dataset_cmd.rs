@@ -1,7 +1,7 @@
 //! `uwdt generate` and `uwdt dataset {merge, stats, export}`.
 
+use crate::options::ScenarioOpts;
 use crate::policies::MctsOpts;
-use crate::ScenarioOpts;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use std::path::PathBuf;
@@ -105,7 +105,7 @@ pub enum DatasetCommand {
 
 pub fn generate(a: GenerateArgs) -> Result<()> {
     let net = Arc::new(RoadNetwork::roundabout());
-    crate::check_episodes(a.episodes)?;
+    crate::options::check_episodes(a.episodes)?;
     if !(1..=uwdt_dataset::MAX_EPISODES).contains(&a.shard_size) {
         bail!(
             "--shard-size {}: expected 1 to {}",
@@ -116,7 +116,7 @@ pub fn generate(a: GenerateArgs) -> Result<()> {
     if a.scenario.density.is_some() {
         bail!("--density does not apply to generate: the dataset uses the mixed training distribution (set n_interact_range in --config to change it)");
     }
-    let scenario = crate::load_scenario(&a.scenario.choice, &net)?;
+    let scenario = crate::options::load_scenario(&a.scenario.choice, &net)?;
     let spec = DatasetSpec {
         seed: a.seed,
         episodes: a.episodes,
@@ -161,7 +161,7 @@ pub fn generate(a: GenerateArgs) -> Result<()> {
         inputs = inputs.run("--behaviour", run);
     }
     inputs.check_folder("--out", &a.out, &[a.out.join("meta.json")])?;
-    let pool = crate::thread_pool(a.threads)?;
+    let pool = crate::options::thread_pool(a.threads)?;
     let meta = uwdt_dataset::Meta::new(spec.clone(), a.shard);
     let todo: usize = meta
         .shards()

@@ -1,6 +1,8 @@
 //! `uwdt eval`: a policy over many episodes of the scenario, Table I's metrics.
 
-use crate::{check_episodes, files, load_scenario, policies, thread_pool, ScenarioOpts};
+use crate::files;
+use crate::options::{check_episodes, load_scenario, thread_pool, ScenarioOpts};
+use crate::policies;
 use anyhow::Result;
 use clap::Args;
 use std::path::PathBuf;

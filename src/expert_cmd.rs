@@ -1,7 +1,8 @@
 //! `uwdt expert consistency`: how often the expert agrees with itself (docs/expert.md).
 
+use crate::files;
+use crate::options::ScenarioOpts;
 use crate::policies::MctsOpts;
-use crate::{files, ScenarioOpts};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use std::path::PathBuf;
@@ -30,7 +31,7 @@ pub struct RelabelArgs {
     mcts: MctsOpts,
     /// The scenario the episodes were played in (as `uwdt eval` took it).
     #[command(flatten)]
-    scenario: crate::ScenarioChoice,
+    scenario: crate::options::ScenarioChoice,
     /// Write the report as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -51,7 +52,7 @@ pub struct ConsistencyArgs {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Re-plans per state, each with another planner seed (1 to 64).
-    #[arg(long, default_value_t = 4, value_parser = crate::bounded::<1, 64>)]
+    #[arg(long, default_value_t = 4, value_parser = crate::options::bounded::<1, 64>)]
     replans: usize,
     /// Re-plan on worlds whose background vehicles are moved along their heading by a
     /// uniform draw in ± this many metres (0 = the exact state; 1 = half a grid cell).
@@ -78,7 +79,7 @@ pub fn run(c: ExpertCommand) -> Result<()> {
 
 fn cmd_relabel(a: RelabelArgs) -> Result<()> {
     let net = Arc::new(RoadNetwork::roundabout());
-    let scenario = crate::load_scenario(&a.scenario, &net)?;
+    let scenario = crate::options::load_scenario(&a.scenario, &net)?;
     let text = std::fs::read_to_string(&a.episodes)
         .with_context(|| format!("cannot read {}", a.episodes.display()))?;
     let mut episodes: Vec<EpisodeRecord> = Vec::new();
@@ -111,7 +112,7 @@ fn cmd_relabel(a: RelabelArgs) -> Result<()> {
         .file("--config", a.scenario.config.as_deref())
         .check(&outputs)?;
     let expert = a.mcts.config();
-    let pool = crate::thread_pool(a.threads)?;
+    let pool = crate::options::thread_pool(a.threads)?;
     let bar = uwdt_study::progress::bar(episodes.len() as u64, "episodes");
     let labels = pool
         .install(|| relabel(&expert, &scenario, &net, &episodes, &|| bar.inc(1)))
@@ -166,7 +167,7 @@ fn cmd_consistency(a: ConsistencyArgs) -> Result<()> {
     if a.scenario.density.is_some() {
         bail!("--density does not apply: the episodes follow the mixed training distribution, and the report splits them by density");
     }
-    let scenario = crate::load_scenario(&a.scenario.choice, &net)?;
+    let scenario = crate::options::load_scenario(&a.scenario.choice, &net)?;
     let expert = a.mcts.config();
     if let Some(p) = &a.json {
         files::check_writable(p)?;
@@ -180,7 +181,7 @@ fn cmd_consistency(a: ConsistencyArgs) -> Result<()> {
         replans: a.replans,
         jitter: a.jitter,
     };
-    let pool = crate::thread_pool(a.threads)?;
+    let pool = crate::options::thread_pool(a.threads)?;
     let bar = uwdt_study::progress::bar(a.episodes as u64, "episodes");
     let report = pool.install(|| consistency(&expert, &scenario, &net, &spec, &|| bar.inc(1)))?;
     bar.finish_and_clear();

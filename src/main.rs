@@ -28,6 +28,7 @@ mod dataset_cmd;
 mod eval_cmd;
 mod expert_cmd;
 mod files;
+mod options;
 mod parity_cmd;
 mod pipeline_cmd;
 mod policies;
@@ -35,12 +36,9 @@ mod render_cmd;
 mod scenario_cmd;
 mod train_cmd;
 
-use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
-use std::path::PathBuf;
 use std::process::ExitCode;
-use uwdt_sim::scenario::{Density, ScenarioConfig, ScenarioName};
-use uwdt_sim::RoadNetwork;
+use uwdt_sim::scenario::ScenarioName;
 
 #[derive(Parser)]
 #[command(
@@ -87,69 +85,12 @@ enum Command {
     Seeds(pipeline_cmd::SeedsArgs),
 }
 
-/// Which scenario a command plays. The rule for every command: `--scenario NAME`, or
-/// `--config FILE`, else `calibrated` (docs/scenario.md).
-#[derive(Args, Clone, Default)]
-struct ScenarioChoice {
-    /// The named scenario: `calibrated` (the paper's regime, fitted to its Table I; the
-    /// default) or `tight` (ring traffic meets a fast ego at the merge). See docs/scenario.md.
-    #[arg(long, value_parser = parse_scenario_name, conflicts_with = "config")]
-    scenario: Option<ScenarioName>,
-    /// A scenario configuration file instead (TOML, as `uwdt config` prints it; a file
-    /// that starts with `name = "calibrated"` or `"tight"` gives only the keys it changes).
-    #[arg(long)]
-    config: Option<PathBuf>,
-}
-
-/// Options shared by commands that sample scenarios.
-#[derive(Args, Clone)]
-struct ScenarioOpts {
-    #[command(flatten)]
-    choice: ScenarioChoice,
-    /// Restrict the interacting-vehicle count: low = {0,1,2}, medium = 3, high = 4.
-    #[arg(long, value_parser = parse_density)]
-    density: Option<Density>,
-}
-
 #[derive(Args)]
 struct ConfigArgs {
     /// The named scenario to print: `calibrated` (the default) or `tight`.
-    #[arg(long, value_parser = parse_scenario_name, default_value = "calibrated")]
+    #[arg(long, value_parser = options::parse_scenario_name, default_value = "calibrated")]
     scenario: ScenarioName,
 }
-
-fn parse_scenario_name(s: &str) -> Result<ScenarioName, String> {
-    s.parse()
-}
-
-/// A count flag's parser: an integer in [LO, HI] (every count a flag takes is bounded, so
-/// that a typo cannot allocate or loop without end; docs/reliability.md lists the bounds).
-fn bounded<const LO: usize, const HI: usize>(s: &str) -> Result<usize, String> {
-    let n: usize = s
-        .parse()
-        .map_err(|_| format!("expected an integer from {LO} to {HI}, got {s:?}"))?;
-    if (LO..=HI).contains(&n) {
-        Ok(n)
-    } else {
-        Err(format!("expected {LO} to {HI}, got {n}"))
-    }
-}
-
-fn parse_density(s: &str) -> Result<Density, String> {
-    s.parse()
-}
-
-/// A check that ran and failed (exit code 1).
-#[derive(Debug)]
-struct CheckFailed(String);
-
-impl std::fmt::Display for CheckFailed {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
-impl std::error::Error for CheckFailed {}
 
 /// Keeps freed activation buffers in the heap for reuse (glibc): by default blocks over
 /// the mmap threshold go back to the system on free and every training step page-faults
@@ -230,7 +171,7 @@ fn main() -> ExitCode {
     }
     match result {
         Ok(()) => ExitCode::SUCCESS,
-        Err(e) if e.downcast_ref::<CheckFailed>().is_some() => {
+        Err(e) if e.downcast_ref::<parity_cmd::CheckFailed>().is_some() => {
             eprintln!("error: {e}");
             ExitCode::from(1)
         }
@@ -239,44 +180,4 @@ fn main() -> ExitCode {
             ExitCode::from(2)
         }
     }
-}
-
-/// The scenario a command plays (`--scenario`, `--config`, else `calibrated`), checked
-/// against the road.
-fn load_scenario(choice: &ScenarioChoice, net: &RoadNetwork) -> Result<ScenarioConfig> {
-    let (config, origin) = match (&choice.config, choice.scenario) {
-        (Some(p), _) => {
-            let table: serde_json::Value = files::read_toml(p, "scenario configuration")?;
-            let config = ScenarioConfig::from_table(table, None)
-                .with_context(|| format!("config file {}", p.display()))?;
-            (config, p.display().to_string())
-        }
-        (None, name) => {
-            let name = name.unwrap_or(ScenarioName::Calibrated);
-            (name.config(), format!("the {name} scenario"))
-        }
-    };
-    config
-        .validate(net)
-        .with_context(|| format!("in {origin}"))?;
-    Ok(config)
-}
-
-/// `--episodes` within [1, `uwdt_dataset::MAX_EPISODES`] (results are kept per episode).
-fn check_episodes(n: usize) -> Result<()> {
-    Ok(uwdt_study::check_episodes(n)?)
-}
-
-fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
-    let mut b = rayon::ThreadPoolBuilder::new();
-    if let Some(n) = threads {
-        // a bound, so that a typo cannot start a hundred thousand threads
-        let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
-        let most = (4 * cores).max(64);
-        if !(1..=most).contains(&n) {
-            bail!("--threads {n}: expected 1 to {most} (this machine has {cores} cores)");
-        }
-        b = b.num_threads(n);
-    }
-    b.build().context("cannot start worker threads")
 }

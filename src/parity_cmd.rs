@@ -1,7 +1,6 @@
 //! `uwdt parity`: replay highway-env's recorded traces and compare every vehicle, reward
 //! and grid.
 
-use crate::CheckFailed;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use std::path::PathBuf;
@@ -92,3 +91,15 @@ pub fn run(a: ParityArgs) -> Result<()> {
     }
     Ok(())
 }
+
+/// A check that ran and failed (exit code 1).
+#[derive(Debug)]
+pub struct CheckFailed(pub String);
+
+impl std::fmt::Display for CheckFailed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for CheckFailed {}

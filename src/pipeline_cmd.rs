@@ -1,7 +1,8 @@
 //! `uwdt pipeline`: the whole study from one command (`uwdt_study::run`); `uwdt seeds`:
 //! the multi-seed UWDT-against-DT study with the weighting's ablation (`uwdt_study::seeds`).
 
-use crate::{files, thread_pool};
+use crate::files;
+use crate::options::thread_pool;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use std::path::PathBuf;
@@ -18,7 +19,7 @@ pub struct PipelineArgs {
     preset: String,
     /// The scenario the preset's study plays: `calibrated` (the paper's regime, the
     /// default) or `tight` (docs/scenario.md).
-    #[arg(long, default_value = "calibrated", value_parser = crate::parse_scenario_name)]
+    #[arg(long, default_value = "calibrated", value_parser = crate::options::parse_scenario_name)]
     scenario: ScenarioName,
     /// The whole study configuration instead of a preset (TOML: edit the `study.toml` a
     /// finished run writes beside its report, or `--print-config`; every field is required
@@ -107,7 +108,7 @@ pub struct SeedsArgs {
     #[arg(long, default_value = "quick", value_parser = Preset::NAMES)]
     preset: String,
     /// The scenario: `calibrated` (the default) or `tight`.
-    #[arg(long, default_value = "calibrated", value_parser = crate::parse_scenario_name)]
+    #[arg(long, default_value = "calibrated", value_parser = crate::options::parse_scenario_name)]
     scenario: ScenarioName,
     /// The whole multi-seed configuration instead of a preset (TOML: edit the `seeds.toml`
     /// a finished run writes beside its report, or `--print-config`; every field is

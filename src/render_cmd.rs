@@ -1,6 +1,8 @@
 //! `uwdt render`: one episode as a top-down GIF.
 
-use crate::{files, load_scenario, policies, ScenarioOpts};
+use crate::files;
+use crate::options::{load_scenario, ScenarioOpts};
+use crate::policies;
 use anyhow::{bail, Result};
 use clap::Args;
 use std::path::PathBuf;

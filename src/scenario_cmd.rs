@@ -2,7 +2,8 @@
 //! `uwdt scenario calibrate`: the scenario's open choices fitted to the paper's Table I on
 //! scripted stand-ins (`uwdt_study::calibrate`).
 
-use crate::{files, load_scenario, thread_pool, ScenarioOpts};
+use crate::files;
+use crate::options::{load_scenario, thread_pool, ScenarioOpts};
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use std::path::PathBuf;
@@ -57,7 +58,7 @@ struct CalibrateArgs {
     #[arg(long)]
     json: Option<PathBuf>,
     /// Candidates shown in the printed ranking (1 to 10,000).
-    #[arg(long, default_value_t = 20, value_parser = crate::bounded::<1, 10_000>)]
+    #[arg(long, default_value_t = 20, value_parser = crate::options::bounded::<1, 10_000>)]
     top: usize,
     /// Worker threads (default: all cores). Results do not depend on it.
     #[arg(long)]

@@ -1,7 +1,8 @@
 //! `uwdt train {dt, uwdt, bc, cql, sac, defaults}` and `uwdt entropy`: the arguments, then
 //! `uwdt_study::learners` and `uwdt_study::entropy`.
 
-use crate::{files, load_scenario, thread_pool, ScenarioOpts};
+use crate::files;
+use crate::options::{load_scenario, thread_pool, ScenarioOpts};
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use std::path::PathBuf;
@@ -143,7 +144,7 @@ pub fn run(cmd: TrainCommand) -> Result<()> {
                 file.sac.envs = e;
             }
             let net = Arc::new(RoadNetwork::roundabout());
-            let choice = crate::ScenarioChoice {
+            let choice = crate::options::ScenarioChoice {
                 scenario: a.scenario,
                 config: a.scenario_config.clone(),
             };
@@ -214,7 +215,7 @@ pub struct SacArgs {
     #[arg(long)]
     seed: Option<u64>,
     /// The named scenario the agent trains in: `calibrated` (the default) or `tight`.
-    #[arg(long, value_parser = crate::parse_scenario_name, conflicts_with = "scenario_config")]
+    #[arg(long, value_parser = crate::options::parse_scenario_name, conflicts_with = "scenario_config")]
     scenario: Option<uwdt_sim::ScenarioName>,
     /// A scenario configuration file to train in instead (TOML; see `uwdt config`).
     #[arg(long)]
@@ -293,7 +294,7 @@ pub struct EntropyArgs {
 pub fn entropy(a: EntropyArgs) -> Result<()> {
     let net = RoadNetwork::roundabout();
     let scenario = load_scenario(&a.scenario.choice, &net)?;
-    crate::check_episodes(a.episodes)?;
+    crate::options::check_episodes(a.episodes)?;
     let out = a
         .out
         .clone()

@@ -16,8 +16,10 @@ GOLDEN = ROOT / "tests" / "fixtures" / "golden"
 def uwdt_bin() -> Path:
     if "UWDT_BIN" in os.environ:
         return Path(os.environ["UWDT_BIN"])
+    # where cargo builds: CARGO_TARGET_DIR (relative to the workspace) or target/
+    target = ROOT / os.environ.get("CARGO_TARGET_DIR", "target")
     for profile in ("debug", "release"):
-        p = ROOT / "target" / profile / "uwdt"
+        p = target / profile / "uwdt"
         if p.exists():
             return p
     if os.environ.get("CI"):

@@ -1,8 +1,22 @@
 //! The network's sizes ([`ModelConfig`], the paper's by default) and their validation:
-//! every size bounded before anything is allocated from it.
+//! every size bounded before anything is allocated from it, and the error a network's
+//! configuration or checkpoint is refused with.
 
-use crate::model::ModelError;
 use serde::{Deserialize, Serialize};
+
+/// A configuration the network cannot be built from, or a checkpoint it cannot load.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    #[error("model config: {field}: {message}")]
+    Config {
+        field: &'static str,
+        message: String,
+    },
+    #[error("checkpoint {file}: {message}")]
+    Checkpoint { file: String, message: String },
+    #[error(transparent)]
+    Candle(#[from] candle_core::Error),
+}
 
 /// Which action fills the third token of step t.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]

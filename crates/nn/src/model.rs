@@ -27,25 +27,11 @@ use rand_chacha::ChaCha20Rng;
 use std::collections::BTreeMap;
 use std::path::Path;
 
-pub use crate::config::{ActionToken, ModelConfig, MAX_PARAMETERS};
+pub use crate::config::{ActionToken, ModelConfig, ModelError, MAX_PARAMETERS};
 pub use crate::layers::{dropout_mask, Mode, LAYER_NORM_EPS};
 
 /// GPT-2's initialisation of the transformer's weights: N(0, 0.02²).
 const INIT_STD: f32 = 0.02;
-
-/// A configuration the network cannot be built from.
-#[derive(Debug, thiserror::Error)]
-pub enum ModelError {
-    #[error("model config: {field}: {message}")]
-    Config {
-        field: &'static str,
-        message: String,
-    },
-    #[error("checkpoint {file}: {message}")]
-    Checkpoint { file: String, message: String },
-    #[error(transparent)]
-    Candle(#[from] candle_core::Error),
-}
 
 /// A batch of `b` left-padded windows of `k` steps.
 #[derive(Clone, Debug)]

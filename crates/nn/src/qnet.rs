@@ -6,8 +6,9 @@
 //! evaluation-mode forward pass used for targets, roll-outs and playing, and also carries
 //! Polyak-averaged target weights.
 
+use crate::config::ModelError;
 use crate::layers::{values, FrozenEncoder, Linear, StateEncoder, Visit};
-use crate::model::{argmax, sample_index, ModelError};
+use crate::model::{argmax, sample_index};
 use crate::norm::BatchStats;
 use crate::tensors::{fill_tensors, load_tensors, save_tensors, tensor_map};
 use crate::{Mode, ModelConfig};

@@ -2,7 +2,7 @@
 //! statistics — as a safetensors file holds them: saved (sealed, atomically) and loaded
 //! back with every name and shape checked.
 
-use crate::model::ModelError;
+use crate::config::ModelError;
 use candle_core::{DType, Device, Result, Tensor, Var};
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;

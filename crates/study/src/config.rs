@@ -343,6 +343,181 @@ pub(crate) fn check_common(
     Ok(())
 }
 
+// ---- the multi-seed study (`uwdt seeds`, `seeds.toml`) ----
+
+/// Everything the multi-seed study is made from (`seeds.toml` beside its report).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SeedsConfig {
+    /// The scale it starts from: the pipeline preset whose dataset, training and entropy
+    /// settings it takes.
+    pub preset: Preset,
+    pub expert: MctsConfig,
+    pub dataset_episodes: usize,
+    pub dataset_seed: u64,
+    /// Extra expert datasets with recovery states, as in the pipeline (`study.toml`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub dataset_recovery: Vec<RecoverySet>,
+    /// DT and UWDT settings; `train.seed` is replaced by each training seed, and the
+    /// student's `r` and `w_max` by each cell of the ablation.
+    pub sequence: TrainFile,
+    /// Training seeds (network initialisation, train / validation split, batch order,
+    /// dropout): each gets its own DT and its own students.
+    pub train_seeds: Vec<u64>,
+    /// The weighting's ablation grid: every `r` (desired largest / smallest weight ratio)
+    /// with every `w_max` (the weight ceiling). The paper's cell is r = 1.3, w_max = 1.5.
+    pub ratios: Vec<f64>,
+    pub ceilings: Vec<f64>,
+    /// The training seeds that get every cell of the grid; the others get only its first
+    /// cell (`ratios[0]`, `ceilings[0]`: the paper's). Left out: every seed gets every
+    /// cell. At paper scale a cell is a 25–45-minute training, so the paper preset runs
+    /// the ablation on one seed (docs/method.md, "At paper scale").
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ablation_seeds: Option<Vec<u64>>,
+    pub entropy_episodes: usize,
+    pub entropy_seed: u64,
+    /// Mixed-group evaluation episodes per network, on seed `eval_seed + 3` (the
+    /// pipeline's mixed group: with the same dataset and settings, seed 0's DT row is the
+    /// pipeline's DT).
+    pub eval_episodes: usize,
+    pub eval_seed: u64,
+    /// As in the pipeline's `study.toml`.
+    #[serde(
+        serialize_with = "uwdt_sim::scenario::serialize_named",
+        deserialize_with = "uwdt_sim::scenario::deserialize_named"
+    )]
+    pub scenario: ScenarioConfig,
+}
+
+impl SeedsConfig {
+    /// The pipeline preset's settings, three training seeds, the ablation r ∈ {1.3, 2, 4}
+    /// × w_max ∈ {1.5, 3}, 500 evaluation episodes.
+    pub fn of(preset: Preset, scenario: ScenarioName) -> Self {
+        let s = StudyConfig::of(preset, scenario);
+        Self {
+            preset,
+            expert: s.expert,
+            dataset_episodes: s.dataset_episodes,
+            dataset_seed: s.dataset_seed,
+            dataset_recovery: s.dataset_recovery,
+            sequence: s.sequence,
+            train_seeds: vec![0, 1, 2],
+            ratios: vec![1.3, 2.0, 4.0],
+            ceilings: vec![1.5, 3.0],
+            ablation_seeds: match preset {
+                Preset::Paper => Some(vec![0]),
+                Preset::Quick => None,
+            },
+            entropy_episodes: s.entropy_episodes,
+            entropy_seed: s.entropy_seed,
+            // the committed tight studies played 500; the reports now play 2,000
+            eval_episodes: match scenario {
+                ScenarioName::Tight => 500,
+                ScenarioName::Calibrated => DEFAULT_MIXED_EPISODES,
+            },
+            eval_seed: s.eval_seed,
+            scenario: s.scenario,
+        }
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        check_common(
+            &self.expert,
+            &self.sequence,
+            self.eval_seed,
+            &[
+                ("dataset_episodes", self.dataset_episodes),
+                ("entropy_episodes", self.entropy_episodes),
+                ("eval_episodes", self.eval_episodes),
+            ],
+        )?;
+        check_recovery(&self.dataset_recovery, self.dataset_seed)?;
+        check_scenario(&self.scenario)?;
+        let field = |name: &str, what: &str| {
+            Err(StudyError::Config(format!(
+                "field `{name}`: expected {what}"
+            )))
+        };
+        if self.train_seeds.is_empty() {
+            return field("train_seeds", "at least one training seed");
+        }
+        let mut seeds = self.train_seeds.clone();
+        seeds.sort_unstable();
+        seeds.dedup();
+        if seeds.len() != self.train_seeds.len() {
+            return field("train_seeds", "distinct seeds");
+        }
+        if let Some(a) = &self.ablation_seeds {
+            let mut distinct = a.clone();
+            distinct.sort_unstable();
+            distinct.dedup();
+            if a.is_empty() || distinct.len() != a.len() || a.iter().any(|s| !seeds.contains(s)) {
+                return field(
+                    "ablation_seeds",
+                    "distinct seeds out of `train_seeds` (at least one; leave the field out \
+                     for every seed)",
+                );
+            }
+        }
+        for (name, xs) in [("ratios", &self.ratios), ("ceilings", &self.ceilings)] {
+            if xs.is_empty() || xs.iter().any(|x| !(x.is_finite() && *x > 1.0)) {
+                return field(name, "a non-empty list of numbers above 1");
+            }
+            let mut names: Vec<String> = xs.iter().map(|x| number(*x)).collect();
+            names.sort();
+            names.dedup();
+            if names.len() != xs.len() {
+                return field(name, "distinct values");
+            }
+        }
+        Ok(())
+    }
+
+    pub fn to_toml(&self) -> Result<String> {
+        toml::to_string(self).map_err(StudyError::toml("the multi-seed study configuration"))
+    }
+
+    /// The ablation's cells, in report order (r outer, w_max inner).
+    pub(crate) fn cells(&self) -> Vec<(f64, f64)> {
+        self.ratios
+            .iter()
+            .flat_map(|r| self.ceilings.iter().map(move |w| (*r, *w)))
+            .collect()
+    }
+
+    /// The cells that training seed `seed` gets: all of them, or only the first when
+    /// `ablation_seeds` leaves it out.
+    pub(crate) fn cells_of(&self, seed: u64) -> Vec<(f64, f64)> {
+        let mut cells = self.cells();
+        if self
+            .ablation_seeds
+            .as_ref()
+            .is_some_and(|a| !a.contains(&seed))
+        {
+            cells.truncate(1);
+        }
+        cells
+    }
+
+    /// How many trainings the study makes (DT and students, every seed).
+    pub(crate) fn trainings(&self) -> usize {
+        self.train_seeds
+            .iter()
+            .map(|&s| 1 + self.cells_of(s).len())
+            .sum()
+    }
+}
+
+/// A number as a folder name and label (shortest form: 1.3, 2, 4).
+pub(crate) fn number(x: f64) -> String {
+    format!("{x}")
+}
+
+/// The folder of the ablation cell (r, w_max): `uwdt-r1.3-w1.5`.
+pub(crate) fn cell_name(r: f64, w: f64) -> String {
+    format!("uwdt-r{}-w{}", number(r), number(w))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -434,5 +609,58 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("`dataset_recovery[0].seed`"));
+    }
+
+    #[test]
+    fn the_default_grid_is_the_issues_ablation() {
+        let c = SeedsConfig::of(Preset::Paper, ScenarioName::Tight);
+        c.validate().unwrap();
+        assert_eq!(c.train_seeds.len(), 3);
+        let names: Vec<String> = c.cells().iter().map(|&(r, w)| cell_name(r, w)).collect();
+        assert_eq!(
+            names,
+            [
+                "uwdt-r1.3-w1.5",
+                "uwdt-r1.3-w3",
+                "uwdt-r2-w1.5",
+                "uwdt-r2-w3",
+                "uwdt-r4-w1.5",
+                "uwdt-r4-w3"
+            ]
+        );
+    }
+
+    /// The paper preset runs the ablation on seed 0 only: 3 DTs, 3 paper-cell students and
+    /// the other five cells once (11 trainings, not 21).
+    #[test]
+    fn only_the_ablation_seeds_get_every_cell() {
+        let c = SeedsConfig::of(Preset::Paper, ScenarioName::Tight);
+        assert_eq!(c.cells_of(0).len(), 6);
+        assert_eq!(c.cells_of(1), vec![(1.3, 1.5)]);
+        assert_eq!(c.trainings(), 11);
+        let mut q = SeedsConfig::of(Preset::Quick, ScenarioName::Tight);
+        assert_eq!(q.trainings(), 21);
+        q.ablation_seeds = Some(vec![3]);
+        let e = q.validate().unwrap_err().to_string();
+        assert!(e.contains("`ablation_seeds`"), "{e}");
+        q.ablation_seeds = Some(vec![]);
+        assert!(q.validate().is_err());
+    }
+
+    #[test]
+    fn bad_grids_name_their_field() {
+        let mut c = SeedsConfig::of(Preset::Quick, ScenarioName::Tight);
+        c.ratios = vec![1.3, 0.5];
+        assert!(c.validate().unwrap_err().to_string().contains("`ratios`"));
+        let mut c = SeedsConfig::of(Preset::Quick, ScenarioName::Tight);
+        c.train_seeds = vec![1, 1];
+        assert!(c
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("`train_seeds`"));
+        let mut c = SeedsConfig::of(Preset::Quick, ScenarioName::Tight);
+        c.ceilings = vec![];
+        assert!(c.validate().unwrap_err().to_string().contains("`ceilings`"));
     }
 }

@@ -6,7 +6,8 @@
 //! resume and never overwrite ([`stages`]), the methods and evaluation groups compared
 //! ([`methods`]), the whole pipeline ([`pipeline::run`]) and its report ([`report`]:
 //! tables, figures, episodes), and the multi-seed study of UWDT against DT with the
-//! weighting's ablation ([`seeds::run`]). The CLI (`uwdt train`, `uwdt entropy`, `uwdt pipeline`, `uwdt seeds`)
+//! weighting's ablation ([`seeds::run`]), both made of the same stage builders
+//! ([`stages`]). The CLI (`uwdt train`, `uwdt entropy`, `uwdt pipeline`, `uwdt seeds`)
 //! only parses its arguments and calls these; long jobs show a progress bar on stderr
 //! ([`progress`]).
 
@@ -23,10 +24,9 @@ mod report;
 pub mod seeds;
 pub mod stages;
 
-pub use config::{Preset, StudyConfig};
+pub use config::{Preset, SeedsConfig, StudyConfig};
 pub use error::StudyError;
 pub use pipeline::run;
-pub use seeds::SeedsConfig;
 
 /// An episode count within [1, `uwdt_dataset::MAX_EPISODES`] (results are kept per
 /// episode).

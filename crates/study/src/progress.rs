@@ -2,7 +2,7 @@
 //! message (training: the loss) and the time left.
 
 use indicatif::{ProgressBar, ProgressStyle};
-use uwdt_train::trainer::{EpochLog, StepLog};
+use uwdt_train::observer::{EpochLog, StepLog};
 use uwdt_train::TrainObserver;
 
 /// A bar of `n` items of `unit` (0 when the length is set later).

@@ -494,7 +494,7 @@ fn add(
         table.features_with(poses, target, &mut buf);
         xs.extend_from_slice(&buf);
         ys.push(s.action as u32);
-        gaps.push(value_spread(&s.values));
+        gaps.push(value_spread(&s.values, uwdt_train::sequence::Spread::Speed));
         let step: i64 = match MetaAction::from_id(s.executed as usize) {
             Some(MetaAction::Faster) => 1,
             Some(MetaAction::Slower) => -1,

@@ -11,9 +11,9 @@
 //! `docs/baselines.md`. The Q-network is `uwdt-nn`'s [`ActionNet`] (the paper's encoder +
 //! MLP).
 
+use crate::observer::{StepLog, TrainObserver};
 use crate::optim::{clip_scale, AdamW};
 use crate::run_dir::{HasLogBytes, RunDir, Tensors};
-use crate::trainer::TrainObserver;
 use crate::transitions::{pick, DatasetTransitions, TransitionBatch};
 use crate::TrainError;
 use candle_core::{Device, Tensor, D};
@@ -281,7 +281,7 @@ pub fn train_cql(
         acc.conservative += l.conservative;
         acc.mean_q += l.mean_q;
         n_acc += 1;
-        observer.step(&crate::trainer::StepLog {
+        observer.step(&StepLog {
             epoch: 0,
             step: u,
             loss: l.loss,

@@ -4,13 +4,14 @@
 //! steps ([`sequence`]), the teacher's entropy weights of the student ([`weights`]), AdamW
 //! with warm-up and gradient clipping ([`optim`]), and the training loop with its run
 //! directory — JSONL log, validation loss, per-epoch checkpoints, resumption
-//! ([`trainer`]). The value-based baselines learn from one-step [`transitions`]: discrete
+//! ([`trainer`]); every loop reports through one [`observer`]. The value-based baselines learn from one-step [`transitions`]: discrete
 //! CQL offline on the dataset ([`cql`]) and discrete SAC online in the simulator
 //! ([`sac`]). A finished run folder is opened, typed, and turned into a policy by
 //! [`run`]; a student's teacher (its run and `entropy.json`) by [`teacher`]. The networks
 //! themselves are `uwdt-nn`'s.
 
 pub mod cql;
+pub mod observer;
 pub mod optim;
 pub mod run;
 mod run_dir;

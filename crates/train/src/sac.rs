@@ -13,9 +13,9 @@
 //! [`SacConfig`] and in `docs/baselines.md`. All networks are `uwdt-nn`'s [`ActionNet`]
 //! (the paper's encoder + MLP); the actor's outputs are logits.
 
+use crate::observer::{StepLog, TrainObserver};
 use crate::optim::{clip_scale, AdamW, ScalarAdam};
 use crate::run_dir::{HasLogBytes, Restored, RunDir, Tensors};
-use crate::trainer::TrainObserver;
 use crate::transitions::{grids, pick, TransitionBatch};
 use crate::TrainError;
 use candle_core::{Device, Tensor, D};
@@ -690,7 +690,7 @@ pub fn train_sac(
             col_rate * 100.0,
             p.updates
         ));
-        observer.step(&crate::trainer::StepLog {
+        observer.step(&StepLog {
             epoch: 0,
             step: col.transitions.saturating_sub(1),
             loss: last.critic,

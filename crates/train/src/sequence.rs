@@ -26,15 +26,32 @@ pub fn returns_to_go(rewards: &[f64], gamma: f64) -> Vec<f64> {
     out
 }
 
-/// How much the speed choice matters at a step: the planner's best root value less the
-/// worst of IDLE's, FASTER's and SLOWER's (≥ 0). Lane changes are left out of the worst:
-/// they are nearly always poor, and counting them would make every state look critical.
-pub fn value_spread(values: &[f64; 5]) -> f64 {
+/// Which root values a step's criticality spread compares (`train.criticality_spread`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Spread {
+    /// The best root value less the worst of IDLE's, FASTER's and SLOWER's: where the
+    /// speed choice matters (a brake before a conflict).
+    #[default]
+    Speed,
+    /// The best root value less the worst of all five: also where a lane change would be
+    /// fatal — in `calibrated`, most of the DT's crashes are a LANE_LEFT at the merge.
+    All,
+}
+
+/// How much the choice matters at a step: the planner's best root value less the worst of
+/// the actions `spread` compares (≥ 0). With [`Spread::Speed`] lane changes are left out
+/// of the worst: in `tight` they are nearly always poor, and counting them would make
+/// every state look critical.
+pub fn value_spread(values: &[f64; 5], spread: Spread) -> f64 {
     let best = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    let worst = [MetaAction::Idle, MetaAction::Faster, MetaAction::Slower]
-        .iter()
-        .map(|a| values[*a as usize])
-        .fold(f64::INFINITY, f64::min);
+    let worst = match spread {
+        Spread::Speed => [MetaAction::Idle, MetaAction::Faster, MetaAction::Slower]
+            .iter()
+            .map(|a| values[*a as usize])
+            .fold(f64::INFINITY, f64::min),
+        Spread::All => values.iter().copied().fold(f64::INFINITY, f64::min),
+    };
     (best - worst).max(0.0)
 }
 
@@ -201,8 +218,6 @@ impl Sequences {
         &self.dataset.episodes[self.all[seq].episode]
     }
 
-    /// Builds the batch of `windows` (each left-padded to `k` slots), computing the
-    /// occupancy grid of every valid step in parallel.
     /// Per-action loss weights ∝ (label frequency among the training episodes)^−`power`,
     /// scaled so the mean weight over the training labels is 1; an action never seen
     /// gets weight 0 (it has no token to weigh). `power` = 0 gives all ones.
@@ -223,11 +238,11 @@ impl Sequences {
 
     /// The mean [`value_spread`] over the training episodes' steps (the normaliser of the
     /// criticality weights).
-    pub fn mean_value_spread(&self) -> f64 {
+    pub fn mean_value_spread(&self, spread: Spread) -> f64 {
         let (mut sum, mut n) = (0.0, 0usize);
         for &i in &self.train {
             for s in &self.dataset.episodes[self.all[i].episode].steps {
-                sum += value_spread(&s.values);
+                sum += value_spread(&s.values, spread);
                 n += 1;
             }
         }
@@ -243,13 +258,20 @@ impl Sequences {
     /// [`Sequences::mean_value_spread`]), so the mean weight over the training steps is 1
     /// and the states where the speed choice matters count most. Padding slots get 1 (the
     /// loss masks them).
-    pub fn criticality_weights(&self, windows: &[Window], k: usize, c: f64, mean: f64) -> Vec<f32> {
+    pub fn criticality_weights(
+        &self,
+        windows: &[Window],
+        k: usize,
+        c: f64,
+        mean: f64,
+        spread: Spread,
+    ) -> Vec<f32> {
         let mut w = vec![1f32; windows.len() * k];
         for (bi, win) in windows.iter().enumerate() {
             let e = self.episode(win.seq);
             let pad = k - win.len;
             for j in 0..win.len {
-                let g = value_spread(&e.steps[win.start + j].values);
+                let g = value_spread(&e.steps[win.start + j].values, spread);
                 w[bi * k + pad + j] = ((1.0 + c * g / mean) / (1.0 + c)) as f32;
             }
         }
@@ -290,6 +312,8 @@ impl Sequences {
         q
     }
 
+    /// Builds the batch of `windows` (each left-padded to `k` slots), computing the
+    /// occupancy grid of every valid step in parallel.
     pub fn batch(
         &self,
         windows: &[Window],
@@ -526,9 +550,17 @@ mod tests {
     #[test]
     fn value_spread_is_the_speed_actions_range() {
         // [LEFT, IDLE, RIGHT, FASTER, SLOWER]
-        assert_eq!(value_spread(&[5.0, 1.0, -3.0, 2.0, 0.5]), 4.5);
-        assert_eq!(value_spread(&[-9.0, 1.0, -9.0, 2.0, 1.5]), 1.0);
-        assert_eq!(value_spread(&[0.0; 5]), 0.0);
+        let speed = Spread::Speed;
+        assert_eq!(value_spread(&[5.0, 1.0, -3.0, 2.0, 0.5], speed), 4.5);
+        assert_eq!(value_spread(&[-9.0, 1.0, -9.0, 2.0, 1.5], speed), 1.0);
+        assert_eq!(value_spread(&[0.0; 5], speed), 0.0);
+        // with every action compared, a fatal lane change counts
+        assert_eq!(value_spread(&[5.0, 1.0, -3.0, 2.0, 0.5], Spread::All), 8.0);
+        assert_eq!(
+            value_spread(&[-9.0, 1.0, -9.0, 2.0, 1.5], Spread::All),
+            11.0
+        );
+        assert_eq!(value_spread(&[0.0; 5], Spread::All), 0.0);
     }
 
     /// Criticality weights follow (1 + c·g/ḡ)/(1 + c): mean 1 over the training steps, the
@@ -549,35 +581,37 @@ mod tests {
                 len: seqs.all[seq].len(),
             })
             .collect();
-        let mean = seqs.mean_value_spread();
-        assert!(mean > 0.0, "the planner's values differ somewhere");
-        let c = 3.0;
-        let w = seqs.criticality_weights(&windows, k, c, mean);
-        let (mut sum, mut n, mut top) = (0.0, 0usize, (0f32, 0f64));
-        for (bi, win) in windows.iter().enumerate() {
-            let e = &seqs.dataset.episodes[seqs.all[win.seq].episode];
-            for j in 0..win.len {
-                let (wt, g) = (
-                    w[bi * k + k - win.len + j],
-                    value_spread(&e.steps[j].values),
-                );
-                let want = (1.0 + c * g / mean) / (1.0 + c);
-                assert!((wt as f64 - want).abs() < 1e-6, "{wt} vs {want}");
-                sum += wt as f64;
-                n += 1;
-                if wt > top.0 {
-                    top = (wt, g);
+        for spread in [Spread::Speed, Spread::All] {
+            let mean = seqs.mean_value_spread(spread);
+            assert!(mean > 0.0, "the planner's values differ somewhere");
+            let c = 3.0;
+            let w = seqs.criticality_weights(&windows, k, c, mean, spread);
+            let (mut sum, mut n, mut top) = (0.0, 0usize, (0f32, 0f64));
+            for (bi, win) in windows.iter().enumerate() {
+                let e = &seqs.dataset.episodes[seqs.all[win.seq].episode];
+                for j in 0..win.len {
+                    let (wt, g) = (
+                        w[bi * k + k - win.len + j],
+                        value_spread(&e.steps[j].values, spread),
+                    );
+                    let want = (1.0 + c * g / mean) / (1.0 + c);
+                    assert!((wt as f64 - want).abs() < 1e-6, "{wt} vs {want}");
+                    sum += wt as f64;
+                    n += 1;
+                    if wt > top.0 {
+                        top = (wt, g);
+                    }
                 }
+                // padding slots carry 1 (masked by the loss)
+                assert!(w[bi * k..bi * k + k - win.len].iter().all(|x| *x == 1.0));
             }
-            // padding slots carry 1 (masked by the loss)
-            assert!(w[bi * k..bi * k + k - win.len].iter().all(|x| *x == 1.0));
+            assert!(
+                (sum / n as f64 - 1.0).abs() < 1e-5,
+                "mean {}",
+                sum / n as f64
+            );
+            assert!(top.0 > 1.0 && top.1 > mean);
         }
-        assert!(
-            (sum / n as f64 - 1.0).abs() < 1e-5,
-            "mean {}",
-            sum / n as f64
-        );
-        assert!(top.0 > 1.0 && top.1 > mean);
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -10,10 +10,11 @@
 //! - `log.jsonl` — one line per update and per epoch; cut back to the checkpoint on resume.
 //! - `summary.json` — when the run is complete.
 
+pub use crate::observer::{EpochLog, LogLine, Quiet, StepLog, TrainObserver};
 use crate::optim::{clip_scale, learning_rate, AdamW};
 use crate::run_dir::{io, write_atomic, HasLogBytes, RunDir};
-use crate::sequence::{Batch, Sequences, Window};
-use crate::weights::{EntropyRange, EntropyWeights};
+use crate::sequence::{Batch, Sequences, Spread, Window};
+use crate::weights::{sample_weights, EntropyRange, EntropyWeights};
 use crate::TrainError;
 use rand::SeedableRng;
 use rand_chacha::ChaCha20Rng;
@@ -69,6 +70,11 @@ pub struct TrainConfig {
     /// weights. 0 (the paper) weighs every token alike. Written only when not 0.
     #[serde(skip_serializing_if = "is_zero")]
     pub criticality: f64,
+    /// Which root values the criticality spread g compares: `speed` (IDLE, FASTER,
+    /// SLOWER — the default) or `all` (lane changes too, so a state where a lane change
+    /// would be fatal counts as critical). Written only when not `speed`.
+    #[serde(skip_serializing_if = "is_speed")]
+    pub criticality_spread: Spread,
     /// Augmentation of the training grids: every background vehicle of a training window
     /// is moved along its heading by an offset drawn uniformly in ±`jitter` metres (one
     /// offset per vehicle for the whole window, from the epoch's seed), below the grid's
@@ -81,6 +87,10 @@ pub struct TrainConfig {
 
 fn is_zero(x: &f64) -> bool {
     *x == 0.0
+}
+
+fn is_speed(s: &Spread) -> bool {
+    *s == Spread::Speed
 }
 
 fn is_half(x: &f64) -> bool {
@@ -106,6 +116,7 @@ impl Default for TrainConfig {
             soft_labels: 0.0,
             soft_mix: 0.5,
             criticality: 0.0,
+            criticality_spread: Spread::Speed,
             jitter: 0.0,
         }
     }
@@ -288,47 +299,6 @@ pub struct RunConfig {
     pub target_return: f64,
 }
 
-/// One update, as logged.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct StepLog {
-    pub epoch: usize,
-    pub step: usize,
-    pub loss: f64,
-    pub lr: f64,
-    pub grad_norm: f64,
-    /// Mean teacher entropy and mean weight of the batch (student only).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub teacher_entropy: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub max_weight: Option<f64>,
-}
-
-/// One line of a sequence run's `log.jsonl`, as read back: `{"kind": "step", …}` or
-/// `{"kind": "epoch", …}`.
-#[derive(Clone, Debug, Deserialize)]
-#[serde(tag = "kind", rename_all = "lowercase")]
-pub enum LogLine {
-    Step(StepLog),
-    Epoch(EpochLog),
-}
-
-/// One finished epoch, as logged.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct EpochLog {
-    pub epoch: usize,
-    pub steps: usize,
-    pub train_loss: f64,
-    /// Unweighted cross-entropy and accuracy on the held-out episodes.
-    pub validation_loss: Option<f64>,
-    pub validation_accuracy: Option<f64>,
-    /// Per action (id order): the share of held-out steps with that label that the model
-    /// predicts (greedily); `None` for an action that never is the label.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub validation_recall: Vec<Option<f64>>,
-    pub seconds: f64,
-    pub steps_per_s: f64,
-}
-
 #[derive(Serialize, Deserialize)]
 struct Progress {
     epochs_done: usize,
@@ -343,19 +313,6 @@ impl HasLogBytes for Progress {
         self.log_bytes
     }
 }
-
-/// What a training loop reports while it runs.
-pub trait TrainObserver {
-    fn start(&mut self, _steps_done: usize, _steps_total: usize) {}
-    fn step(&mut self, _log: &StepLog) {}
-    fn epoch(&mut self, _log: &EpochLog) {}
-    /// A free-form status line (SAC: episodes, return, collision rate).
-    fn message(&mut self, _message: &str) {}
-}
-
-/// An observer that ignores everything.
-pub struct Quiet;
-impl TrainObserver for Quiet {}
 
 /// Summary of a finished run (`summary.json`).
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -612,7 +569,7 @@ pub fn train(
     let val_windows = seqs.validation_windows(k);
     let class_weights = seqs.class_weights(config.model.actions, tc.class_balance);
     let spread_mean = if tc.criticality > 0.0 {
-        let m = seqs.mean_value_spread();
+        let m = seqs.mean_value_spread(tc.criticality_spread);
         if !(m > 0.0 && m.is_finite()) {
             return Err(TrainError::Config(format!(
                 "train.criticality = {} needs the planner's root values, but every training \
@@ -670,15 +627,21 @@ pub fn train(
                 }
                 None => (vec![1.0; batch.targets.len()], None, None),
             };
-            let mut weights: Vec<f32> = weights
-                .iter()
-                .zip(&batch.targets)
-                .map(|(w, &t)| w * class_weights.get(t as usize).copied().unwrap_or(1.0))
-                .collect();
-            if tc.criticality > 0.0 {
-                let c = seqs.criticality_weights(chunk, k, tc.criticality, spread_mean);
-                weights.iter_mut().zip(c).for_each(|(w, c)| *w *= c);
-            }
+            let criticality = (tc.criticality > 0.0).then(|| {
+                seqs.criticality_weights(
+                    chunk,
+                    k,
+                    tc.criticality,
+                    spread_mean,
+                    tc.criticality_spread,
+                )
+            });
+            let weights = sample_weights(
+                &weights,
+                &batch.targets,
+                &class_weights,
+                criticality.as_deref(),
+            );
             let lr = learning_rate(tc.learning_rate, warmup, step);
             let soft = (tc.soft_labels > 0.0).then(|| {
                 seqs.soft_targets(chunk, k, config.model.actions, tc.soft_labels, tc.soft_mix)

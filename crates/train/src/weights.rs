@@ -1,6 +1,9 @@
 //! The student's token weights (Sec. IV-B, Algorithm 1): w̃_t = H_t^β with
 //! β = ln r / ln(H_max / H_min), normalised to batch mean 1 over the valid tokens (eq. 10),
 //! clipped at w_max (eq. 11). H_t is the frozen teacher's entropy (eq. 7).
+//!
+//! [`sample_weights`] is the one place a training token's loss weight is made from its
+//! parts: this entropy weight, the class balance and the criticality.
 
 use serde::{Deserialize, Serialize};
 
@@ -104,6 +107,27 @@ impl EntropyWeights {
     }
 }
 
+/// The loss weight of every token of a batch: its entropy weight (`entropy`, 1 without a
+/// teacher) × its label's class weight (`class_weights[target]`, 1 for a label past the
+/// table) × its criticality (`criticality`, when `train.criticality` > 0), multiplied in
+/// that order.
+pub fn sample_weights(
+    entropy: &[f32],
+    targets: &[u32],
+    class_weights: &[f32],
+    criticality: Option<&[f32]>,
+) -> Vec<f32> {
+    let mut w: Vec<f32> = entropy
+        .iter()
+        .zip(targets)
+        .map(|(w, &t)| w * class_weights.get(t as usize).copied().unwrap_or(1.0))
+        .collect();
+    if let Some(c) = criticality {
+        w.iter_mut().zip(c).for_each(|(w, c)| *w *= c);
+    }
+    w
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -173,6 +197,27 @@ mod tests {
         assert_eq!(
             w.weights(&[0.2, 0.3], &[false, false]).unwrap(),
             vec![0.0, 0.0]
+        );
+    }
+
+    /// A sample's weight is the product of its parts, each 1 where it is off.
+    #[test]
+    fn a_samples_weight_is_the_product_of_its_parts() {
+        let entropy = [1.5f32, 0.5, 1.0];
+        let targets = [0u32, 1, 7];
+        let class = [2.0f32, 0.25];
+        assert_eq!(
+            sample_weights(&entropy, &targets, &class, None),
+            vec![3.0, 0.125, 1.0]
+        );
+        assert_eq!(
+            sample_weights(&entropy, &targets, &class, Some(&[0.5, 4.0, 3.0])),
+            vec![1.5, 0.5, 3.0]
+        );
+        // nothing on: every weight 1
+        assert_eq!(
+            sample_weights(&[1.0; 2], &[0, 1], &[1.0, 1.0], None),
+            vec![1.0, 1.0]
         );
     }
 }

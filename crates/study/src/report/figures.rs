@@ -11,7 +11,7 @@ use uwdt_eval::EpisodeRecord;
 use uwdt_report::{histogram, line_grid, Panel, Series};
 use uwdt_train::cql::CqlLogLine;
 use uwdt_train::sac::SacLogLine;
-use uwdt_train::trainer::LogLine;
+use uwdt_train::observer::LogLine;
 
 /// A curve without a band (lo = hi = mean).
 fn curve(name: &str, x: Vec<f64>, y: Vec<f64>) -> Series {

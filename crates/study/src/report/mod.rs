@@ -5,6 +5,8 @@
 
 mod episodes;
 mod figures;
+mod percent;
+pub(crate) mod seeds;
 mod tables;
 
 use crate::config::{Preset, StudyConfig};

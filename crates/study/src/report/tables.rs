@@ -1,6 +1,7 @@
 //! The report's tables: Table I per group (with the paper's beside it), Table II, the
 //! collisions by kind and the paired UWDT − DT comparison.
 
+use super::percent::{paired_points, wilson_rate};
 use crate::error::Result;
 use crate::methods::{EvalFile, GROUPS, METHODS, MIXED};
 use crate::paper;
@@ -22,18 +23,6 @@ fn pm(s: Option<uwdt_eval::Stat>, scale: f64, digits: usize) -> String {
     })
 }
 
-/// A rate in percent with its Wilson interval.
-fn rate(w: Option<uwdt_eval::Wilson>) -> String {
-    w.map_or("–".into(), |w| {
-        format!(
-            "{:.1} [{:.1}, {:.1}]",
-            w.mean * 100.0,
-            w.ci95[0] * 100.0,
-            w.ci95[1] * 100.0
-        )
-    })
-}
-
 fn table_one_rows(out: &mut String, rows: &[(&str, GroupSummary)]) {
     out.push_str("| method | n | accumulated reward | average speed [m/s] | episode length [steps] | travel distance [m] | reach-exit rate [%] | collision rate [%] | time-to-exit [s] | halt duration [s] |\n|---|---|---|---|---|---|---|---|---|---|\n");
     for (m, g) in rows {
@@ -45,8 +34,8 @@ fn table_one_rows(out: &mut String, rows: &[(&str, GroupSummary)]) {
             pm(g.mean_speed, 1.0, 2),
             pm(g.episode_length_steps, 1.0, 2),
             pm(g.travel_distance_m, 1.0, 1),
-            rate(g.exit_rate),
-            rate(g.collision_rate),
+            wilson_rate(g.exit_rate),
+            wilson_rate(g.collision_rate),
             pm(g.time_to_exit_s, 1.0, 2),
             pm(g.halt_duration_s, 1.0, 2),
         );
@@ -172,18 +161,13 @@ pub fn cross_evaluation(
             let _ = write!(
                 md,
                 " {} (n = {}) | {:.1} | {} |",
-                rate(g.collision_rate),
+                wilson_rate(g.collision_rate),
                 eps.len(),
                 g.exit_rate.map_or(f64::NAN, |w| 100.0 * w.mean),
                 if mi == fi {
                     "–".to_string()
                 } else {
-                    format!(
-                        "{:+.1} [{:+.1}, {:+.1}]",
-                        100.0 * d.mean,
-                        100.0 * d.ci95[0],
-                        100.0 * d.ci95[1]
-                    )
+                    paired_points(d)
                 }
             );
         }
@@ -270,12 +254,10 @@ pub fn against_faster(md: &mut String, evals: &[Vec<EvalFile>]) -> Result<()> {
         }
         let _ = writeln!(
             md,
-            "| {} | {} | {:+.1} [{:+.1}, {:+.1}] | {} | {:.1} % |",
+            "| {} | {} | {} | {} | {:.1} % |",
             METHODS[i].0,
-            rate(Some(w)),
-            100.0 * d.mean,
-            100.0 * d.ci95[0],
-            100.0 * d.ci95[1],
+            wilson_rate(Some(w)),
+            paired_points(d),
             if d.ci95[1] < 0.0 { "yes" } else { "no" },
             100.0 * other as f64 / n.max(1) as f64
         );
@@ -299,19 +281,11 @@ pub fn paired(md: &mut String, evals: &[Vec<EvalFile>]) -> Result<()> {
         let c = paired_difference(u, d, |e| f64::from(u8::from(e.crashed)))?;
         let x = paired_difference(u, d, |e| f64::from(u8::from(e.arrived)))?;
         let r = paired_difference(u, d, |e| e.episode_return())?;
-        let pp = |s: uwdt_eval::Stat| {
-            format!(
-                "{:+.1} [{:+.1}, {:+.1}]",
-                s.mean * 100.0,
-                s.ci95[0] * 100.0,
-                s.ci95[1] * 100.0
-            )
-        };
         let _ = writeln!(
             md,
             "| {group} | {} | {} | {:+.2} [{:+.2}, {:+.2}] |",
-            pp(c),
-            pp(x),
+            paired_points(c),
+            paired_points(x),
             r.mean,
             r.ci95[0],
             r.ci95[1]
