@@ -76,7 +76,8 @@ pub(crate) fn load_scenario(choice: &ScenarioChoice, net: &RoadNetwork) -> Resul
 
 /// `--episodes` within [1, `uwdt_dataset::MAX_EPISODES`] (results are kept per episode).
 pub(crate) fn check_episodes(n: usize) -> Result<()> {
-    Ok(uwdt_study::check_episodes(n)?)
+    uwdt_dataset::check_episode_count(n).map_err(|e| anyhow::anyhow!("--episodes {e}"))?;
+    Ok(())
 }
 
 pub(crate) fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {

@@ -130,6 +130,21 @@ fn io(file: &Path) -> impl FnOnce(std::io::Error) -> DatasetError + '_ {
 /// before anything is allocated for it).
 pub const MAX_EPISODES: usize = 10_000_000;
 
+/// An episode count out of [1, [`MAX_EPISODES`]]: what every command and study setting
+/// that counts episodes refuses (results are kept per episode).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("{0}: expected 1 to {MAX_EPISODES}")]
+pub struct EpisodeCount(pub usize);
+
+/// `n` if it is an episode count within [1, [`MAX_EPISODES`]].
+pub fn check_episode_count(n: usize) -> Result<usize, EpisodeCount> {
+    if (1..=MAX_EPISODES).contains(&n) {
+        Ok(n)
+    } else {
+        Err(EpisodeCount(n))
+    }
+}
+
 /// What a dataset is made of: everything that determines its bytes.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

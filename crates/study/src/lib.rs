@@ -31,11 +31,7 @@ pub use pipeline::run;
 /// An episode count within [1, `uwdt_dataset::MAX_EPISODES`] (results are kept per
 /// episode).
 pub fn check_episodes(n: usize) -> Result<(), StudyError> {
-    let most = uwdt_dataset::MAX_EPISODES;
-    if !(1..=most).contains(&n) {
-        return Err(StudyError::Config(format!(
-            "--episodes {n}: expected 1 to {most}"
-        )));
-    }
-    Ok(())
+    uwdt_dataset::check_episode_count(n)
+        .map(|_| ())
+        .map_err(|e| StudyError::Config(format!("--episodes {e}")))
 }

@@ -10,8 +10,8 @@ use uwdt_eval::study::step_profile;
 use uwdt_eval::EpisodeRecord;
 use uwdt_report::{histogram, line_grid, Panel, Series};
 use uwdt_train::cql::CqlLogLine;
-use uwdt_train::sac::SacLogLine;
 use uwdt_train::observer::LogLine;
+use uwdt_train::sac::SacLogLine;
 
 /// A curve without a band (lo = hi = mean).
 fn curve(name: &str, x: Vec<f64>, y: Vec<f64>) -> Series {
