@@ -170,3 +170,62 @@ def test_render_returns_rgb_frames():
     assert a.dtype == np.uint8 and a.ndim == 3 and a.shape[2] == 3
     assert a.shape == b.shape and not np.array_equal(a, b)
     assert uwdt.RoundaboutEnv().render() is None
+
+
+def test_highway_env_config_keys_at_the_top_level():
+    """highway-env's habit: `config={"duration": 5}` truncates after 10 decisions (2 per
+    second), and `env.unwrapped.config` shows the effective configuration."""
+    env = gym.make("uwdt/Roundabout-v0", config={"duration": 5}, observation="kinematics")
+    assert env.unwrapped.config["duration"] == 5
+    assert env.unwrapped.config["policy_frequency"] == 2
+    lengths = []
+    for seed in range(6):
+        env.reset(seed=seed)
+        n, done, trunc = 0, False, False
+        while not done:
+            _, _, te, trunc, _ = env.step(4)  # SLOWER: rarely crashes, never exits early
+            n += 1
+            done = te or trunc
+        lengths.append((n, trunc))
+    assert all(n <= 10 for n, _ in lengths)
+    assert any(n == 10 and t for n, t in lengths), lengths
+
+
+def test_the_effective_config_round_trips_and_highway_types_are_read():
+    env = uwdt.RoundaboutEnv(scenario="tight", config={"observation": {"type": "Kinematics"}})
+    c = env.config
+    assert c["observation"] == {"type": "Kinematics"} and c["action"] == {"type": "DiscreteMetaAction"}
+    assert env.observation_space.shape == (5, 5)
+    again = uwdt.RoundaboutEnv(config=c)
+    assert again.config == c
+    a, b = env.reset(seed=9), again.reset(seed=9)
+    np.testing.assert_array_equal(a[0], b[0])
+    assert a[1]["episode_seed"] == b[1]["episode_seed"]
+
+
+@pytest.mark.parametrize(
+    "config, names",
+    [
+        ({"screen_width": 600}, "screen_width"),
+        ({"vehicles_count": 10}, "vehicles_count"),
+        ({"observation": {"type": "TimeToCollision"}}, "observation"),
+        ({"observation": {"type": "OccupancyGrid", "grid_size": [[-5, 5], [-5, 5]]}}, "observation"),
+        ({"action": {"type": "ContinuousAction"}}, "action"),
+        ({"duration": 5, "env": {"duration": 6}}, "duration"),
+    ],
+)
+def test_highway_env_keys_without_a_meaning_here_are_refused_by_name(config, names):
+    with pytest.raises(ValueError, match=names):
+        uwdt.RoundaboutEnv(config=config)
+
+
+def test_observation_argument_and_config_must_agree():
+    with pytest.raises(ValueError, match="observation"):
+        uwdt.RoundaboutEnv(observation="grid", config={"observation": {"type": "Kinematics"}})
+
+
+def test_the_top_level_env_keys_are_the_scenarios_env_fields():
+    from uwdt import _args
+
+    env = uwdt.RoundaboutEnv(observation="none")
+    assert set(json.loads(env._sim.config_json)["env"]) == set(_args.ENV_KEYS)

@@ -73,9 +73,54 @@ def test_unseeded_environments_differ_and_seed_lists_work():
     v = uwdt.RoundaboutVectorEnv(num_envs=3)
     _, info = v.reset()
     assert len(set(info["episode_seed"].tolist())) == 3
-    _, again = v.reset(seed=[0, 1, 2])
+    # unseeded, the run seed comes from the OS's entropy: another vector env differs
+    w = uwdt.RoundaboutVectorEnv(num_envs=3)
+    _, other = w.reset()
+    assert v.run_seed is not None and w.run_seed != v.run_seed
+    assert other["episode_seed"].tolist() != info["episode_seed"].tolist()
+    s = v.run_seed
+    _, again = v.reset(seed=[s, s + 1, s + 2])
     assert info["episode_seed"].tolist() == again["episode_seed"].tolist()
     # None in a list: that environment's stream goes on (its second episode)
-    _, mixed = v.reset(seed=[0, None, 2])
+    _, mixed = v.reset(seed=[s, None, s + 2])
     assert mixed["episode_seed"][0] == info["episode_seed"][0]
     assert mixed["episode_seed"][1] != info["episode_seed"][1]
+
+
+def _uwdt_env(observation="kinematics"):
+    return lambda: gym.make("uwdt/Roundabout-v0", observation=observation)
+
+
+def test_gymnasium_sync_and_async_vector_envs_reset_and_step():
+    """gymnasium's own vector classes (the CleanRL pattern) over uwdt envs: their info
+    arrays take `episode_seed`'s type, uint64, so seeds past 2**63 - 1 fit."""
+    seeds = list(range(8))
+    for cls in (gym.vector.SyncVectorEnv, gym.vector.AsyncVectorEnv):
+        v = cls([_uwdt_env() for _ in seeds])
+        try:
+            _, info = v.reset(seed=seeds)
+            ep = info["episode_seed"]
+            assert ep.dtype == np.uint64
+            assert (ep >= 2**63).any(), "these seeds include an episode seed past int64"
+            singles = [uwdt.RoundaboutEnv(observation="kinematics").reset(seed=s)[1]["episode_seed"] for s in seeds]
+            assert ep.tolist() == [int(x) for x in singles]
+            for t in range(12):
+                _, r, te, tr, info = v.step(np.full(len(seeds), 3, dtype=np.int64))
+                assert r.shape == (len(seeds),)
+        finally:
+            v.close()
+
+
+def test_unseeded_single_envs_start_apart():
+    """Four envs never given a seed draw four run seeds, as gymnasium's do: a
+    SyncVectorEnv of them is not four copies of one world."""
+    v = gym.vector.SyncVectorEnv([_uwdt_env() for _ in range(4)])
+    _, info = v.reset()
+    assert len(set(info["episode_seed"].tolist())) == 4
+    run_seeds = [e.unwrapped.run_seed for e in v.envs]
+    assert len(set(run_seeds)) == 4
+    # the drawn run seed replays the episode
+    env = uwdt.RoundaboutEnv(observation="none")
+    _, again = env.reset(seed=run_seeds[0])
+    assert again["episode_seed"] == info["episode_seed"][0]
+    v.close()

@@ -27,8 +27,11 @@ class RoundaboutEnv(gym.Env):
         render_scale: pixels per metre of `render()`.
 
     Seeds: `reset(seed=S)` starts episode 0 of run seed S and each later `reset()` the
-    next one, the same episodes as `uwdt eval --seed S`; an environment never seeded plays
-    run seed 0. `reset(options=...)` takes `density` ("low" | "medium" | "high"),
+    next one, the same episodes as `uwdt eval --seed S`. An environment never seeded draws
+    its run seed from the operating system's entropy on its first reset, as gymnasium
+    does (`run_seed` says which; `reset(seed=env.run_seed)` replays it).
+    `info["episode_seed"]` is a `numpy.uint64` (it spans 0 to 2**64 - 1, past a C long).
+    `reset(options=...)` takes `density` ("low" | "medium" | "high"),
     `n_interact` (an int) or `state` (a world state in the golden-trace JSON schema).
 
     Not thread-safe: give each thread its own environment (a second thread stepping the
@@ -41,15 +44,15 @@ class RoundaboutEnv(gym.Env):
         self,
         config: Any = None,
         scenario: Optional[str] = None,
-        observation: str = "grid",
+        observation: Optional[str] = None,
         render_mode: Optional[str] = None,
         render_scale: float = 4.0,
     ):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f'render_mode: {render_mode!r}, expected None or "rgb_array"')
-        if not isinstance(observation, str):
-            raise ValueError(f'observation: {observation!r}, expected "grid", "kinematics" or "none"')
-        toml_text, origin, json_text = _args.config(config)
+        toml_text, origin, json_text, config_observation = _args.config(config)
+        observation = _args.observation(observation, config_observation)
+        self._observation = observation
         self._sim = _uwdt.Simulator(
             config_toml=toml_text,
             config_origin=origin,
@@ -65,15 +68,31 @@ class RoundaboutEnv(gym.Env):
         self.action_space = spaces.Discrete(5)
         dt, _ = self._sim.timing
         self.metadata = dict(self.metadata, render_fps=round(1.0 / dt))
+        # the run seed of the episode stream; None until the first reset
+        self.run_seed: Optional[int] = None
+
+    @property
+    def config(self) -> dict:
+        """The effective configuration as highway-env's `env.unwrapped.config` shows it:
+        the `[scenario.env]` keys (`duration`, `policy_frequency`, ...) at the top level
+        beside the scenario's fields, `observation` and `action` as highway-env types
+        them. A copy: passed back as `config=`, it makes the same environment."""
+        return _args.effective_config(self._sim.config_json, self._observation)
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
         seed = _args.seed(seed)
         kwargs = _args.reset_options(options)
+        if seed is None and self.run_seed is None and "state_json" not in kwargs:
+            seed = _args.fresh_seed()
         super().reset(seed=seed)
-        return self._sim.reset(seed=seed, **kwargs)
+        obs, info = self._sim.reset(seed=seed, **kwargs)
+        if seed is not None:
+            self.run_seed = seed
+        return obs, _typed(info)
 
     def step(self, action):
-        return self._sim.step(_args.action(action))
+        obs, reward, terminated, truncated, info = self._sim.step(_args.action(action))
+        return obs, reward, terminated, truncated, _typed(info)
 
     def render(self):
         if self.render_mode is None:
@@ -84,3 +103,11 @@ class RoundaboutEnv(gym.Env):
     def state(self) -> dict:
         """The current world state, in the golden-trace JSON schema (`options["state"]`)."""
         return json.loads(self._sim.state_json())
+
+
+def _typed(info: dict) -> dict:
+    """`episode_seed` as numpy's uint64: gymnasium's vector classes make an array of a
+    key's type, and a Python int past 2**63 - 1 overflows their int64."""
+    if info.get("episode_seed") is not None:
+        info["episode_seed"] = np.uint64(info["episode_seed"])
+    return info

@@ -18,7 +18,8 @@ class RoundaboutVectorEnv(VectorEnv):
 
     Environment i of `reset(seed=S)` is a `RoundaboutEnv` reset with seed S + i (or the
     i-th of a list of seeds), so the batch equals N single environments, whatever
-    `threads` is (default: one per core). A first reset without a seed uses S = 0.
+    `threads` is (default: one per core). A first reset without a seed draws S from the
+    operating system's entropy, as gymnasium does (`run_seed` says which).
     `info` holds arrays of length N (`speed`, `crashed`, `arrived`, `on_exit_lane`,
     `distance`, `raw_reward`, `episode_seed`, `n_interact`) with gymnasium's `_key` masks;
     after a step `_reset` marks the environments that were reset. `scenario` and `config`
@@ -34,7 +35,7 @@ class RoundaboutVectorEnv(VectorEnv):
         num_envs: int = 1,
         config: Any = None,
         scenario: Optional[str] = None,
-        observation: str = "grid",
+        observation: Optional[str] = None,
         threads: Optional[int] = None,
         render_mode: Optional[str] = None,
     ):
@@ -44,9 +45,9 @@ class RoundaboutVectorEnv(VectorEnv):
             raise ValueError(f"threads: {threads!r}, expected a positive integer or None")
         if render_mode is not None:
             raise ValueError(f"render_mode: {render_mode!r}: the vector environment does not render (use RoundaboutEnv)")
-        if not isinstance(observation, str):
-            raise ValueError(f'observation: {observation!r}, expected "grid", "kinematics" or "none"')
-        toml_text, origin, json_text = _args.config(config)
+        toml_text, origin, json_text, config_observation = _args.config(config)
+        observation = _args.observation(observation, config_observation)
+        self._observation = observation
         self._sim = _uwdt.VecSimulator(
             num_envs,
             config_toml=toml_text,
@@ -64,21 +65,36 @@ class RoundaboutVectorEnv(VectorEnv):
         self.single_action_space = spaces.Discrete(5)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
+        # S of the last reset with one seed (None before it, or after a list of seeds)
+        self.run_seed: Optional[int] = None
         self._seeded = False
 
+    @property
+    def config(self) -> dict:
+        """The effective configuration as highway-env's `env.unwrapped.config` shows it:
+        the `[scenario.env]` keys (`duration`, `policy_frequency`, ...) at the top level
+        beside the scenario's fields, `observation` and `action` as highway-env types
+        them. A copy: passed back as `config=`, it makes the same environment."""
+        return _args.effective_config(self._sim.config_json, self._observation)
+
     def reset(self, *, seed: Any = None, options: Optional[dict] = None):
+        if seed is None and not self._seeded:
+            # S + N - 1 stays within 2**64 - 1
+            seed = _args.fresh_seed() % (_args.MAX_SEED - self.num_envs + 2)
         if seed is None:
-            seeds = None if self._seeded else list(range(self.num_envs))
+            seeds = None
         elif isinstance(seed, (list, tuple)):
             if len(seed) != self.num_envs:
                 raise ValueError(f"seed: {len(seed)} seeds for {self.num_envs} environments")
             # as gymnasium's vector envs: None leaves that environment's stream to go on
             seeds = [None if s is None else _args.seed(s, f"seed[{i}]") for i, s in enumerate(seed)]
+            self.run_seed = None
         else:
             s = _args.seed(seed)
             if s + self.num_envs - 1 > _args.MAX_SEED:
                 raise ValueError(f"seed: {s} + {self.num_envs - 1} exceeds 2**64 - 1")
             seeds = [s + i for i in range(self.num_envs)]
+            self.run_seed = s
         kwargs = _args.reset_options(options, allow_state=False)
         obs, info = self._sim.reset(seeds=seeds, **kwargs)
         self._seeded = True

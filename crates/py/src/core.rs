@@ -234,7 +234,8 @@ pub struct Episode {
 /// One environment: a stream of episodes. `reset(seed = S)` starts episode 0 of run seed
 /// `S`, whose scenario seed is `episode_seed(S, 0)`; each later `reset()` without a seed
 /// starts the next episode of the same run — the episodes `uwdt eval --seed S` plays. An
-/// environment never seeded plays run seed 0.
+/// environment never seeded plays run seed 0 (the Python classes give it one drawn from
+/// the operating system's entropy first, as gymnasium does).
 #[derive(Clone, Debug)]
 pub struct EnvCore {
     pub settings: Arc<Settings>,

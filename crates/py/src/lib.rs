@@ -258,6 +258,15 @@ impl Simulator {
             .reshape([img.height, img.width, 3].as_slice())
     }
 
+    /// The effective scenario configuration (every field, the named scenario's values
+    /// where the configuration left them out) as JSON.
+    #[getter]
+    fn config_json(&self) -> PyResult<String> {
+        let g = exclusive(&self.core, "environment")?;
+        serde_json::to_string(&g.settings.scenario)
+            .map_err(|e| PyRuntimeError::new_err(e.to_string()))
+    }
+
     /// The current world state as JSON in the golden-trace schema (`options["state"]`).
     fn state_json(&self) -> PyResult<String> {
         let g = exclusive(&self.core, "environment")?;
@@ -347,6 +356,14 @@ impl VecSimulator {
     #[getter]
     fn shape(&self) -> Vec<usize> {
         self.shape.clone()
+    }
+
+    /// As `Simulator.config_json` (every environment of the batch has the same).
+    #[getter]
+    fn config_json(&self) -> PyResult<String> {
+        let g = exclusive(&self.core, "vector environment")?;
+        let s = &g.envs.first().expect("at least one environment").settings;
+        serde_json::to_string(&s.scenario).map_err(|e| PyRuntimeError::new_err(e.to_string()))
     }
 
     #[getter]
