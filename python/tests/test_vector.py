@@ -124,3 +124,9 @@ def test_unseeded_single_envs_start_apart():
     _, again = env.reset(seed=run_seeds[0])
     assert again["episode_seed"] == info["episode_seed"][0]
     v.close()
+
+
+def test_numpy_integers_are_counts_too():
+    v = uwdt.RoundaboutVectorEnv(num_envs=np.int64(3), threads=np.int32(2), observation="none")
+    obs, _ = v.reset(seed=0)
+    assert v.num_envs == 3 and obs.shape[0] == 3

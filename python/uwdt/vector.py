@@ -2,6 +2,7 @@
 released, into one numpy batch — `gymnasium.make_vec("uwdt/Roundabout-v0", num_envs=N)`."""
 from __future__ import annotations
 
+import numbers
 from typing import Any, Optional
 
 import numpy as np
@@ -39,10 +40,15 @@ class RoundaboutVectorEnv(VectorEnv):
         threads: Optional[int] = None,
         render_mode: Optional[str] = None,
     ):
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+        # numpy integers too, as elsewhere (gymnasium passes what the user gave)
+        if isinstance(num_envs, bool) or not isinstance(num_envs, numbers.Integral) or num_envs < 1:
             raise ValueError(f"num_envs: {num_envs!r}, expected a positive integer")
-        if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+        num_envs = int(num_envs)
+        if threads is not None and (
+            isinstance(threads, bool) or not isinstance(threads, numbers.Integral) or threads < 1
+        ):
             raise ValueError(f"threads: {threads!r}, expected a positive integer or None")
+        threads = None if threads is None else int(threads)
         if render_mode is not None:
             raise ValueError(f"render_mode: {render_mode!r}: the vector environment does not render (use RoundaboutEnv)")
         toml_text, origin, json_text, config_observation = _args.config(config)
