@@ -229,3 +229,33 @@ def test_the_top_level_env_keys_are_the_scenarios_env_fields():
 
     env = uwdt.RoundaboutEnv(observation="none")
     assert set(json.loads(env._sim.config_json)["env"]) == set(_args.ENV_KEYS)
+
+
+@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
+def test_a_copy_steps_as_the_original(how):
+    """rl-agents' planners deep-copy the env; subprocess vector envs pickle it: the copy
+    goes on from the same state, episode after episode, as the original does."""
+    import copy
+    import pickle
+
+    env = gym.make("uwdt/Roundabout-v0", scenario="tight")
+    env.reset(seed=12)
+    for a in (3, 3, 1):
+        env.step(a)
+    twin = copy.deepcopy(env) if how == "deepcopy" else pickle.loads(pickle.dumps(env))
+    assert twin.unwrapped.config == env.unwrapped.config
+    for t in range(40):  # past the episode's end: the next episodes of the stream agree too
+        a = (3, 1, 4, 0, 2)[t % 5]
+        x, y = env.step(a), twin.step(a)
+        np.testing.assert_array_equal(x[0], y[0])
+        assert x[1:4] == y[1:4]
+        assert {k: v for k, v in x[4].items() if k != "lane_index"} == {
+            k: v for k, v in y[4].items() if k != "lane_index"
+        } and tuple(x[4]["lane_index"]) == tuple(y[4]["lane_index"])
+        if x[2] or x[3]:
+            a0, b0 = env.reset(), twin.reset()
+            np.testing.assert_array_equal(a0[0], b0[0])
+            assert a0[1]["episode_seed"] == b0[1]["episode_seed"]
+    # a copy before the first reset is fine too
+    fresh = copy.deepcopy(uwdt.RoundaboutEnv(observation="none"))
+    assert fresh.reset(seed=1)[1]["episode_seed"] == uwdt.RoundaboutEnv(observation="none").reset(seed=1)[1]["episode_seed"]

@@ -100,6 +100,24 @@ class RoundaboutEnv(gym.Env):
             return None
         return self._sim.render(scale=self.render_scale)
 
+    def __getstate__(self) -> dict:
+        # the native simulator is carried as its configuration and a snapshot (the episode
+        # stream's position and the world being played): pickle, copy.deepcopy and
+        # subprocess vector envs get an environment that steps as this one does
+        state = self.__dict__.copy()
+        sim = state.pop("_sim")
+        state["_sim_config_json"] = sim.config_json
+        state["_sim_snapshot"] = sim.snapshot()
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        state = dict(state)
+        config_json = state.pop("_sim_config_json")
+        snapshot = state.pop("_sim_snapshot")
+        self.__dict__.update(state)
+        self._sim = _uwdt.Simulator(config_json=config_json, observation=self._observation)
+        self._sim.restore(snapshot)
+
     def state(self) -> dict:
         """The current world state, in the golden-trace JSON schema (`options["state"]`)."""
         return json.loads(self._sim.state_json())

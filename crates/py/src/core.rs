@@ -244,6 +244,30 @@ pub struct EnvCore {
     pub episode: Option<Episode>,
 }
 
+/// An environment as text (what `pickle` and `copy.deepcopy` carry): the stream's
+/// position and the episode being played — its world as a golden-trace state, with what
+/// that schema leaves out (the arrival flag, the distance so far) beside it.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct Snapshot {
+    run_seed: u64,
+    next_episode: usize,
+    episode: Option<EpisodeSnapshot>,
+}
+
+#[derive(serde::Serialize, serde::Deserialize)]
+struct EpisodeSnapshot {
+    state: StateJson,
+    arrived: bool,
+    distance_travelled: f64,
+    seed: Option<u64>,
+    scenario: ScenarioInfo,
+    done: bool,
+    steps: usize,
+    total_reward: f64,
+    /// The last step's (action id, reward, raw reward, terminated, truncated).
+    last: Option<(usize, f64, f64, bool, bool)>,
+}
+
 impl EnvCore {
     pub fn new(settings: Arc<Settings>) -> Self {
         Self {
@@ -252,6 +276,77 @@ impl EnvCore {
             next_episode: 0,
             episode: None,
         }
+    }
+
+    /// This environment as text, for [`EnvCore::restore`].
+    pub fn snapshot(&self) -> String {
+        let episode = self.episode.as_ref().map(|e| EpisodeSnapshot {
+            state: StateJson::from_world(&e.world, e.seed, e.scenario.clone(), Default::default()),
+            arrived: e.world.arrived,
+            distance_travelled: e.world.distance_travelled,
+            seed: e.seed,
+            scenario: e.scenario.clone(),
+            done: e.done,
+            steps: e.steps,
+            total_reward: e.total_reward,
+            last: e.last.as_ref().map(|l| {
+                (
+                    l.action.id(),
+                    l.reward,
+                    l.raw_reward,
+                    l.terminated,
+                    l.truncated,
+                )
+            }),
+        });
+        serde_json::to_string(&Snapshot {
+            run_seed: self.run_seed,
+            next_episode: self.next_episode,
+            episode,
+        })
+        .expect("a snapshot is plain data")
+    }
+
+    /// Takes the stream position and the episode of a [`EnvCore::snapshot`] (of an
+    /// environment with the same settings).
+    pub fn restore(&mut self, text: &str) -> Result<(), BadInput> {
+        let snap: Snapshot =
+            serde_json::from_str(text).map_err(|e| bad(format!("an environment snapshot: {e}")))?;
+        let episode = match snap.episode {
+            None => None,
+            Some(e) => {
+                let mut world = e
+                    .state
+                    .to_world(self.settings.net.clone())
+                    .map_err(|err| bad(format!("an environment snapshot's world: {err}")))?;
+                world.arrived = e.arrived;
+                world.distance_travelled = e.distance_travelled;
+                let last = match e.last {
+                    None => None,
+                    Some((a, reward, raw_reward, terminated, truncated)) => Some(StepReport {
+                        action: MetaAction::from_id(a)
+                            .ok_or_else(|| bad(format!("an environment snapshot: action {a}")))?,
+                        reward,
+                        raw_reward,
+                        terminated,
+                        truncated,
+                    }),
+                };
+                Some(Episode {
+                    world,
+                    seed: e.seed,
+                    scenario: e.scenario,
+                    done: e.done,
+                    steps: e.steps,
+                    total_reward: e.total_reward,
+                    last,
+                })
+            }
+        };
+        self.run_seed = snap.run_seed;
+        self.next_episode = snap.next_episode;
+        self.episode = episode;
+        Ok(())
     }
 
     /// Starts an episode and writes its first observation into `obs`.

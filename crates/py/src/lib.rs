@@ -267,6 +267,17 @@ impl Simulator {
             .map_err(|e| PyRuntimeError::new_err(e.to_string()))
     }
 
+    /// The environment as text: its episode stream's position and the episode being
+    /// played (`RoundaboutEnv`'s pickling and deep copies).
+    fn snapshot(&self) -> PyResult<String> {
+        Ok(exclusive(&self.core, "environment")?.snapshot())
+    }
+
+    /// Takes a `snapshot()` of an environment with the same settings.
+    fn restore(&self, text: &str) -> PyResult<()> {
+        Ok(exclusive(&self.core, "environment")?.restore(text)?)
+    }
+
     /// The current world state as JSON in the golden-trace schema (`options["state"]`).
     fn state_json(&self) -> PyResult<String> {
         let g = exclusive(&self.core, "environment")?;
