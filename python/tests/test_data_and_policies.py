@@ -31,6 +31,14 @@ def test_load_dataset_equals_the_npz_export(dataset_dir, tmp_path):
     ep = ds.episode(3)
     assert ep["observations"].shape[0] == len(ep["actions"]) + 1
     assert sum(1 for _ in ds) == 8
+    # ds[i] as a list's: episode(i), negative from the end
+    for i, j in ((3, 3), (-1, 7), (-8, 0)):
+        np.testing.assert_array_equal(ds[i]["actions"], ds.episode(j)["actions"])
+        assert ds[i]["seed"] == ds.episode(j)["seed"]
+    with pytest.raises(ValueError, match="episode"):
+        ds[8]
+    with pytest.raises(ValueError, match="episode"):
+        ds[-9]
 
 
 def test_bad_datasets_are_named(tmp_path, dataset_dir):

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import numbers
 import os
 from typing import Any, Dict, Iterator, Optional
 
@@ -60,6 +61,12 @@ class Dataset:
         ep["crashed"] = bool(a["episode_crashed"][i])
         ep["arrived_at_end"] = bool(a["episode_arrived"][i])
         return ep
+
+    def __getitem__(self, i: int) -> Dict[str, Any]:
+        """`ds[i]`: `episode(i)`; a negative index counts from the end, as a list's."""
+        if isinstance(i, numbers.Integral) and not isinstance(i, bool) and -len(self) <= i < 0:
+            i = len(self) + int(i)
+        return self.episode(i)
 
     def __iter__(self) -> Iterator[Dict[str, Any]]:
         for i in range(len(self)):
