@@ -87,6 +87,10 @@ def test_unseeded_environments_differ_and_seed_lists_work():
     assert mixed["episode_seed"][1] != info["episode_seed"][1]
 
 
+def _seeded(seed):
+    return gym.make("uwdt/Roundabout-v0", observation="none")
+
+
 def _uwdt_env(observation="kinematics"):
     return lambda: gym.make("uwdt/Roundabout-v0", observation=observation)
 
@@ -130,3 +134,18 @@ def test_numpy_integers_are_counts_too():
     v = uwdt.RoundaboutVectorEnv(num_envs=np.int64(3), threads=np.int32(2), observation="none")
     obs, _ = v.reset(seed=0)
     assert v.num_envs == 3 and obs.shape[0] == 3
+
+
+def test_the_batch_info_has_the_single_envs_keys():
+    """The keys a single env's info has, as gymnasium's SyncVectorEnv batches them."""
+    v = uwdt.RoundaboutVectorEnv(num_envs=3, observation="none")
+    _, info = v.reset(seed=40)
+    _, single = uwdt.RoundaboutEnv(observation="none").reset(seed=41)
+    assert info["n_circ"][1] == single["n_circ"] and info["n_interact"][1] == single["n_interact"]
+    assert info["lane_index"].dtype == object and info["lane_index"][1] == tuple(single["lane_index"])
+    for k, x in single["rewards"].items():
+        assert info["rewards"][k][1] == x and info["rewards"]["_" + k].all()
+    sync = gym.vector.SyncVectorEnv([lambda s=s: _seeded(s) for s in (40, 41, 42)])
+    _, ref = sync.reset(seed=[40, 41, 42])
+    for k in ("n_circ", "n_interact", "rewards", "lane_index", "episode_seed"):
+        assert k in ref and k in info, k

@@ -22,7 +22,9 @@ class RoundaboutVectorEnv(VectorEnv):
     `threads` is (default: one per core). A first reset without a seed draws S from the
     operating system's entropy, as gymnasium does (`run_seed` says which).
     `info` holds arrays of length N (`speed`, `crashed`, `arrived`, `on_exit_lane`,
-    `distance`, `raw_reward`, `episode_seed`, `n_interact`) with gymnasium's `_key` masks;
+    `distance`, `raw_reward`, `episode_seed`, `n_circ`, `n_interact`, `lane_index` as
+    `(from, to, id)` tuples, and `rewards`, a dict of arrays of highway-env's reward
+    terms) with gymnasium's `_key` masks;
     after a step `_reset` marks the environments that were reset. `scenario` and `config`
     are `RoundaboutEnv`'s.
 
@@ -113,9 +115,19 @@ class RoundaboutVectorEnv(VectorEnv):
 
 
 def _masked(info: dict, n: int) -> dict:
-    """gymnasium's vector info: every key has a boolean `_key` array (here all set)."""
+    """gymnasium's vector info: every key has a boolean `_key` array (here all set), a
+    nested dict (`rewards`) its own, and `lane_index` is an object array of tuples, as
+    gymnasium's vector classes make of N single environments' infos."""
     out = dict(info)
     for k in list(info):
-        if not k.startswith("_"):
-            out["_" + k] = np.ones(n, dtype=bool)
+        if k.startswith("_"):
+            continue
+        if isinstance(info[k], dict):
+            out[k] = _masked(info[k], n)
+        elif isinstance(info[k], list):
+            arr = np.empty(n, dtype=object)
+            for i, x in enumerate(info[k]):
+                arr[i] = x
+            out[k] = arr
+        out["_" + k] = np.ones(n, dtype=bool)
     return out

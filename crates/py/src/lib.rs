@@ -23,6 +23,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::sync::{Arc, Mutex, MutexGuard, TryLockError};
 use uwdt_sim::state::StateJson;
+use uwdt_sim::RoadNetwork;
 
 impl From<BadInput> for PyErr {
     fn from(e: BadInput) -> Self {
@@ -299,7 +300,11 @@ pub struct VecSimulator {
 /// What a batch step returns beside the observations, as arrays of length N.
 type BatchInfo<'py> = Bound<'py, PyDict>;
 
-fn batch_info<'py>(py: Python<'py>, reports: &[&Report]) -> PyResult<BatchInfo<'py>> {
+fn batch_info<'py>(
+    py: Python<'py>,
+    net: &RoadNetwork,
+    reports: &[&Report],
+) -> PyResult<BatchInfo<'py>> {
     let d = PyDict::new(py);
     let f64s = |f: &dyn Fn(&Report) -> f64| reports.iter().map(|r| f(r)).collect::<Vec<f64>>();
     let bools = |f: &dyn Fn(&Report) -> bool| reports.iter().map(|r| f(r)).collect::<Vec<bool>>();
@@ -334,6 +339,41 @@ fn batch_info<'py>(py: Python<'py>, reports: &[&Report]) -> PyResult<BatchInfo<'
             .collect::<Vec<i64>>()
             .into_pyarray(py),
     )?;
+    d.set_item(
+        "n_circ",
+        reports
+            .iter()
+            .map(|r| r.scenario.n_circ as i64)
+            .collect::<Vec<i64>>()
+            .into_pyarray(py),
+    )?;
+    // a list of (from, to, id) tuples: the Python side makes it gymnasium's object array
+    let lanes: Vec<(String, String, u8)> = reports
+        .iter()
+        .map(|r| {
+            let (from, to, id) = net.lane_names(r.info.lane_index);
+            (from.to_string(), to.to_string(), id)
+        })
+        .collect();
+    d.set_item("lane_index", lanes)?;
+    let rw = PyDict::new(py);
+    rw.set_item(
+        "collision_reward",
+        f64s(&|r| r.info.rewards.collision_reward).into_pyarray(py),
+    )?;
+    rw.set_item(
+        "high_speed_reward",
+        f64s(&|r| r.info.rewards.high_speed_reward).into_pyarray(py),
+    )?;
+    rw.set_item(
+        "lane_change_reward",
+        f64s(&|r| r.info.rewards.lane_change_reward).into_pyarray(py),
+    )?;
+    rw.set_item(
+        "on_road_reward",
+        f64s(&|r| r.info.rewards.on_road_reward).into_pyarray(py),
+    )?;
+    d.set_item("rewards", rw)?;
     Ok(d)
 }
 
@@ -399,7 +439,8 @@ impl VecSimulator {
         let mut obs = vec![0f32; n * m];
         let core = &mut *g;
         let reports = py.detach(|| core.reset(seeds.as_deref(), &options, &mut obs))?;
-        let info = batch_info(py, &reports.iter().collect::<Vec<_>>())?;
+        let net = core.envs[0].settings.net.clone();
+        let info = batch_info(py, &net, &reports.iter().collect::<Vec<_>>())?;
         let mut shape = vec![n];
         shape.extend_from_slice(&self.shape);
         Ok((array(py, obs, &shape)?, info))
@@ -426,7 +467,12 @@ impl VecSimulator {
         let mut obs = vec![0f32; n * m];
         let core = &mut *g;
         let steps = py.detach(|| core.step(&actions, &mut obs))?;
-        let info = batch_info(py, &steps.iter().map(|s| &s.report).collect::<Vec<_>>())?;
+        let net = core.envs[0].settings.net.clone();
+        let info = batch_info(
+            py,
+            &net,
+            &steps.iter().map(|s| &s.report).collect::<Vec<_>>(),
+        )?;
         info.set_item(
             "_reset",
             steps
