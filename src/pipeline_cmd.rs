@@ -12,7 +12,7 @@ use uwdt_study::{Preset, SeedsConfig, StudyConfig};
 #[derive(Args)]
 pub struct PipelineArgs {
     /// Scale of the study: `quick` (1,000 expert episodes and short training: every table
-    /// and figure in about 20 minutes on 2 cores, not the paper's scale) or `paper` (5,400 expert
+    /// and figure in about 16 minutes on 2 cores, not the paper's scale) or `paper` (5,400 expert
     /// episodes, 4,320 of them with recovery states, 30 epochs, 100 episodes per density:
     /// about three hours on 2 cores).
     #[arg(long, default_value = "quick", value_parser = Preset::NAMES)]

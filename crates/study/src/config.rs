@@ -10,8 +10,8 @@ use uwdt_train::settings::{check_plays_simulator, BaselineFile, TrainFile};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Preset {
-    /// 1,000 expert episodes and short training: every table and figure in about 20
-    /// minutes on 2 cores (1,215 s of stages measured with builds beside them; not the paper's scale).
+    /// 1,000 expert episodes and short training: every table and figure in about 16
+    /// minutes on 2 cores (987 s measured with nothing beside it; not the paper's scale).
     Quick,
     /// The paper's scale: its 5,400 expert episodes (4,320 of them with recovery states),
     /// 30 epochs at η = 3e-4 with criticality weighting (Table III's η and epochs learn
