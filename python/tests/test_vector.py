@@ -149,3 +149,5 @@ def test_the_batch_info_has_the_single_envs_keys():
     _, ref = sync.reset(seed=[40, 41, 42])
     for k in ("n_circ", "n_interact", "rewards", "lane_index", "episode_seed"):
         assert k in ref and k in info, k
+    # the batch's effective configuration is its single envs'
+    assert v.config == uwdt.RoundaboutEnv(observation="none").config

@@ -79,10 +79,7 @@ class RoundaboutVectorEnv(VectorEnv):
 
     @property
     def config(self) -> dict:
-        """The effective configuration as highway-env's `env.unwrapped.config` shows it:
-        the `[scenario.env]` keys (`duration`, `policy_frequency`, ...) at the top level
-        beside the scenario's fields, `observation` and `action` as highway-env types
-        them. A copy: passed back as `config=`, it makes the same environment."""
+        """As `RoundaboutEnv.config`: every environment of the batch has the same."""
         return _args.effective_config(self._sim.config_json, self._observation)
 
     def reset(self, *, seed: Any = None, options: Optional[dict] = None):
