@@ -259,3 +259,11 @@ def test_a_copy_steps_as_the_original(how):
     # a copy before the first reset is fine too
     fresh = copy.deepcopy(uwdt.RoundaboutEnv(observation="none"))
     assert fresh.reset(seed=1)[1]["episode_seed"] == uwdt.RoundaboutEnv(observation="none").reset(seed=1)[1]["episode_seed"]
+
+
+def test_the_action_type_names_the_actions_as_highway_env():
+    env = gym.make("uwdt/Roundabout-v0", observation="none")
+    at = env.unwrapped.action_type
+    assert at.actions == {0: "LANE_LEFT", 1: "IDLE", 2: "LANE_RIGHT", 3: "FASTER", 4: "SLOWER"}
+    assert at.actions_indexes["IDLE"] == 1 and at.space() == env.action_space
+    assert tuple(at.actions.values()) == uwdt.ACTIONS

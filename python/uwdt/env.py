@@ -12,6 +12,17 @@ from gymnasium import spaces
 from . import _args, _uwdt
 
 
+class DiscreteMetaAction:
+    """highway-env's `env.unwrapped.action_type` for its `DiscreteMetaAction`: the five
+    meta-actions by id (`actions`) and by name (`actions_indexes`), in its order."""
+
+    actions = {0: "LANE_LEFT", 1: "IDLE", 2: "LANE_RIGHT", 3: "FASTER", 4: "SLOWER"}
+    actions_indexes = {name: i for i, name in actions.items()}
+
+    def space(self) -> spaces.Discrete:
+        return spaces.Discrete(len(self.actions))
+
+
 class RoundaboutEnv(gym.Env):
     """One roundabout episode per `reset`.
 
@@ -65,7 +76,8 @@ class RoundaboutEnv(gym.Env):
         self.observation_space = spaces.Box(
             low=-np.inf, high=np.inf, shape=tuple(self._sim.shape), dtype=np.float32
         )
-        self.action_space = spaces.Discrete(5)
+        self.action_type = DiscreteMetaAction()
+        self.action_space = self.action_type.space()
         dt, _ = self._sim.timing
         self.metadata = dict(self.metadata, render_fps=round(1.0 / dt))
         # the run seed of the episode stream; None until the first reset
