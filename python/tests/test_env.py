@@ -267,3 +267,28 @@ def test_the_action_type_names_the_actions_as_highway_env():
     assert at.actions == {0: "LANE_LEFT", 1: "IDLE", 2: "LANE_RIGHT", 3: "FASTER", 4: "SLOWER"}
     assert at.actions_indexes["IDLE"] == 1 and at.space() == env.action_space
     assert tuple(at.actions.values()) == uwdt.ACTIONS
+
+
+def test_configure_takes_effect_at_the_next_reset_and_keeps_the_stream():
+    """highway-env's `env.configure({...}); env.reset()`: the next episode has the new
+    settings and is the one the stream would have played next."""
+    env = uwdt.RoundaboutEnv(observation="none")
+    ref = uwdt.RoundaboutEnv(observation="none")
+    env.reset(seed=5)
+    ref.reset(seed=5)
+    env.configure({"duration": 5, "observation": {"type": "Kinematics"}})
+    assert env.config["duration"] == 11  # not before the reset
+    obs, info = env.reset()
+    _, want = ref.reset()
+    assert env.config["duration"] == 5 and obs.shape == (5, 5) == env.observation_space.shape
+    assert info["episode_seed"] == want["episode_seed"]
+    n, done = 0, False
+    while not done:
+        _, _, te, tr, _ = env.step(4)
+        n += 1
+        done = te or tr
+    assert n <= 10
+    with pytest.raises(ValueError, match="screen_width"):
+        env.configure({"screen_width": 600})
+    with pytest.raises(ValueError):
+        env.configure({"env": {"duration": -1}})

@@ -82,6 +82,8 @@ class RoundaboutEnv(gym.Env):
         self.metadata = dict(self.metadata, render_fps=round(1.0 / dt))
         # the run seed of the episode stream; None until the first reset
         self.run_seed: Optional[int] = None
+        # a configuration given to configure(), made at the next reset
+        self._pending = None
 
     @property
     def config(self) -> dict:
@@ -91,9 +93,37 @@ class RoundaboutEnv(gym.Env):
         them. A copy: passed back as `config=`, it makes the same environment."""
         return _args.effective_config(self._sim.config_json, self._observation)
 
+    def configure(self, config: dict) -> None:
+        """highway-env's `configure`: `config` (highway-env's keys or the scenario's, as
+        `config=` takes them) read over the current configuration, checked now and in
+        effect from the next `reset()`, which goes on with the same episode stream."""
+        if not isinstance(config, dict):
+            raise ValueError(f"configure: {type(config).__name__}, expected a dict")
+        update = dict(config)
+        env = update.pop("env", None)
+        if isinstance(env, dict):
+            update.update(env)
+        elif env is not None:
+            raise ValueError(f'configure: config["env"] is a {type(env).__name__}, expected a dict')
+        merged = {**self.config, **update}
+        toml_text, origin, json_text, observation = _args.config(merged)
+        self._pending = (
+            _uwdt.Simulator(config_json=json_text, observation=observation),
+            observation,
+        )
+
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
         seed = _args.seed(seed)
         kwargs = _args.reset_options(options)
+        if self._pending is not None:
+            sim, observation = self._pending
+            sim.restore(self._sim.snapshot())
+            self._sim, self._observation, self._pending = sim, observation, None
+            self.observation_space = spaces.Box(
+                low=-np.inf, high=np.inf, shape=tuple(sim.shape), dtype=np.float32
+            )
+            dt, _ = sim.timing
+            self.metadata = dict(self.metadata, render_fps=round(1.0 / dt))
         if seed is None and self.run_seed is None and "state_json" not in kwargs:
             seed = _args.fresh_seed()
         super().reset(seed=seed)
@@ -118,6 +148,8 @@ class RoundaboutEnv(gym.Env):
         # subprocess vector envs get an environment that steps as this one does
         state = self.__dict__.copy()
         sim = state.pop("_sim")
+        pending = state.pop("_pending")
+        state["_pending_config"] = None if pending is None else (pending[0].config_json, pending[1])
         state["_sim_config_json"] = sim.config_json
         state["_sim_snapshot"] = sim.snapshot()
         return state
@@ -126,9 +158,14 @@ class RoundaboutEnv(gym.Env):
         state = dict(state)
         config_json = state.pop("_sim_config_json")
         snapshot = state.pop("_sim_snapshot")
+        pending = state.pop("_pending_config")
         self.__dict__.update(state)
         self._sim = _uwdt.Simulator(config_json=config_json, observation=self._observation)
         self._sim.restore(snapshot)
+        self._pending = None if pending is None else (
+            _uwdt.Simulator(config_json=pending[0], observation=pending[1]),
+            pending[1],
+        )
 
     def state(self) -> dict:
         """The current world state, in the golden-trace JSON schema (`options["state"]`)."""
