@@ -106,7 +106,7 @@ class RoundaboutEnv(gym.Env):
         elif env is not None:
             raise ValueError(f'configure: config["env"] is a {type(env).__name__}, expected a dict')
         merged = {**self.config, **update}
-        toml_text, origin, json_text, observation = _args.config(merged)
+        _, _, json_text, observation = _args.config(merged)
         self._pending = (
             _uwdt.Simulator(config_json=json_text, observation=observation),
             observation,

@@ -331,22 +331,13 @@ fn batch_info<'py>(
             .collect::<Vec<u64>>()
             .into_pyarray(py),
     )?;
+    let counts =
+        |f: &dyn Fn(&Report) -> usize| reports.iter().map(|r| f(r) as i64).collect::<Vec<i64>>();
     d.set_item(
         "n_interact",
-        reports
-            .iter()
-            .map(|r| r.scenario.n_interact as i64)
-            .collect::<Vec<i64>>()
-            .into_pyarray(py),
+        counts(&|r| r.scenario.n_interact).into_pyarray(py),
     )?;
-    d.set_item(
-        "n_circ",
-        reports
-            .iter()
-            .map(|r| r.scenario.n_circ as i64)
-            .collect::<Vec<i64>>()
-            .into_pyarray(py),
-    )?;
+    d.set_item("n_circ", counts(&|r| r.scenario.n_circ).into_pyarray(py))?;
     // a list of (from, to, id) tuples: the Python side makes it gymnasium's object array
     let lanes: Vec<(String, String, u8)> = reports
         .iter()
