@@ -12,6 +12,7 @@
 //! Every class holds its state behind a mutex that a second thread finds taken and is
 //! told so, never blocked on or raced.
 
+mod cli;
 pub mod core;
 pub mod dataset;
 pub mod policy;
@@ -504,6 +505,7 @@ fn _uwdt(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<policy::Policy>()?;
     m.add_function(wrap_pyfunction!(dataset::open_dataset, m)?)?;
     m.add_function(wrap_pyfunction!(policy::load_policy, m)?)?;
+    m.add_function(wrap_pyfunction!(cli::cli_main, m)?)?;
     m.add("MAX_ENVS", crate::core::MAX_ENVS)?;
     m.add("MAX_INTERACT", uwdt_sim::scenario::MAX_INTERACT)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;

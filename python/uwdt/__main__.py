@@ -1,0 +1,4 @@
+"""`python -m uwdt …` is the `uwdt` command."""
+from ._cli import main
+
+main()
