@@ -62,12 +62,29 @@ def test_options_seeds_and_construction():
     raises("seed", env.reset, seed=-1)
     raises("seed", env.reset, seed=1.5)
     raises("observation", uwdt.RoundaboutEnv, observation="pixels")
-    raises("render_mode", uwdt.RoundaboutEnv, render_mode="human")
+    raises("render_mode", uwdt.RoundaboutEnv, render_mode="window")
+    raises("render_mode", uwdt.RoundaboutVectorEnv, num_envs=2, render_mode="human")
     raises("ego_speedd", uwdt.RoundaboutEnv, config={"ego_speedd": 3})
     raises("config", uwdt.RoundaboutEnv, config=42)
     raises("num_envs", uwdt.RoundaboutVectorEnv, num_envs=0)
     raises("duration", uwdt.RoundaboutEnv, config={"env": {"duration": 1e300}})
-    raises("options: unknown key 'state'", uwdt.RoundaboutVectorEnv(num_envs=1).reset, options={"state": {}})
+    vec = uwdt.RoundaboutVectorEnv(num_envs=2)
+    raises('options["state"]: 3 states for 2', vec.reset, options={"state": [state] * 3})
+    raises('options["state"][1]: int', vec.reset, options={"state": [state, 7]})
+    raises('environment 1: options["state"]', vec.reset, options={"state": [None, {"vehicles": 3}]})
+    raises("seed: environment 0 starts from", vec.reset, seed=4, options={"state": [state, None]})
+    raises("seed: environment 1 starts from", vec.reset, seed=[None, 4], options={"state": [None, state]})
+    raises("environment 0: options: \"state\" fixes the traffic", vec.reset, options={"state": state, "density": "low"})
+    raises("options: list", vec.reset, options=[1])
+    # gymnasium's vector classes raise AttributeError for a name their environments lack
+    with pytest.raises(AttributeError, match="'speed': the Rust batch"):
+        vec.get_attr("speed")
+    with pytest.raises(AttributeError, match="set_attr\\('config'\\)"):
+        vec.set_attr("config", {})
+    raises("set_attr: 3 values", vec.set_attr, "render_scale", [1.0, 2.0, 3.0])
+    raises("render_scale", vec.set_attr, "render_scale", 100.0)
+    raises("call('state'): takes no arguments", vec.call, "state", 1)
+    raises("state: environment 0 was never reset", uwdt.RoundaboutVectorEnv(num_envs=1).call, "state")
 
 
 def test_malformed_states_name_the_field():

@@ -292,3 +292,48 @@ def test_configure_takes_effect_at_the_next_reset_and_keeps_the_stream():
         env.configure({"screen_width": 600})
     with pytest.raises(ValueError):
         env.configure({"env": {"duration": -1}})
+
+
+def test_available_actions_are_highway_envs_along_the_fixture_traces():
+    from conftest import ROOT
+
+    fixture = json.loads((ROOT / "tests" / "fixtures" / "available_actions.json").read_text())["traces"]
+    env = gym.make("uwdt/Roundabout-v0", observation="none")
+    points = 0
+    for name in sorted(fixture)[::7]:  # every seventh trace: the Rust test takes all 80
+        trace = json.loads((ROOT / "tests" / "fixtures" / "traces" / f"{name}.json").read_text())
+        env.reset(options={"state": trace["initial_state"]})
+        for k, theirs in enumerate(fixture[name]):
+            if k > 0:
+                env.step(trace["applied_actions"][k - 1])
+            assert env.unwrapped.get_available_actions() == theirs, (name, k)
+            assert env.unwrapped.action_type.get_available_actions() == theirs
+            points += 1
+    assert points > 100
+    with pytest.raises(ValueError, match="reset"):
+        uwdt.RoundaboutEnv().get_available_actions()
+
+
+def test_human_render_mode_needs_pygame_and_says_so(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "pygame", None)  # as if not installed
+    with pytest.raises(ValueError, match="pip install pygame"):
+        gym.make("uwdt/Roundabout-v0", render_mode="human")
+
+
+def test_human_render_mode_shows_every_step_in_a_window(monkeypatch):
+    pytest.importorskip("pygame")
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")  # no display needed
+    env = gym.make("uwdt/Roundabout-v0", render_mode="human", render_scale=1.0, observation="none")
+    env.reset(seed=0)
+    window = env.unwrapped._window
+    assert window._screen is not None  # reset showed the first frame
+    env.step(3)
+    assert env.render() is None  # gymnasium's human mode returns nothing
+    import pygame
+
+    shown = pygame.surfarray.array3d(window._screen).swapaxes(0, 1)
+    assert np.array_equal(shown, env.unwrapped._sim.render(scale=1.0))
+    env.close()
+    assert window._screen is None

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
+import pytest
 from gymnasium.vector import AutoresetMode
 
 import uwdt
@@ -151,3 +152,44 @@ def test_the_batch_info_has_the_single_envs_keys():
         assert k in ref and k in info, k
     # the batch's effective configuration is its single envs'
     assert v.config == uwdt.RoundaboutEnv(observation="none").config
+
+
+def test_per_environment_states_render_and_attribute_access():
+    single = uwdt.RoundaboutEnv(observation="none")
+    single.reset(seed=5)
+    single.step(3)
+    state = single.state()
+    vec = gym.make_vec("uwdt/Roundabout-v0", num_envs=3, observation="none", render_mode="rgb_array")
+    vec.reset(seed=9)
+    sampled = vec.unwrapped.call("state")
+    # environment 1 from the state, the others as a reset without it
+    vec.reset(seed=[9, None, 11], options={"state": [None, state, None]})
+    after = vec.unwrapped.call("state")
+    assert after[1]["vehicles"] == state["vehicles"]
+    assert after[0]["vehicles"] == sampled[0]["vehicles"]  # seed 9 again: the same episode
+    assert after[0]["vehicles"] != after[2]["vehicles"]
+    # one state for every environment
+    vec.reset(options={"state": state})
+    assert all(s["vehicles"] == state["vehicles"] for s in vec.unwrapped.call("state"))
+    # the batch steps it as the single env does
+    single2 = uwdt.RoundaboutEnv(observation="none")
+    single2.reset(options={"state": state})
+    _, r, *_ = vec.step(np.array([1, 1, 1]))
+    _, r1, *_ = single2.step(1)
+    assert np.allclose(r, r1)
+    assert vec.unwrapped.call("get_available_actions") == tuple(single2.get_available_actions() for _ in range(3))
+    frames = vec.render()
+    assert len(frames) == 3 and all(f.dtype == np.uint8 and f.ndim == 3 for f in frames)
+    assert np.array_equal(frames[0], frames[2])
+    single2.render_mode = "rgb_array"
+    assert np.array_equal(frames[0], single2.render())
+    vec.unwrapped.set_attr("render_scale", [1.0, 4.0, 4.0])
+    small = vec.render()
+    assert small[0].shape[0] < small[1].shape[0] and np.array_equal(small[1], frames[1])
+    assert vec.unwrapped.get_attr("render_scale") == (1.0, 4.0, 4.0)
+    assert vec.unwrapped.get_attr("config") == (vec.unwrapped.config,) * 3
+    assert vec.unwrapped.call("action_space") == (gym.spaces.Discrete(5),) * 3
+    assert len(vec.unwrapped.call("render")) == 3
+    with pytest.warns(UserWarning, match="without render_mode"):
+        assert uwdt.RoundaboutVectorEnv(num_envs=2).render() is None
+    vec.close()

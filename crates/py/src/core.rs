@@ -231,6 +231,23 @@ pub struct Episode {
     pub last: Option<StepReport>,
 }
 
+impl Episode {
+    /// A top-down picture of the world now, with the episode's head-up display.
+    pub fn frame(&self, scale: f64, title: &str) -> uwdt_render::RgbImage {
+        let hud = uwdt_render::Hud {
+            step: self.steps,
+            max_steps: self.world.config.max_decisions() as usize,
+            speed: self.world.ego().speed,
+            action: self.last.as_ref().map(|s| s.action),
+            reward: self.last.as_ref().map_or(0.0, |s| s.reward),
+            total: self.total_reward,
+            crashed: self.world.ego().crashed,
+            arrived: self.world.arrived,
+        };
+        uwdt_render::rgb_frame(&self.world, scale, title, &hud)
+    }
+}
+
 /// One environment: a stream of episodes. `reset(seed = S)` starts episode 0 of run seed
 /// `S`, whose scenario seed is `episode_seed(S, 0)`; each later `reset()` without a seed
 /// starts the next episode of the same run — the episodes `uwdt eval --seed S` plays. An
@@ -531,11 +548,12 @@ impl VecCore {
         self.envs[0].settings.obs_len()
     }
 
-    /// Resets every environment (environment `i` with seed `seeds[i]`, if given) into the
-    /// rows of `obs` (`len() × obs_len`).
+    /// Resets every environment (environment `i` with seed `seeds[i]`, if given, or from
+    /// the world state `states[i]`, if given) into the rows of `obs` (`len() × obs_len`).
     pub fn reset(
         &mut self,
         seeds: Option<&[Option<u64>]>,
+        states: Option<&[Option<StateJson>]>,
         options: &ResetOptions,
         obs: &mut [f32],
     ) -> Result<Vec<Report>, BadInput> {
@@ -545,6 +563,14 @@ impl VecCore {
                 return Err(bad(format!("seed: {} seeds for {n} environments", s.len())));
             }
         }
+        if let Some(s) = states {
+            if s.len() != n {
+                return Err(bad(format!(
+                    "options[\"state\"]: {} states for {n} environments",
+                    s.len()
+                )));
+            }
+        }
         let m = self.obs_len();
         check_len(obs, n * m)?;
         self.pool.install(|| {
@@ -552,9 +578,45 @@ impl VecCore {
                 .par_iter_mut()
                 .zip(rows(obs, n, m))
                 .enumerate()
-                .map(|(i, (env, row))| env.reset(seeds.and_then(|s| s[i]), options, row))
+                .map(|(i, (env, row))| {
+                    let seed = seeds.and_then(|s| s[i]);
+                    match states.and_then(|s| s[i].as_ref()) {
+                        Some(state) => {
+                            let mine = ResetOptions {
+                                state: Some(state.clone()),
+                                ..options.clone()
+                            };
+                            env.reset(seed, &mine, row)
+                                .map_err(|e| bad(format!("environment {i}: {}", e.0)))
+                        }
+                        None => env.reset(seed, options, row),
+                    }
+                })
                 .collect()
         })
+    }
+
+    /// The episode of every environment (an error naming the first never reset).
+    pub fn episodes(&self, what: &str) -> Result<Vec<&Episode>, BadInput> {
+        self.envs
+            .iter()
+            .enumerate()
+            .map(|(i, e)| {
+                e.episode.as_ref().ok_or_else(|| {
+                    bad(format!(
+                        "{what}: environment {i} was never reset: call reset() first"
+                    ))
+                })
+            })
+            .collect()
+    }
+
+    /// Every environment's picture ([`Episode::frame`]), drawn in the pool.
+    pub fn frames(&self, scale: f64, title: &str) -> Result<Vec<uwdt_render::RgbImage>, BadInput> {
+        let episodes = self.episodes("render")?;
+        Ok(self
+            .pool
+            .install(|| episodes.par_iter().map(|e| e.frame(scale, title)).collect()))
     }
 
     /// Steps every environment with its action (or resets those whose episode ended).
@@ -713,7 +775,7 @@ mod tests {
             let mut v = VecCore::new(s.clone(), n, Some(threads)).unwrap();
             let mut obs = vec![0f32; n * m];
             let seeds: Vec<Option<u64>> = (0..n as u64).map(|i| Some(40 + i)).collect();
-            v.reset(Some(&seeds), &ResetOptions::default(), &mut obs)
+            v.reset(Some(&seeds), None, &ResetOptions::default(), &mut obs)
                 .unwrap();
             let mut trace = vec![obs.clone()];
             for t in 0..40 {

@@ -85,6 +85,16 @@ fn settings(
     Settings::new(text, scenario, observation)
 }
 
+/// `render_scale`: pixels per metre, 0.5 to 16.
+fn check_scale(scale: f64) -> PyResult<()> {
+    if !(scale.is_finite() && (0.5..=16.0).contains(&scale)) {
+        return Err(PyValueError::new_err(format!(
+            "render_scale: {scale}, expected 0.5 to 16 pixels per metre"
+        )));
+    }
+    Ok(())
+}
+
 fn reset_options(
     density: Option<&str>,
     n_interact: Option<usize>,
@@ -233,28 +243,14 @@ impl Simulator {
         scale: f64,
         title: &str,
     ) -> PyResult<Bound<'py, numpy::PyArrayDyn<u8>>> {
-        if !(scale.is_finite() && (0.5..=16.0).contains(&scale)) {
-            return Err(PyValueError::new_err(format!(
-                "render_scale: {scale}, expected 0.5 to 16 pixels per metre"
-            )));
-        }
+        check_scale(scale)?;
         let g = exclusive(&self.core, "environment")?;
         let Some(ep) = g.episode.as_ref() else {
             return Err(PyValueError::new_err(
                 "render: call reset() before the first render()",
             ));
         };
-        let hud = uwdt_render::Hud {
-            step: ep.steps,
-            max_steps: ep.world.config.max_decisions() as usize,
-            speed: ep.world.ego().speed,
-            action: ep.last.as_ref().map(|s| s.action),
-            reward: ep.last.as_ref().map_or(0.0, |s| s.reward),
-            total: ep.total_reward,
-            crashed: ep.world.ego().crashed,
-            arrived: ep.world.arrived,
-        };
-        let img = py.detach(|| uwdt_render::rgb_frame(&ep.world, scale, title, &hud));
+        let img = py.detach(|| ep.frame(scale, title));
         img.rgb
             .into_pyarray(py)
             .reshape([img.height, img.width, 3].as_slice())
@@ -278,6 +274,22 @@ impl Simulator {
     /// Takes a `snapshot()` of an environment with the same settings.
     fn restore(&self, text: &str) -> PyResult<()> {
         Ok(exclusive(&self.core, "environment")?.restore(text)?)
+    }
+
+    /// highway-env's `get_available_actions()`: the action ids that change something now.
+    fn available_actions(&self) -> PyResult<Vec<usize>> {
+        let g = exclusive(&self.core, "environment")?;
+        let Some(ep) = g.episode.as_ref() else {
+            return Err(PyValueError::new_err(
+                "get_available_actions: call reset() first",
+            ));
+        };
+        Ok(ep
+            .world
+            .available_actions()
+            .iter()
+            .map(|a| a.id())
+            .collect())
     }
 
     /// The current world state as JSON in the golden-trace schema (`options["state"]`).
@@ -409,6 +421,50 @@ impl VecSimulator {
         serde_json::to_string(&s.scenario).map_err(|e| PyRuntimeError::new_err(e.to_string()))
     }
 
+    /// Every environment's picture (`Simulator.render`), drawn in the batch's threads.
+    #[pyo3(signature = (scale=4.0, title="uwdt"))]
+    fn render<'py>(
+        &self,
+        py: Python<'py>,
+        scale: f64,
+        title: &str,
+    ) -> PyResult<Vec<Bound<'py, numpy::PyArrayDyn<u8>>>> {
+        check_scale(scale)?;
+        let g = exclusive(&self.core, "vector environment")?;
+        let core = &*g;
+        let frames = py.detach(|| core.frames(scale, title))?;
+        frames
+            .into_iter()
+            .map(|img| {
+                img.rgb
+                    .into_pyarray(py)
+                    .reshape([img.height, img.width, 3].as_slice())
+            })
+            .collect()
+    }
+
+    /// Every environment's `Simulator.available_actions()`.
+    fn available_actions(&self) -> PyResult<Vec<Vec<usize>>> {
+        let g = exclusive(&self.core, "vector environment")?;
+        Ok(g.episodes("get_available_actions")?
+            .iter()
+            .map(|e| e.world.available_actions().iter().map(|a| a.id()).collect())
+            .collect())
+    }
+
+    /// Every environment's `Simulator.state_json()`.
+    fn state_json(&self) -> PyResult<Vec<String>> {
+        let g = exclusive(&self.core, "vector environment")?;
+        g.episodes("state")?
+            .iter()
+            .map(|e| {
+                let st =
+                    StateJson::from_world(&e.world, e.seed, e.scenario.clone(), Default::default());
+                serde_json::to_string(&st).map_err(|e| PyRuntimeError::new_err(e.to_string()))
+            })
+            .collect()
+    }
+
     #[getter]
     fn num_envs(&self) -> PyResult<usize> {
         Ok(exclusive(&self.core, "vector environment")?.len())
@@ -416,21 +472,39 @@ impl VecSimulator {
 
     /// Resets every environment: `(observations, info)`; environment `i` gets `seeds[i]`
     /// (`None`: the next episode of its run).
-    #[pyo3(signature = (seeds=None, density=None, n_interact=None))]
+    /// `states_json[i]` (a world state as JSON) starts environment `i` from that state.
+    #[pyo3(signature = (seeds=None, density=None, n_interact=None, states_json=None))]
     fn reset<'py>(
         &self,
         py: Python<'py>,
         seeds: Option<Vec<Option<u64>>>,
         density: Option<&str>,
         n_interact: Option<usize>,
+        states_json: Option<Vec<Option<String>>>,
     ) -> PyResult<(Bound<'py, numpy::PyArrayDyn<f32>>, BatchInfo<'py>)> {
         let options = reset_options(density, n_interact, None)?;
+        let states = states_json
+            .map(|v| {
+                v.iter()
+                    .enumerate()
+                    .map(|(i, j)| {
+                        j.as_deref()
+                            .map(|j| {
+                                ResetOptions::state(j)
+                                    .map_err(|e| BadInput(format!("environment {i}: {}", e.0)))
+                            })
+                            .transpose()
+                    })
+                    .collect::<Result<Vec<_>, _>>()
+            })
+            .transpose()?;
         let mut g = exclusive(&self.core, "vector environment")?;
         let n = g.len();
         let m: usize = self.shape.iter().product();
         let mut obs = vec![0f32; n * m];
         let core = &mut *g;
-        let reports = py.detach(|| core.reset(seeds.as_deref(), &options, &mut obs))?;
+        let reports =
+            py.detach(|| core.reset(seeds.as_deref(), states.as_deref(), &options, &mut obs))?;
         let net = core.envs[0].settings.net.clone();
         let info = batch_info(py, &net, &reports.iter().collect::<Vec<_>>())?;
         let mut shape = vec![n];

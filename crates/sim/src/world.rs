@@ -293,6 +293,39 @@ impl World {
         self.arrival_roads.contains(&self.ego().lane_index.road)
     }
 
+    /// The meta-actions that change something now (highway-env's
+    /// `DiscreteMetaAction.get_available_actions`, in its order): IDLE always; a lane change
+    /// towards a side lane of the ego's current lane that is reachable from where it is;
+    /// FASTER below the top target speed, SLOWER above the lowest. The others are no-ops.
+    pub fn available_actions(&self) -> Vec<MetaAction> {
+        let ego = self.ego();
+        let mut actions = vec![MetaAction::Idle];
+        let here = ego.lane_index;
+        for side in self.net.side_lanes(here) {
+            if !self.net.lane(side).is_reachable_from(ego.position) {
+                continue;
+            }
+            actions.push(if side.id < here.id {
+                MetaAction::LaneLeft
+            } else {
+                MetaAction::LaneRight
+            });
+        }
+        if let Driver::Ego {
+            speed_index,
+            target_speeds,
+        } = &ego.driver
+        {
+            if speed_index + 1 < target_speeds.len() {
+                actions.push(MetaAction::Faster);
+            }
+            if *speed_index > 0 {
+                actions.push(MetaAction::Slower);
+            }
+        }
+        actions
+    }
+
     /// Has the episode ended (crash or time)?
     pub fn is_done(&self) -> bool {
         self.ego().crashed || self.time >= self.config.duration
