@@ -146,3 +146,61 @@ def test_to_minari_writes_a_dataset_minari_loads(dataset_dir, tmp_path, monkeypa
         assert ep.infos["mcts_visits"].shape == (n + 1, 5)
         steps += n
     assert steps == ds.total_steps == len(src.arrays["actions"])
+
+
+def play_batch(run, n, seed, steps, **kw):
+    """A PolicyBatch over the Rust vector env with next-step autoreset: every env's actions
+    per episode."""
+    envs = uwdt.RoundaboutVectorEnv(num_envs=n)
+    policy = uwdt.load_policy(run, num_envs=n, **kw)
+    obs, info = envs.reset(seed=seed)
+    policy.reset(seed)
+    episodes = [[[]] for _ in range(n)]
+    actions = policy.act(obs)
+    for _ in range(steps):
+        obs, rewards, te, tr, info = envs.step(actions)
+        for i in range(n):
+            if not info["_reset"][i]:
+                episodes[i][-1].append(int(actions[i]))
+            if te[i] or tr[i]:
+                episodes[i].append([])
+        actions = policy.act(obs, rewards, starts=info["_reset"])
+    return [[e for e in env if e] for env in episodes]
+
+
+def test_a_policy_batch_plays_as_n_single_policies(dt_run, sac_run):
+    for run, kw in ((dt_run, {}), (sac_run, {"sample": True})):
+        batch = play_batch(run, 3, 30, 40, **kw)
+        for i in range(3):
+            single = play_python(uwdt.load_policy(run, **kw), 30 + i, len(batch[i]))
+            # the batch's last episode of each env may be cut off by the step budget
+            assert batch[i][:-1] == single[:-1], (run, i)
+            assert single[-1][: len(batch[i][-1])] == batch[i][-1]
+        assert sum(len(e) for e in batch) >= 4  # episodes ended and autoreset inside the run
+
+
+def test_policy_batch_bad_input(dt_run):
+    p = uwdt.load_policy(dt_run, num_envs=2)
+    assert p.num_envs == 2 and p.algorithm == "dt"
+    obs, _ = uwdt.RoundaboutVectorEnv(num_envs=2).reset(seed=0)
+    with pytest.raises(ValueError, match="expected 2 rows"):
+        p.act(obs[:1])
+    with pytest.raises(ValueError, match="observations: rows of shape"):
+        p.act(np.zeros((2, 4, 50, 40), dtype=np.float32))
+    p.act(obs)
+    with pytest.raises(ValueError, match="rewards: required: environment 0"):
+        p.act(obs)
+    with pytest.raises(ValueError, match="rewards: 3 values"):
+        p.act(obs, [0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="starts: .* expected booleans"):
+        p.act(obs, [0.0, 0.0], starts=[0, 1])
+    with pytest.raises(ValueError, match="rewards\[1\]: NaN, expected a finite"):
+        p.act(obs, [0.0, float("nan")])
+    with pytest.raises(ValueError, match="num_envs"):
+        uwdt.load_policy(dt_run, num_envs=0)
+    with pytest.raises(ValueError, match="seed"):
+        p.reset(2**64 - 1)
+    # a refused call moved no player: the batch goes on as if it had not been made
+    fresh = uwdt.load_policy(dt_run, num_envs=2)
+    fresh.act(obs)
+    assert np.array_equal(p.act(obs, [0.5, 0.5]), fresh.act(obs, [0.5, 0.5]))

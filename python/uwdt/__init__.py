@@ -16,7 +16,7 @@ import gymnasium as _gym
 from . import _uwdt
 from .dataset import Dataset, load_dataset, to_minari
 from .env import RoundaboutEnv
-from .policy import Policy, load_policy
+from .policy import Policy, PolicyBatch, load_policy
 from .vector import RoundaboutVectorEnv
 
 __version__ = _uwdt.__version__
@@ -31,6 +31,6 @@ if "uwdt/Roundabout-v0" not in _gym.registry:
     )
 
 __all__ = [
-    "ACTIONS", "Dataset", "Policy", "RoundaboutEnv", "RoundaboutVectorEnv",
+    "ACTIONS", "Dataset", "Policy", "PolicyBatch", "RoundaboutEnv", "RoundaboutVectorEnv",
     "load_dataset", "load_policy", "to_minari",
 ]

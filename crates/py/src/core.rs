@@ -596,6 +596,44 @@ impl VecCore {
         })
     }
 
+    /// Resets only the environments `indices` (each to the next episode of its stream, as
+    /// `reset()` without a seed) into the rows of `obs` (`indices.len() × obs_len`): what a
+    /// same-step autoreset (Stable-Baselines3's `VecEnv`) does to the episodes that ended.
+    pub fn reset_some(
+        &mut self,
+        indices: &[usize],
+        obs: &mut [f32],
+    ) -> Result<Vec<Report>, BadInput> {
+        let n = self.len();
+        let mut seen = vec![false; n];
+        for &i in indices {
+            if i >= n {
+                return Err(bad(format!("indices: {i}, expected 0 to {}", n - 1)));
+            }
+            if std::mem::replace(&mut seen[i], true) {
+                return Err(bad(format!("indices: {i} given twice")));
+            }
+        }
+        let m = self.obs_len();
+        check_len(obs, indices.len() * m)?;
+        let none = ResetOptions::default();
+        let mut chosen: Vec<(usize, &mut EnvCore)> = self
+            .envs
+            .iter_mut()
+            .enumerate()
+            .filter(|(i, _)| seen[*i])
+            .collect();
+        // in the order given, whatever the environments' order
+        chosen.sort_by_key(|(i, _)| indices.iter().position(|j| j == i));
+        self.pool.install(|| {
+            chosen
+                .par_iter_mut()
+                .zip(rows(obs, indices.len(), m))
+                .map(|((_, env), row)| env.reset(None, &none, row))
+                .collect()
+        })
+    }
+
     /// The episode of every environment (an error naming the first never reset).
     pub fn episodes(&self, what: &str) -> Result<Vec<&Episode>, BadInput> {
         self.envs

@@ -421,6 +421,25 @@ impl VecSimulator {
         serde_json::to_string(&s.scenario).map_err(|e| PyRuntimeError::new_err(e.to_string()))
     }
 
+    /// Resets only the environments `indices` (each to the next episode of its stream):
+    /// `(observations of those, info of those)`, in the order given.
+    fn reset_envs<'py>(
+        &self,
+        py: Python<'py>,
+        indices: Vec<usize>,
+    ) -> PyResult<(Bound<'py, numpy::PyArrayDyn<f32>>, BatchInfo<'py>)> {
+        let mut g = exclusive(&self.core, "vector environment")?;
+        let m: usize = self.shape.iter().product();
+        let mut obs = vec![0f32; indices.len() * m];
+        let core = &mut *g;
+        let reports = py.detach(|| core.reset_some(&indices, &mut obs))?;
+        let net = core.envs[0].settings.net.clone();
+        let info = batch_info(py, &net, &reports.iter().collect::<Vec<_>>())?;
+        let mut shape = vec![indices.len()];
+        shape.extend_from_slice(&self.shape);
+        Ok((array(py, obs, &shape)?, info))
+    }
+
     /// Every environment's picture (`Simulator.render`), drawn in the batch's threads.
     #[pyo3(signature = (scale=4.0, title="uwdt"))]
     fn render<'py>(
@@ -579,6 +598,8 @@ fn _uwdt(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<policy::Policy>()?;
     m.add_function(wrap_pyfunction!(dataset::open_dataset, m)?)?;
     m.add_function(wrap_pyfunction!(policy::load_policy, m)?)?;
+    m.add_function(wrap_pyfunction!(policy::load_policy_batch, m)?)?;
+    m.add_class::<policy::PolicyBatch>()?;
     m.add_function(wrap_pyfunction!(cli::cli_main, m)?)?;
     m.add("MAX_ENVS", crate::core::MAX_ENVS)?;
     m.add("MAX_INTERACT", uwdt_sim::scenario::MAX_INTERACT)?;
