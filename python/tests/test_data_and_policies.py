@@ -146,6 +146,20 @@ def test_to_minari_writes_a_dataset_minari_loads(dataset_dir, tmp_path, monkeypa
         assert ep.infos["mcts_visits"].shape == (n + 1, 5)
         steps += n
     assert steps == ds.total_steps == len(src.arrays["actions"])
+    # the environment comes back: uwdt's, in the dataset's own scenario, and it replays the
+    # first episode's actions to the same ending
+    env = ds.recover_environment()
+    assert env.spec.id == "uwdt/Roundabout-v0"
+    assert env.unwrapped.config["ego_speed"] == src.meta["spec"]["scenario"]["ego_speed"]
+    first = src.episode(0)
+    episode = next(ds.iterate_episodes())
+    assert int(episode.infos["episode_seed"][0]) == first["seed"]
+    obs, _ = env.reset(options={"episode_seed": int(episode.infos["episode_seed"][0])})
+    np.testing.assert_array_equal(obs, src.observations(0)[0])
+    for a in first["executed_actions"]:
+        obs, r, terminated, truncated, _ = env.step(int(a))
+    np.testing.assert_array_equal(obs, src.observations(0)[-1])
+    assert (terminated, truncated) == (bool(first["terminations"][-1]), bool(first["truncations"][-1]))
 
 
 def play_batch(run, n, seed, steps, **kw):

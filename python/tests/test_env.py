@@ -337,3 +337,24 @@ def test_human_render_mode_shows_every_step_in_a_window(monkeypatch):
     assert np.array_equal(shown, env.unwrapped._sim.render(scale=1.0))
     env.close()
     assert window._screen is None
+
+
+def test_an_episode_seed_replays_that_episode_and_leaves_the_stream():
+    env = uwdt.RoundaboutEnv(observation="none")
+    env.reset(seed=40)
+    _, second = env.reset()
+    third_state = (env.reset(), env.state())[1]
+    again = uwdt.RoundaboutEnv(observation="none")
+    again.reset(seed=40)
+    again.reset()
+    _, info = again.reset(options={"episode_seed": second["episode_seed"]})  # numpy's uint64 too
+    assert info["episode_seed"] == second["episode_seed"]
+    assert again.state()["vehicles"] != third_state["vehicles"]
+    again.reset()  # the stream goes on where it was: its third episode
+    assert again.state()["vehicles"] == third_state["vehicles"]
+    with pytest.raises(ValueError, match="not both"):
+        again.reset(seed=1, options={"episode_seed": 5})
+    with pytest.raises(ValueError, match="give one"):
+        again.reset(options={"episode_seed": 5, "state": third_state})
+    with pytest.raises(ValueError, match='options\\["episode_seed"\\]'):
+        again.reset(options={"episode_seed": -1})

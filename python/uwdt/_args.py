@@ -213,17 +213,19 @@ def actions(value: Any, n: int) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.int64)
 
 
-RESET_KEYS = ("density", "n_interact", "state")
+RESET_KEYS = ("density", "n_interact", "state", "episode_seed")
 
 
 def reset_options(options: Any, allow_state: bool = True) -> dict:
     """`reset(options=...)`: `density` ("low" | "medium" | "high"), `n_interact` (an int)
     and, for a single environment, `state` (a world state in the golden-trace schema,
-    as a dict or JSON text)."""
+    as a dict or JSON text) or `episode_seed` (the scenario seed of the episode to play,
+    as `info["episode_seed"]` and the datasets record it; the episode stream stays)."""
     if options is None:
         return {}
     if not isinstance(options, dict):
         raise ValueError(f"options: {type(options).__name__}, expected a dict or None")
+    # the batch takes states per environment itself; an episode seed would make N copies
     keys = RESET_KEYS if allow_state else RESET_KEYS[:2]
     out = {}
     for k, v in options.items():
@@ -235,6 +237,10 @@ def reset_options(options: Any, allow_state: bool = True) -> dict:
             if not isinstance(v, str):
                 raise ValueError(f'options["density"]: {v!r}, expected "low", "medium" or "high"')
             out["density"] = v
+        elif k == "episode_seed":
+            if isinstance(v, bool) or not isinstance(v, numbers.Integral) or not 0 <= v <= MAX_SEED:
+                raise ValueError(f'options["episode_seed"]: {v!r}, expected an integer 0 to 2**64 - 1')
+            out["episode_seed"] = int(v)
         elif k == "n_interact":
             if isinstance(v, bool) or not isinstance(v, numbers.Integral) or not 0 <= v <= MAX_INTERACT:
                 raise ValueError(f'options["n_interact"]: {v!r}, expected an integer 0 to {MAX_INTERACT}')

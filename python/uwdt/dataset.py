@@ -1,6 +1,7 @@
 """Expert datasets made by `uwdt generate`, as numpy arrays, and their export to Minari."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import numbers
 import os
@@ -86,7 +87,10 @@ def to_minari(
     """Writes the dataset as the Minari dataset `name` (under MINARI_DATASETS_PATH) and
     returns it. Needs `pip install "minari[hdf5]"`. Observations are the grids; each
     episode holds len + 1 of them, as Minari requires; per-step extras (raw reward, ego
-    speed, MCTS root visits and values, arrival flag) go into the episode infos."""
+    speed, MCTS root visits and values, arrival flag, the episode's scenario seed) go into
+    the episode infos. `recover_environment()` makes the environment the episodes were
+    played in (uwdt's, with the dataset's scenario configuration), and
+    `reset(options={"episode_seed": int(ep.infos["episode_seed"][0])})` replays episode `ep`."""
     try:
         import minari
         from minari.data_collector import EpisodeBuffer
@@ -106,10 +110,13 @@ def to_minari(
         }
         # infos have len + 1 rows like the observations: the reset's row repeats the first
         infos = {k: np.concatenate([v[:1], v]) for k, v in extras.items()}
+        # the episode's scenario seed: `env.reset(options={"episode_seed": s})` replays it
+        # (Minari's own `seed` is what `reset(seed=)` takes, which in uwdt starts a stream)
+        infos["episode_seed"] = np.full(len(ep["actions"]) + 1, ep["seed"], dtype=np.uint64)
         buffers.append(
             EpisodeBuffer(
                 id=i,
-                seed=ep["seed"],
+                seed=None,
                 observations=ep["observations"],
                 actions=ep["actions"],
                 rewards=ep["rewards"].tolist(),
@@ -119,7 +126,14 @@ def to_minari(
             )
         )
     shape = tuple(ds._d.grid_shape)
+    # the environment the episodes were played in, so that `recover_environment()` makes it:
+    # uwdt's gymnasium id with the dataset's own scenario configuration
+    env_spec = gym.spec("uwdt/Roundabout-v0")
+    env_spec = dataclasses.replace(
+        env_spec, kwargs={"config": ds.meta["spec"]["scenario"], "observation": "grid"}
+    )
     return minari.create_dataset_from_buffers(
+        env=env_spec,
         dataset_id=name,
         buffer=buffers,
         observation_space=gym.spaces.Box(-np.inf, np.inf, shape=shape, dtype=np.float32),

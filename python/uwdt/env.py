@@ -171,7 +171,7 @@ class RoundaboutEnv(gym.Env):
             )
             dt, _ = sim.timing
             self.metadata = dict(self.metadata, render_fps=round(1.0 / dt))
-        if seed is None and self.run_seed is None and "state_json" not in kwargs:
+        if seed is None and self.run_seed is None and "state_json" not in kwargs and "episode_seed" not in kwargs:
             seed = _args.fresh_seed()
         super().reset(seed=seed)
         obs, info = self._sim.reset(seed=seed, **kwargs)

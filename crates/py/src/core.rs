@@ -164,6 +164,9 @@ pub struct ResetOptions {
     pub n_interact: Option<usize>,
     /// Start from this world state instead of sampling the scenario.
     pub state: Option<StateJson>,
+    /// Play the episode of this scenario seed (what `info["episode_seed"]` and a dataset's
+    /// episodes record) instead of the stream's next; the stream does not move.
+    pub episode_seed: Option<u64>,
 }
 
 impl ResetOptions {
@@ -386,6 +389,11 @@ impl EnvCore {
                         "options: \"state\" fixes the traffic; give it without \"density\" or \"n_interact\"",
                     ));
                 }
+                if options.episode_seed.is_some() {
+                    return Err(bad(
+                        "options: \"state\" and \"episode_seed\" both say where the episode starts; give one",
+                    ));
+                }
                 let world = state
                     .to_world(s.net.clone())
                     .map_err(|e| bad(format!("options[\"state\"]: {e}")))?;
@@ -404,13 +412,26 @@ impl EnvCore {
                         .validate(&s.net)
                         .map_err(|e| bad(format!("options[\"n_interact\"]: {e}")))?;
                 }
-                if let Some(seed) = seed {
-                    self.run_seed = seed;
-                    self.next_episode = 0;
-                }
-                let es = episode_seed(self.run_seed, self.next_episode);
-                // counted even if it fails, so that the next reset draws another episode
-                self.next_episode += 1;
+                let es = match options.episode_seed {
+                    Some(es) => {
+                        if seed.is_some() {
+                            return Err(bad(
+                                "seed: options[\"episode_seed\"] names the episode; give a seed or an episode seed, not both",
+                            ));
+                        }
+                        es
+                    }
+                    None => {
+                        if let Some(seed) = seed {
+                            self.run_seed = seed;
+                            self.next_episode = 0;
+                        }
+                        let es = episode_seed(self.run_seed, self.next_episode);
+                        // counted even if it fails, so that the next reset draws another episode
+                        self.next_episode += 1;
+                        es
+                    }
+                };
                 let sc = config
                     .sample(&s.net, es, options.density)
                     .map_err(|e| bad(format!("the scenario: {e}")))?;

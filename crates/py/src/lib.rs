@@ -104,6 +104,7 @@ fn reset_options(
         density: density.map(ResetOptions::density).transpose()?,
         n_interact,
         state: state_json.map(ResetOptions::state).transpose()?,
+        episode_seed: None,
     })
 }
 
@@ -189,7 +190,7 @@ impl Simulator {
     }
 
     /// Starts an episode: `(observation, info)`.
-    #[pyo3(signature = (seed=None, density=None, n_interact=None, state_json=None))]
+    #[pyo3(signature = (seed=None, density=None, n_interact=None, state_json=None, episode_seed=None))]
     fn reset<'py>(
         &self,
         py: Python<'py>,
@@ -197,8 +198,12 @@ impl Simulator {
         density: Option<&str>,
         n_interact: Option<usize>,
         state_json: Option<&str>,
+        episode_seed: Option<u64>,
     ) -> PyResult<(Bound<'py, numpy::PyArrayDyn<f32>>, Bound<'py, PyDict>)> {
-        let options = reset_options(density, n_interact, state_json)?;
+        let options = ResetOptions {
+            episode_seed,
+            ..reset_options(density, n_interact, state_json)?
+        };
         let mut g = exclusive(&self.core, "environment")?;
         let mut obs = vec![0f32; g.settings.obs_len()];
         let core = &mut *g;
