@@ -68,6 +68,14 @@ pub struct StudyConfig {
     /// existed get the default, 2,000.
     #[serde(default = "default_mixed_episodes")]
     pub eval_mixed_episodes: usize,
+    /// At most this many episodes per density group for the MCTS expert, the costliest
+    /// method to play (its reference row needs fewer: it seldom crashes); its episodes are
+    /// the first of the others', so it is still paired with them. None: as many as the rest.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eval_expert_episodes_per_density: Option<usize>,
+    /// The same for the expert's mixed group.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eval_expert_mixed_episodes: Option<usize>,
     pub eval_seed: u64,
     /// The scenario every stage plays (`[scenario] name = "calibrated"` or `"tight"`,
     /// with any keys it changes).
@@ -93,6 +101,8 @@ impl StudyConfig {
         let mut baselines = BaselineFile::default();
         let mut expert = MctsConfig::default();
         let mut dataset_recovery = Vec::new();
+        // the expert's own (smaller) evaluation: (per density group, mixed)
+        let mut expert_eval: Option<(usize, usize)> = None;
         let (dataset_episodes, entropy_episodes, eval_episodes_per_density) = match preset {
             Preset::Paper => {
                 // The paper's 5,400 expert episodes, made the most imitable way measured
@@ -156,6 +166,10 @@ impl StudyConfig {
                             dart_noise: uwdt_dataset::DartNoise::Faster,
                             scenario: None,
                         }];
+                        // the expert's 2,900 episodes took 138 of the preset's 987 s; it
+                        // collides in about 0 %, which 500 mixed episodes bound to < 0.8 %
+                        // (docs/performance.md, the quick preset's time)
+                        expert_eval = Some((100, 500));
                         (500, 400, 300)
                     }
                 }
@@ -175,9 +189,23 @@ impl StudyConfig {
             entropy_seed: 0,
             eval_episodes_per_density,
             eval_mixed_episodes: DEFAULT_MIXED_EPISODES,
+            eval_expert_episodes_per_density: expert_eval.map(|e| e.0),
+            eval_expert_mixed_episodes: expert_eval.map(|e| e.1),
             eval_seed: 1000,
             scenario: scenario.config(),
         }
+    }
+
+    /// The MCTS expert's evaluation, `(per density group, mixed)`: at most the others'.
+    pub fn expert_eval_episodes(&self) -> (usize, usize) {
+        let at_most = |n: usize, cap: Option<usize>| cap.map_or(n, |c| c.min(n));
+        (
+            at_most(
+                self.eval_episodes_per_density,
+                self.eval_expert_episodes_per_density,
+            ),
+            at_most(self.eval_mixed_episodes, self.eval_expert_mixed_episodes),
+        )
     }
 
     /// Every stage's settings, checked before the first stage runs (not hours later, when
@@ -192,6 +220,14 @@ impl StudyConfig {
                 ("entropy_episodes", self.entropy_episodes),
                 ("eval_episodes_per_density", self.eval_episodes_per_density),
                 ("eval_mixed_episodes", self.eval_mixed_episodes),
+                (
+                    "eval_expert_episodes_per_density",
+                    self.eval_expert_episodes_per_density.unwrap_or(1),
+                ),
+                (
+                    "eval_expert_mixed_episodes",
+                    self.eval_expert_mixed_episodes.unwrap_or(1),
+                ),
             ],
         )?;
         check_recovery(&self.dataset_recovery, self.dataset_seed)?;
@@ -557,6 +593,36 @@ mod tests {
             e.contains("table `[baselines]`") && e.contains("batch_size"),
             "{e}"
         );
+    }
+
+    /// The expert's smaller evaluation: set only where a preset needs the time (quick,
+    /// calibrated), at most the others' counts, absent from the study file when unset (so
+    /// earlier files and hashes stand), and a zero is refused by name.
+    #[test]
+    fn the_experts_evaluation_is_at_most_the_others() {
+        let quick = StudyConfig::of(Preset::Quick, ScenarioName::Calibrated);
+        assert_eq!(quick.expert_eval_episodes(), (100, 500));
+        let text = quick.to_toml().unwrap();
+        assert!(text.contains("eval_expert_mixed_episodes = 500"), "{text}");
+        let back: StudyConfig = toml::from_str(&text).unwrap();
+        assert_eq!(back.expert_eval_episodes(), (100, 500));
+        for preset in [Preset::Paper, Preset::Quick] {
+            let other = StudyConfig::of(preset, ScenarioName::Tight);
+            assert_eq!(
+                other.expert_eval_episodes(),
+                (other.eval_episodes_per_density, other.eval_mixed_episodes)
+            );
+            assert!(!other.to_toml().unwrap().contains("eval_expert"));
+        }
+        let paper = StudyConfig::of(Preset::Paper, ScenarioName::Calibrated);
+        assert!(!paper.to_toml().unwrap().contains("eval_expert"));
+        let mut fewer = quick.clone();
+        fewer.eval_episodes_per_density = 50;
+        assert_eq!(fewer.expert_eval_episodes(), (50, 500));
+        let mut zero = quick;
+        zero.eval_expert_mixed_episodes = Some(0);
+        let e = zero.validate().unwrap_err().to_string();
+        assert!(e.contains("eval_expert_mixed_episodes"), "{e}");
     }
 
     /// Recovery sets are written only when there are some (earlier study files and

@@ -128,14 +128,18 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
             .find(|(s, _)| *s == src)
             .expect("every method has a training stage")
             .1;
-        let h_eval = hash_of(&(
-            "eval",
-            h,
-            cfg.eval_episodes_per_density,
-            cfg.eval_mixed_episodes,
-            cfg.eval_seed,
-            &cfg.scenario,
-        ));
+        // the expert may play the first of the others' episodes only (its cost)
+        let (per_density, mixed) = if src == "mcts" {
+            cfg.expert_eval_episodes()
+        } else {
+            (cfg.eval_episodes_per_density, cfg.eval_mixed_episodes)
+        };
+        let h_eval = hash_of(&("eval", h, per_density, mixed, cfg.eval_seed, &cfg.scenario));
+        let groups = if src == "mcts" {
+            own_groups(per_density, mixed)
+        } else {
+            own.clone()
+        };
         let factory = || method_policy(root, src, &cfg.expert);
         eval_stage(
             &mut st,
@@ -143,7 +147,7 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
             &h_eval,
             label,
             factory,
-            &own,
+            &groups,
             cfg.eval_seed,
             &cfg.scenario,
             &net,

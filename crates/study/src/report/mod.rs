@@ -124,9 +124,18 @@ fn header(md: &mut String, cfg: &StudyConfig, st: &Stages, threads: usize) {
         "a custom scenario (neither `calibrated` nor `tight`)".to_string(),
         |n| format!("the `{n}` scenario (`docs/scenario.md`)"),
     );
+    let expert = cfg.expert_eval_episodes();
+    let expert = if expert == (cfg.eval_episodes_per_density, cfg.eval_mixed_episodes) {
+        String::new()
+    } else {
+        format!(
+            " (the MCTS expert, the costliest to play, the first {} and {} of them)",
+            expert.0, expert.1
+        )
+    };
     let _ = writeln!(
         md,
-        "Scenario: {scenario}. {} evaluation episodes per density group and {} in the mixed group (the training distribution), seeds {}+group, the same for every method.\n",
+        "Scenario: {scenario}. {} evaluation episodes per density group and {} in the mixed group (the training distribution), seeds {}+group, the same for every method{expert}.\n",
         cfg.eval_episodes_per_density, cfg.eval_mixed_episodes, cfg.eval_seed
     );
     md.push_str("## Environment\n\n");

@@ -157,7 +157,10 @@ pub fn cross_evaluation(
             };
             let eps = &own.episodes;
             let g = GroupSummary::of(&eps.iter().collect::<Vec<_>>());
-            let d = paired_difference(eps, &faster.episodes, |e| f64::from(u8::from(e.crashed)))?;
+            // a method that played fewer (the expert) is paired with `faster`'s first episodes,
+            // the same seeds (checked by the pairing)
+            let theirs = &faster.episodes[..eps.len().min(faster.episodes.len())];
+            let d = paired_difference(eps, theirs, |e| f64::from(u8::from(e.crashed)))?;
             let _ = write!(
                 md,
                 " {} (n = {}) | {:.1} | {} |",
