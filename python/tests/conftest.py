@@ -9,6 +9,11 @@ from pathlib import Path
 
 import pytest
 
+# headless: a human-mode window (gymnasium's checker opens one where pygame is installed)
+# goes to SDL's dummy driver; the offscreen one it picks by itself without a display made
+# a later `import triton` (torch's, for SB3) crash in one process
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+
 ROOT = Path(__file__).resolve().parents[2]
 GOLDEN = ROOT / "tests" / "fixtures" / "golden"
 

@@ -319,7 +319,9 @@ def test_human_render_mode_needs_pygame_and_says_so(monkeypatch):
 
     monkeypatch.setitem(sys.modules, "pygame", None)  # as if not installed
     with pytest.raises(ValueError, match="pip install pygame"):
-        gym.make("uwdt/Roundabout-v0", render_mode="human")
+        uwdt.RoundaboutEnv(render_mode="human")
+    # (gymnasium.make, seeing no "human" among the modes of an install without pygame,
+    # wraps the rgb_array mode in its own HumanRendering, which asks for pygame itself)
 
 
 def test_human_render_mode_shows_every_step_in_a_window(monkeypatch):

@@ -2,6 +2,7 @@
 paper's traffic) as a gymnasium environment, simulated in Rust."""
 from __future__ import annotations
 
+import importlib.util
 import json
 from typing import Any, List, Optional
 
@@ -95,7 +96,11 @@ class RoundaboutEnv(gym.Env):
     same one gets a RuntimeError; the GIL is released while the world steps).
     """
 
-    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 2}
+    # "human" only where pygame is there to draw it (checkers try every listed mode)
+    metadata = {
+        "render_modes": ["rgb_array", "human"] if importlib.util.find_spec("pygame") else ["rgb_array"],
+        "render_fps": 2,
+    }
 
     def __init__(
         self,

@@ -145,10 +145,9 @@ class RoundaboutVectorEnv(VectorEnv):
 
             logger.warn('render(): this vector environment was made without render_mode="rgb_array"')
             return None
-        scale = self.render_scale[0]
-        if all(x == scale for x in self.render_scale):
-            return tuple(self._sim.render(scale=scale))
-        return tuple(self._sim.render(scale=x)[i] for i, x in enumerate(self.render_scale))
+        # one batch render per distinct scale (usually one)
+        drawn = {x: self._sim.render(scale=x) for x in set(self.render_scale)}
+        return tuple(drawn[x][i] for i, x in enumerate(self.render_scale))
 
     # gymnasium's VectorEnv attribute access, answered for the environments of the batch
     def call(self, name: str, *args, **kwargs) -> tuple:
