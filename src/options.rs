@@ -93,3 +93,39 @@ pub(crate) fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
     }
     b.build().context("cannot start worker threads")
 }
+
+/// `--plan` / `--stage NAME`: a study's stages one at a time, for a distributed engine
+/// (`python -m uwdt.cluster`, docs/cluster.md).
+#[derive(clap::Args)]
+pub struct StageSelection {
+    /// Print the study's stages as JSON (name, hash, done, the stages each reads), in the
+    /// order it makes them, and make nothing.
+    #[arg(long, conflicts_with_all = ["stage", "print_config"])]
+    plan: bool,
+    /// Make this stage alone (a name `--plan` lists; the stages it reads must be done) and
+    /// no report: what one worker of a cluster runs. A stage already done is skipped.
+    #[arg(long, value_name = "NAME", conflicts_with = "print_config")]
+    stage: Option<String>,
+}
+
+impl StageSelection {
+    pub fn select(&self) -> uwdt_study::Select {
+        match (&self.stage, self.plan) {
+            (Some(s), _) => uwdt_study::Select::Only(s.clone()),
+            (None, true) => uwdt_study::Select::Plan,
+            (None, false) => uwdt_study::Select::All,
+        }
+    }
+}
+
+/// Prints what a `--plan` or `--stage` invocation of a study ended with.
+pub fn print_outcome(outcome: uwdt_study::Outcome) -> anyhow::Result<()> {
+    match outcome {
+        uwdt_study::Outcome::Plan(plan) => {
+            out!("{}", serde_json::to_string_pretty(&plan)?);
+        }
+        uwdt_study::Outcome::Stage(name) => eprintln!("[{name}] done"),
+        uwdt_study::Outcome::Report(_) => {}
+    }
+    Ok(())
+}

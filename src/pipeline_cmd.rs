@@ -2,7 +2,7 @@
 //! the multi-seed UWDT-against-DT study with the weighting's ablation (`uwdt_study::seeds`).
 
 use crate::files;
-use crate::options::thread_pool;
+use crate::options::{print_outcome, thread_pool, StageSelection};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use std::path::PathBuf;
@@ -38,6 +38,8 @@ pub struct PipelineArgs {
     /// Worker threads (default: all cores). Results do not depend on it.
     #[arg(long)]
     threads: Option<usize>,
+    #[command(flatten)]
+    selection: StageSelection,
 }
 
 pub fn run(a: PipelineArgs) -> Result<()> {
@@ -72,8 +74,8 @@ pub fn run(a: PipelineArgs) -> Result<()> {
             &written(&root, &uwdt_study::pipeline::OUTPUTS),
         )?;
     let pool = thread_pool(a.threads)?;
-    pool.install(|| uwdt_study::run(&cfg, &root))?;
-    Ok(())
+    let select = a.selection.select();
+    print_outcome(pool.install(|| uwdt_study::run(&cfg, &root, &select))?)
 }
 
 /// `quick`, `quick-tight`, `paper-custom`: the preset, and the scenario unless it is the
@@ -124,6 +126,8 @@ pub struct SeedsArgs {
     /// Worker threads (default: all cores). Results do not depend on it.
     #[arg(long)]
     threads: Option<usize>,
+    #[command(flatten)]
+    selection: StageSelection,
 }
 
 pub fn seeds(a: SeedsArgs) -> Result<()> {
@@ -149,6 +153,6 @@ pub fn seeds(a: SeedsArgs) -> Result<()> {
         .file("--config", a.config.as_deref())
         .check_folder("--out", &root, &written(&root, &uwdt_study::seeds::OUTPUTS))?;
     let pool = thread_pool(a.threads)?;
-    pool.install(|| uwdt_study::seeds::run(&cfg, &root))?;
-    Ok(())
+    let select = a.selection.select();
+    print_outcome(pool.install(|| uwdt_study::seeds::run(&cfg, &root, &select))?)
 }

@@ -147,10 +147,9 @@ fn a_tiny_study_runs_every_stage_and_then_skips_them() {
     assert!(String::from_utf8_lossy(&o3.stderr).contains("study-config.toml"));
 }
 
-#[test]
-fn a_tiny_multi_seed_study_pairs_every_student_with_its_seeds_dt() {
-    let dir = common::scratch("pipeline", "seeds");
-    std::fs::create_dir_all(&dir).unwrap();
+/// The quick multi-seed study shrunk to seconds: training seeds 3 and 5, r = 2 with w_max
+/// 1.5 and 3 (the whole grid on seed 5 only), one recovery set; written to `dir/seeds.toml`.
+fn tiny_seeds(dir: &Path) -> (std::path::PathBuf, toml::Value) {
     let cfg = dir.join("seeds.toml");
     let printed = ok(uwdt(&["seeds", "--preset", "quick", "--print-config"]));
     let mut v: toml::Value = String::from_utf8(printed.stdout).unwrap().parse().unwrap();
@@ -195,6 +194,15 @@ fn a_tiny_multi_seed_study_pairs_every_student_with_its_seeds_dt() {
         toml::Value::Array(vec![recovery]),
     );
     std::fs::write(&cfg, toml::to_string(&v).unwrap()).unwrap();
+    (cfg, v)
+}
+
+#[test]
+fn a_tiny_multi_seed_study_pairs_every_student_with_its_seeds_dt() {
+    let dir = common::scratch("pipeline", "seeds");
+    std::fs::create_dir_all(&dir).unwrap();
+    let (cfg, mut v) = tiny_seeds(&dir);
+    let float = toml::Value::Float;
     let out = dir.join("run");
     let (c, o) = (cfg.to_str().unwrap(), out.to_str().unwrap());
     ok(uwdt(&["seeds", "--config", c, "--out", o]));
@@ -255,4 +263,158 @@ fn a_tiny_multi_seed_study_pairs_every_student_with_its_seeds_dt() {
     assert_eq!(bad.status.code(), Some(2));
     let e = String::from_utf8_lossy(&bad.stderr);
     assert!(e.contains("`ratios`") && e.contains("seeds.toml"), "{e}");
+}
+
+/// `--plan` and `--stage`, what a cluster runs (`python -m uwdt.cluster`): the plan lists
+/// every stage with the stages it reads, makes nothing; a stage whose inputs are missing or
+/// a name the plan lacks is refused; made one stage at a time in the plan's order (one
+/// thread each), then assembled by a plain run that skips every stage, the study is the
+/// same, summary byte for byte, as one made in one go.
+#[test]
+fn a_study_made_one_stage_at_a_time_is_the_same_study() {
+    let dir = common::scratch("pipeline", "stages");
+    std::fs::create_dir_all(&dir).unwrap();
+    let (cfg, _) = tiny_seeds(&dir);
+    let c = cfg.to_str().unwrap();
+    let whole = dir.join("whole");
+    ok(uwdt(&[
+        "seeds",
+        "--config",
+        c,
+        "--out",
+        whole.to_str().unwrap(),
+    ]));
+    let parts = dir.join("parts");
+    let p = parts.to_str().unwrap();
+    let plan = |out: &str| -> Vec<serde_json::Value> {
+        let o = ok(uwdt(&["seeds", "--config", c, "--out", out, "--plan"]));
+        serde_json::from_slice::<serde_json::Value>(&o.stdout)
+            .unwrap()
+            .as_array()
+            .unwrap()
+            .clone()
+    };
+    let stages = plan(p);
+    assert!(!parts.exists(), "--plan makes nothing");
+    assert_eq!(stages.len(), 14);
+    let names: Vec<&str> = stages.iter().map(|s| s["name"].as_str().unwrap()).collect();
+    assert_eq!(&names[..3], ["data", "recovery-0", "seed-3/teacher"]);
+    let needs = |name: &str| -> Vec<String> {
+        let s = stages.iter().find(|s| s["name"] == name).unwrap();
+        s["needs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|n| n.as_str().unwrap().to_string())
+            .collect()
+    };
+    assert_eq!(
+        needs("seed-5/uwdt-r2-w3"),
+        ["data", "recovery-0", "seed-5/teacher", "seed-5/entropy"]
+    );
+    assert_eq!(needs("eval/seed-5/uwdt-r2-w3"), ["seed-5/uwdt-r2-w3"]);
+    assert!(stages.iter().all(|s| s["done"] == false));
+    // every stage comes after the stages it reads
+    for (i, s) in stages.iter().enumerate() {
+        for n in s["needs"].as_array().unwrap() {
+            assert!(names[..i].contains(&n.as_str().unwrap()), "{s}");
+        }
+    }
+    let early = uwdt(&[
+        "seeds",
+        "--config",
+        c,
+        "--out",
+        p,
+        "--stage",
+        "seed-3/teacher",
+    ]);
+    assert_eq!(early.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&early.stderr);
+    assert!(
+        e.contains("reads the stage data, which is not done yet"),
+        "{e}"
+    );
+    let unknown = uwdt(&[
+        "seeds",
+        "--config",
+        c,
+        "--out",
+        p,
+        "--stage",
+        "seed-9/teacher",
+    ]);
+    assert_eq!(unknown.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&unknown.stderr).contains("no such stage"));
+    for name in &names {
+        ok(uwdt(&[
+            "seeds",
+            "--config",
+            c,
+            "--out",
+            p,
+            "--stage",
+            name,
+            "--threads",
+            "1",
+        ]));
+        assert!(
+            !parts.join("summary.json").exists(),
+            "a stage alone writes no report"
+        );
+    }
+    // a stage already done is skipped (a retried task does nothing)
+    let again = ok(uwdt(&[
+        "seeds", "--config", c, "--out", p, "--stage", "data",
+    ]));
+    assert!(String::from_utf8_lossy(&again.stderr).contains("up to date"));
+    assert!(plan(p).iter().all(|s| s["done"] == true));
+    let assembled = ok(uwdt(&["seeds", "--config", c, "--out", p]));
+    let e = String::from_utf8_lossy(&assembled.stderr);
+    assert_eq!(e.matches("skipped").count(), 14, "{e}");
+    assert_eq!(
+        std::fs::read(whole.join("summary.json")).unwrap(),
+        std::fs::read(parts.join("summary.json")).unwrap()
+    );
+    // the pipeline plans the same way
+    let pipe = dir.join("pipe-config.toml");
+    tiny_config(&pipe);
+    let o = ok(uwdt(&[
+        "pipeline",
+        "--config",
+        pipe.to_str().unwrap(),
+        "--out",
+        dir.join("pipe").to_str().unwrap(),
+        "--plan",
+    ]));
+    let pplan: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let pnames: Vec<&str> = pplan
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["name"].as_str().unwrap())
+        .collect();
+    for n in [
+        "data",
+        "teacher",
+        "entropy",
+        "uwdt",
+        "bc",
+        "cql",
+        "sac",
+        "eval/mcts",
+        "eval/uwdt",
+    ] {
+        assert!(pnames.contains(&n), "{n} in {pnames:?}");
+    }
+    let uwdt_needs = &pplan
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["name"] == "uwdt")
+        .unwrap()["needs"];
+    assert_eq!(
+        uwdt_needs,
+        &serde_json::json!(["data", "recovery-0", "teacher", "entropy"])
+    );
 }

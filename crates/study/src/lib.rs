@@ -27,6 +27,7 @@ pub mod stages;
 pub use config::{Preset, SeedsConfig, StudyConfig};
 pub use error::StudyError;
 pub use pipeline::run;
+pub use stages::{Outcome, PlannedStage, Select};
 
 /// An episode count within [1, `uwdt_dataset::MAX_EPISODES`] (results are kept per
 /// episode).

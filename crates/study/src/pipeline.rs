@@ -9,9 +9,9 @@ use crate::learners::{self, Learner};
 use crate::methods::{cross_scenarios, method_policy, verify_run, METHODS};
 use crate::stages::{
     data_stages, entropy_stage, eval_stage, expert_dataset, hash_of, mixed_group, own_groups,
-    sequence_stage, Stages, StudyData,
+    sequence_stage, Outcome, Select, Stages, StudyData,
 };
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 use uwdt_sim::RoadNetwork;
 
@@ -20,21 +20,26 @@ use uwdt_sim::RoadNetwork;
 pub const OUTPUTS: [&str; 3] = ["study.toml", "report.md", "summary.json"];
 
 /// Runs (or resumes) the study `cfg` in the folder `root`, in the current rayon thread
-/// pool, and writes `root/report.md`; returns its path.
-pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
+/// pool, and writes `root/report.md` (its path is the outcome); or the part of it `select`
+/// asks for.
+pub fn run(cfg: &StudyConfig, root: &Path, select: &Select) -> Result<Outcome> {
     let t_all = std::time::Instant::now();
     // before anything is made: another command's folder is refused as it is
-    let mut st = Stages::open(root, &OUTPUTS, &["figures"])?;
-    std::fs::create_dir_all(root).map_err(StudyError::io("cannot create", root))?;
+    let mut st = Stages::open(root, &OUTPUTS, &["figures"])?.selecting(select.clone());
+    if *select != Select::Plan {
+        std::fs::create_dir_all(root).map_err(StudyError::io("cannot create", root))?;
+    }
     let threads = rayon::current_num_threads();
     let text = cfg.to_toml()?;
-    eprintln!(
-        "uwdt pipeline --preset {} into {} | {} threads",
-        cfg.preset.name(),
-        root.display(),
-        threads
-    );
-    eprintln!("study configuration:\n{text}");
+    if *select == Select::All {
+        eprintln!(
+            "uwdt pipeline --preset {} into {} | {} threads",
+            cfg.preset.name(),
+            root.display(),
+            threads
+        );
+        eprintln!("study configuration:\n{text}");
+    }
     let net = Arc::new(RoadNetwork::roundabout());
     cfg.scenario.validate(&net)?;
     let spec = dataset_spec(cfg);
@@ -54,8 +59,9 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
         &cfg.sequence,
         &data,
         &also,
+        &[],
     )?;
-    let h_entropy = entropy_stage(
+    let (entropy, h_entropy) = entropy_stage(
         &mut st,
         "entropy",
         &teacher,
@@ -76,6 +82,7 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
         &cfg.sequence,
         &data,
         &also,
+        &[&teacher, &entropy],
     )?;
     let h_bc = hash_of(&("bc", &h_data, &cfg.sequence));
     sequence_stage(
@@ -86,6 +93,7 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
         &cfg.sequence,
         &data,
         &also,
+        &[],
     )?;
     // CQL learns from the main dataset's transitions (docs/method.md)
     let h_cql = hash_of(&("cql", &h_main, &cfg.baselines.net, &cfg.baselines.cql));
@@ -93,6 +101,7 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
         "cql",
         &h_cql,
         true,
+        &[&data],
         |dir, resume| {
             learners::train_cql(&cfg.baselines, &data, dir, resume)?;
             Ok(())
@@ -104,6 +113,7 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
         "sac",
         &h_sac,
         true,
+        &[],
         |dir, resume| {
             learners::train_sac(&cfg.baselines, cfg.scenario.clone(), dir, resume)?;
             Ok(())
@@ -141,12 +151,20 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
             own.clone()
         };
         let factory = || method_policy(root, src, &cfg.expert);
+        // a learned method's run folder (the expert and `faster` read none)
+        let run = root.join(src);
+        let needs: Vec<&Path> = if matches!(src, "mcts" | "faster") {
+            vec![]
+        } else {
+            vec![&run]
+        };
         eval_stage(
             &mut st,
             &format!("eval/{src}"),
             &h_eval,
             label,
             factory,
+            &needs,
             &groups,
             cfg.eval_seed,
             &cfg.scenario,
@@ -170,12 +188,18 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
                 &h_cross,
                 label,
                 factory,
+                &needs,
                 &mixed_group(cfg.eval_mixed_episodes),
                 cfg.eval_seed,
                 &scenario,
                 &net,
             )?;
         }
+    }
+    if *select != Select::All {
+        return Ok(st
+            .finish_selection()?
+            .expect("a selection ends with its outcome"));
     }
     // written with the report, not before the stages: a run refused by a stage made from
     // other settings leaves the folder's description of its finished study as it was
@@ -186,7 +210,7 @@ pub fn run(cfg: &StudyConfig, root: &Path) -> Result<PathBuf> {
         t_all.elapsed().as_secs_f64(),
         report.display()
     );
-    Ok(report)
+    Ok(Outcome::Report(report))
 }
 
 /// The expert dataset `cfg` asks for.

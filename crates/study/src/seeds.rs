@@ -14,9 +14,9 @@ use crate::error::{Result, StudyError};
 use crate::learners::Learner;
 use crate::stages::{
     data_stages, entropy_stage, eval_stage, expert_dataset, hash_of, mixed_group, sequence_stage,
-    Stages, StudyData,
+    Outcome, Select, Stages, StudyData,
 };
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 use uwdt_sim::RoadNetwork;
 
@@ -24,16 +24,20 @@ use uwdt_sim::RoadNetwork;
 /// report and summary.
 pub const OUTPUTS: [&str; 3] = ["seeds.toml", "report.md", "summary.json"];
 
-/// Runs (or resumes) the multi-seed study in `root`; returns the report's path.
-pub fn run(cfg: &SeedsConfig, root: &Path) -> Result<PathBuf> {
+/// Runs (or resumes) the multi-seed study in `root`, or the part of it `select` asks for;
+/// a whole study ends with its report's path.
+pub fn run(cfg: &SeedsConfig, root: &Path, select: &Select) -> Result<Outcome> {
     let t_all = std::time::Instant::now();
     cfg.validate()?;
     // before anything is made: another command's folder is refused as it is
-    let mut st = Stages::open(root, &OUTPUTS, &[])?;
-    std::fs::create_dir_all(root).map_err(StudyError::io("cannot create", root))?;
+    let mut st = Stages::open(root, &OUTPUTS, &[])?.selecting(select.clone());
+    if *select != Select::Plan {
+        std::fs::create_dir_all(root).map_err(StudyError::io("cannot create", root))?;
+    }
     let threads = rayon::current_num_threads();
     let text = cfg.to_toml()?;
-    eprintln!(
+    if *select == Select::All {
+        eprintln!(
         "uwdt seeds: {} training seeds, {} trainings (DT + UWDT cells; {} cells on seeds {:?}) into {} | {} threads",
         cfg.train_seeds.len(),
         cfg.trainings(),
@@ -42,6 +46,7 @@ pub fn run(cfg: &SeedsConfig, root: &Path) -> Result<PathBuf> {
         root.display(),
         threads
     );
+    }
     let net = Arc::new(RoadNetwork::roundabout());
     cfg.scenario.validate(&net)?;
     let spec = expert_dataset(
@@ -73,6 +78,7 @@ pub fn run(cfg: &SeedsConfig, root: &Path) -> Result<PathBuf> {
             &h_eval,
             label,
             factory,
+            &[run],
             &mixed_group(cfg.eval_episodes),
             cfg.eval_seed,
             &cfg.scenario,
@@ -92,9 +98,10 @@ pub fn run(cfg: &SeedsConfig, root: &Path) -> Result<PathBuf> {
             &file,
             &data,
             &also,
+            &[],
         )?;
         eval(&mut st, seed, "dt", "DT", &teacher, &h_teacher)?;
-        let h_entropy = entropy_stage(
+        let (entropy, h_entropy) = entropy_stage(
             &mut st,
             &format!("seed-{seed}/entropy"),
             &teacher,
@@ -120,6 +127,7 @@ pub fn run(cfg: &SeedsConfig, root: &Path) -> Result<PathBuf> {
                 &f,
                 &data,
                 &also,
+                &[&teacher, &entropy],
             )?;
             eval(
                 &mut st,
@@ -131,6 +139,11 @@ pub fn run(cfg: &SeedsConfig, root: &Path) -> Result<PathBuf> {
             )?;
         }
     }
+    if *select != Select::All {
+        return Ok(st
+            .finish_selection()?
+            .expect("a selection ends with its outcome"));
+    }
     // with the report (as the pipeline's study.toml): a refused run replaces nothing
     crate::error::write(&root.join("seeds.toml"), text.as_bytes())?;
     let report = crate::report::seeds::write(root, cfg, &st, threads)?;
@@ -139,5 +152,5 @@ pub fn run(cfg: &SeedsConfig, root: &Path) -> Result<PathBuf> {
         t_all.elapsed().as_secs_f64(),
         report.display()
     );
-    Ok(report)
+    Ok(Outcome::Report(report))
 }

@@ -4,6 +4,12 @@
 //! stage is resumed where it can be, redone otherwise; a folder made from other settings
 //! is an error naming it, never overwritten.
 //!
+//! A study can also be asked for its plan (every stage, its hash, whether it is done, the
+//! stages it reads: [`Select::Plan`]) or to make one stage alone once those are done
+//! ([`Select::Only`]): what a distributed engine needs to run the stages side by side
+//! (`uwdt.cluster`, `docs/cluster.md`). The stages' hashes come from their settings alone,
+//! so the plan of a study that has not started is its whole plan.
+//!
 //! Below the folder record, the stage builders both studies are made of (`pipeline` and
 //! `seeds`): the expert datasets, a sequence learner's training, the teacher's entropy and
 //! an evaluation, each with the hash it is recorded under.
@@ -39,10 +45,48 @@ pub struct StageTime {
     pub reused: bool,
 }
 
+/// Which of a study's stages one invocation makes.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub enum Select {
+    /// Every stage not done yet, then the report: the study.
+    #[default]
+    All,
+    /// None: every stage is only recorded in [`Stages::plan`] (`--plan`).
+    Plan,
+    /// This stage alone, if the stages it reads are done (`--stage NAME`); the others are
+    /// recorded, not made, and no report is written.
+    Only(String),
+}
+
+/// What one invocation of a study ended with.
+#[derive(Debug)]
+pub enum Outcome {
+    /// [`Select::All`]: every stage done, the report written (its path).
+    Report(PathBuf),
+    /// [`Select::Plan`]: the stages, in order.
+    Plan(Vec<PlannedStage>),
+    /// [`Select::Only`]: that stage is done (made now or before).
+    Stage(String),
+}
+
+/// One stage of a study's plan, in the order the study makes them.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PlannedStage {
+    pub name: String,
+    pub hash: String,
+    /// Finished with this hash (its `stage.json` says so).
+    pub done: bool,
+    /// The stages whose outputs it reads.
+    pub needs: Vec<String>,
+}
+
 /// The stages of one study folder, in the order they ran.
 pub struct Stages {
     root: PathBuf,
     pub done: Vec<StageTime>,
+    select: Select,
+    /// Every stage met so far, made or not.
+    pub plan: Vec<PlannedStage>,
 }
 
 impl Stages {
@@ -50,7 +94,52 @@ impl Stages {
         Stages {
             root: root.to_path_buf(),
             done: Vec::new(),
+            select: Select::All,
+            plan: Vec::new(),
         }
+    }
+
+    /// The same folder, making only what `select` asks for.
+    pub fn selecting(mut self, select: Select) -> Self {
+        self.select = select;
+        self
+    }
+
+    /// What this invocation makes.
+    pub fn select(&self) -> &Select {
+        &self.select
+    }
+
+    /// After the study's last stage, under [`Select::Plan`] or [`Select::Only`]: what the
+    /// invocation ends with (`None` under [`Select::All`]: the study writes its report).
+    /// A `--stage` name that is none of the study's is refused, not ignored.
+    pub fn finish_selection(self) -> Result<Option<Outcome>> {
+        match self.select {
+            Select::All => Ok(None),
+            Select::Plan => Ok(Some(Outcome::Plan(self.plan))),
+            Select::Only(name) => {
+                if self.plan.iter().any(|p| p.name == name) {
+                    Ok(Some(Outcome::Stage(name)))
+                } else {
+                    Err(StudyError::Config(format!(
+                        "--stage {name}: this study has no such stage (`--plan` lists them: {})",
+                        self.plan
+                            .iter()
+                            .map(|p| p.name.as_str())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    )))
+                }
+            }
+        }
+    }
+
+    /// A stage folder's name as the plan names it (`root/seed-0/teacher` → `seed-0/teacher`).
+    fn name_of(&self, dir: &Path) -> String {
+        dir.strip_prefix(&self.root)
+            .unwrap_or(dir)
+            .to_string_lossy()
+            .into_owned()
     }
 
     /// [`Stages::new`] for a study's `--out`, refused when it is another command's folder
@@ -92,20 +181,43 @@ impl Stages {
 
     /// Runs `stage` into `root/name` unless it is already done with the same `hash` and
     /// its outputs pass `verify`. `work(dir, resume)` gets `resume = true` when an
-    /// unfinished attempt is there and the stage can resume it.
+    /// unfinished attempt is there and the stage can resume it. `needs` are the folders of
+    /// the stages whose outputs it reads (for the plan; they run before it in any case).
+    #[allow(clippy::too_many_arguments)]
     pub fn run(
         &mut self,
         name: &str,
         hash: &str,
         resumable: bool,
+        needs: &[&Path],
         work: impl FnOnce(&Path, bool) -> Result<()>,
         verify: impl Fn(&Path) -> Result<()>,
     ) -> Result<PathBuf> {
         let dir = self.root.join(name);
         let mark = dir.join("stage.json");
-        if mark.exists() {
-            let m: StageMark = read_json(&mark, "a stage record")?;
+        let found: Option<StageMark> = if mark.exists() {
+            Some(read_json(&mark, "a stage record")?)
+        } else {
+            None
+        };
+        let needs: Vec<String> = needs.iter().map(|d| self.name_of(d)).collect();
+        self.plan.push(PlannedStage {
+            name: name.into(),
+            hash: hash.into(),
+            done: found.as_ref().is_some_and(|m| m.hash == hash),
+            needs: needs.clone(),
+        });
+        let chosen = match &self.select {
+            Select::All => true,
+            Select::Plan => false,
+            Select::Only(only) => only == name,
+        };
+        if let Some(m) = found {
             if m.hash == hash {
+                if !chosen && self.select != Select::All {
+                    // reported in the plan; checked when a stage that reads it is made
+                    return Ok(dir);
+                }
                 // a finished stage is trusted only if what it made still checks out
                 verify(&dir).map_err(|e| StudyError::Damaged {
                     stage: name.into(),
@@ -126,6 +238,20 @@ impl Stages {
                 found: m.hash,
                 expected: hash.into(),
             });
+        }
+        if !chosen {
+            return Ok(dir);
+        }
+        if self.select != Select::All {
+            // one stage alone: what it reads must be there already
+            if let Some(missing) = needs
+                .iter()
+                .find(|n| !self.plan.iter().any(|p| &p.name == *n && p.done))
+            {
+                return Err(StudyError::Config(format!(
+                    "--stage {name}: it reads the stage {missing}, which is not done yet (`--plan` gives the order)"
+                )));
+            }
         }
         // a folder left empty (killed before its command wrote anything but its lock or a
         // temporary) starts afresh
@@ -163,6 +289,9 @@ impl Stages {
         })
         .map_err(StudyError::json("a stage record"))?;
         crate::error::write(&mark, text.as_bytes())?;
+        if let Some(p) = self.plan.last_mut() {
+            p.done = true;
+        }
         eprintln!("[{name}] done in {seconds:.0} s");
         self.done.push(StageTime {
             name: name.into(),
@@ -207,6 +336,7 @@ fn dataset_stage(
         name,
         &h_data,
         true,
+        &[],
         |dir, _| {
             let bar = crate::progress::bar(spec.n_shards() as u64, "shards");
             uwdt_dataset::generate(dir, spec, None, net, &|| bar.inc(1))?;
@@ -266,7 +396,7 @@ pub(crate) fn data_stages(
 }
 
 /// The stage `name`: one sequence learner (DT, UWDT, BC) trained on `data` and the
-/// datasets `also`; returns its run folder.
+/// datasets `also` (and reading the stages `reads`); returns its run folder.
 pub(crate) fn sequence_stage(
     st: &mut Stages,
     name: &str,
@@ -275,11 +405,18 @@ pub(crate) fn sequence_stage(
     file: &uwdt_train::settings::TrainFile,
     data: &Path,
     also: &[PathBuf],
+    reads: &[&Path],
 ) -> Result<PathBuf> {
+    // the data, and what else the learner reads (a student: its teacher and the entropy stage)
+    let needs: Vec<&Path> = std::iter::once(data)
+        .chain(also.iter().map(|p| p.as_path()))
+        .chain(reads.iter().copied())
+        .collect();
     st.run(
         name,
         hash,
         true,
+        &needs,
         |dir, resume| {
             learners::train_sequence(learner, file.clone(), data, also, dir, resume)?;
             Ok(())
@@ -289,7 +426,7 @@ pub(crate) fn sequence_stage(
 }
 
 /// The stage `name`: the teacher's deployment entropy, written to `teacher/entropy.json`;
-/// returns the stage's hash.
+/// returns the stage's folder (its mark) and hash.
 pub(crate) fn entropy_stage(
     st: &mut Stages,
     name: &str,
@@ -298,13 +435,14 @@ pub(crate) fn entropy_stage(
     episodes: usize,
     seed: u64,
     scenario: &uwdt_sim::scenario::ScenarioConfig,
-) -> Result<String> {
+) -> Result<(PathBuf, String)> {
     let h_entropy = hash_of(&("entropy", h_teacher, episodes, seed));
     let entropy_file = teacher.join("entropy.json");
-    st.run(
+    let dir = st.run(
         name,
         &h_entropy,
         false,
+        &[teacher],
         |dir, _| {
             std::fs::create_dir_all(dir).map_err(StudyError::io("cannot create", dir))?;
             let (report, _) = crate::entropy::measure(
@@ -324,7 +462,7 @@ pub(crate) fn entropy_stage(
             Ok(())
         },
     )?;
-    Ok(h_entropy)
+    Ok((dir, h_entropy))
 }
 
 /// One evaluation group of a stage: its name in [`GROUPS`] and how many episodes it plays.
@@ -367,6 +505,7 @@ pub(crate) fn eval_stage(
     hash: &str,
     label: &str,
     factory: impl FnOnce() -> Result<Box<dyn uwdt_policy::PolicyFactory>>,
+    needs: &[&Path],
     groups: &[GroupPlan],
     seed: u64,
     scenario: &uwdt_sim::scenario::ScenarioConfig,
@@ -376,6 +515,7 @@ pub(crate) fn eval_stage(
         name,
         hash,
         false,
+        needs,
         |dir, _| {
             std::fs::create_dir_all(dir).map_err(StudyError::io("cannot create", dir))?;
             let factory = factory()?;
@@ -450,13 +590,15 @@ mod tests {
     fn a_finished_stage_is_skipped_and_another_configuration_refused() {
         let root = scratch("skip");
         let mut st = Stages::new(&root);
-        st.run("a", "h1", false, |d, _| make(d), check).unwrap();
+        st.run("a", "h1", false, &[], |d, _| make(d), check)
+            .unwrap();
         assert!(!st.done[0].reused);
         let mut ran = false;
         st.run(
             "a",
             "h1",
             false,
+            &[],
             |d, _| {
                 ran = true;
                 make(d)
@@ -465,7 +607,9 @@ mod tests {
         )
         .unwrap();
         assert!(!ran && st.done[1].reused);
-        let e = st.run("a", "h2", false, |d, _| make(d), check).unwrap_err();
+        let e = st
+            .run("a", "h2", false, &[], |d, _| make(d), check)
+            .unwrap_err();
         assert!(matches!(e, StudyError::Stale { .. }), "{e}");
         // what was made is untouched
         assert_eq!(
@@ -474,7 +618,9 @@ mod tests {
         );
         // a finished stage whose outputs are gone is not trusted
         std::fs::remove_file(root.join("a/out.txt")).unwrap();
-        let e = st.run("a", "h1", false, |d, _| make(d), check).unwrap_err();
+        let e = st
+            .run("a", "h1", false, &[], |d, _| make(d), check)
+            .unwrap_err();
         assert!(matches!(e, StudyError::Damaged { .. }), "{e}");
         let _ = std::fs::remove_dir_all(&root);
     }
@@ -492,6 +638,7 @@ mod tests {
             "r",
             "h",
             true,
+            &[],
             |d, resume| {
                 seen = Some(resume);
                 make(d)
@@ -505,6 +652,7 @@ mod tests {
             "n",
             "h",
             false,
+            &[],
             |d, resume| {
                 seen = Some(resume);
                 make(d)
@@ -527,6 +675,7 @@ mod tests {
                 "f",
                 "h",
                 false,
+                &[],
                 |_, _| Err(StudyError::Config("boom".into())),
                 check,
             )
