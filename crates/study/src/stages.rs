@@ -183,7 +183,6 @@ impl Stages {
     /// its outputs pass `verify`. `work(dir, resume)` gets `resume = true` when an
     /// unfinished attempt is there and the stage can resume it. `needs` are the folders of
     /// the stages whose outputs it reads (for the plan; they run before it in any case).
-    #[allow(clippy::too_many_arguments)]
     pub fn run(
         &mut self,
         name: &str,
@@ -397,6 +396,7 @@ pub(crate) fn data_stages(
 
 /// The stage `name`: one sequence learner (DT, UWDT, BC) trained on `data` and the
 /// datasets `also` (and reading the stages `reads`); returns its run folder.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn sequence_stage(
     st: &mut Stages,
     name: &str,
