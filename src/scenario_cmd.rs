@@ -4,7 +4,7 @@
 
 use crate::files;
 use crate::options::{load_scenario, thread_pool, ScenarioOpts};
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -57,6 +57,12 @@ struct CalibrateArgs {
     /// Write every candidate's fit as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Run it as a study of stages in this folder (resumable; `calibration.json` at its
+    /// top when done): what `--plan`, `--stage` and `python -m uwdt.cluster calibrate` use.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[command(flatten)]
+    selection: crate::options::StageSelection,
     /// Candidates shown in the printed ranking (1 to 10,000).
     #[arg(long, default_value_t = 20, value_parser = crate::options::bounded::<1, 10_000>)]
     top: usize,
@@ -133,9 +139,31 @@ fn run_calibrate(a: CalibrateArgs) -> Result<()> {
     );
     let pool = thread_pool(a.threads)?;
     let t0 = std::time::Instant::now();
-    let bar = uwdt_study::progress::bar(calibrate::units(&cfg) as u64, "candidates");
-    let cal = pool.install(|| calibrate::run(&cfg, &|| bar.inc(1)))?;
-    bar.finish_and_clear();
+    let select = a.selection.select();
+    let cal = match &a.out {
+        Some(root) => {
+            files::Inputs::new()
+                .file("--config", a.config.as_deref())
+                .check_folder("--out", root, &[root.join("calibration.json")])?;
+            let bar = uwdt_study::progress::bar(calibrate::units(&cfg) as u64, "candidates");
+            let outcome =
+                pool.install(|| calibrate::run_staged(&cfg, root, &select, &|| bar.inc(1)))?;
+            bar.finish_and_clear();
+            if !matches!(outcome, uwdt_study::Outcome::Report(_)) {
+                return crate::options::print_outcome(outcome);
+            }
+            calibrate::read_staged(root)?
+        }
+        None => {
+            if select != uwdt_study::Select::All {
+                bail!("--plan and --stage need --out (the folder of the calibration's stages)");
+            }
+            let bar = uwdt_study::progress::bar(calibrate::units(&cfg) as u64, "candidates");
+            let cal = pool.install(|| calibrate::run(&cfg, &|| bar.inc(1)))?;
+            bar.finish_and_clear();
+            cal
+        }
+    };
     out!("{}", calibrate::markdown(&cal, a.top));
     eprintln!("{n} candidates in {:.0} s", t0.elapsed().as_secs_f64());
     if let Some(p) = &a.json {

@@ -276,6 +276,87 @@ fn calibration_ranks_a_tiny_grid() {
     assert_bad_input(&o, "episodes");
 }
 
+/// The calibration as a study of stages (`--out DIR`): the same `calibration.json` and the
+/// same printed ranking as the in-memory run, made in one go or stage by stage from its
+/// plan (the refine stages read every sweep stage); `--plan` without `--out` is refused.
+#[test]
+fn a_staged_calibration_is_the_calibration() {
+    let grid = tmp("staged-grid.toml");
+    let windows: Vec<String> = (0..14)
+        .map(|i| format!("[{}.0, {}.0]", 8 + 3 * i, 64 + 3 * i))
+        .collect();
+    std::fs::write(
+        &grid,
+        format!(
+            "base = \"tight\"\nwindows = [{}]\nlanes = [[0, 1], [0]]\n\
+             speed_rewards = [\"speed_index\"]\narrivals = [\"exit_straight\"]\nepisodes = 12\n\
+             seed = 1\nrefine_top = 2\nrefine_episodes = 16\nrefine_seed = 2\n",
+            windows.join(", ")
+        ),
+    )
+    .unwrap();
+    let g = grid.to_str().unwrap();
+    let json = tmp("staged-calibration.json");
+    let one = uwdt(&[
+        "scenario",
+        "calibrate",
+        "--config",
+        g,
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(one.status.success(), "{}", stderr(&one));
+    let staged = tmp("staged-calibration");
+    let _ = std::fs::remove_dir_all(&staged);
+    let s = staged.to_str().unwrap();
+    let plan = uwdt(&["scenario", "calibrate", "--config", g, "--out", s, "--plan"]);
+    assert!(plan.status.success(), "{}", stderr(&plan));
+    let plan: serde_json::Value = serde_json::from_slice(&plan.stdout).unwrap();
+    let names: Vec<&str> = plan
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["name"].as_str().unwrap())
+        .collect();
+    // 28 candidates, 12 to a stage
+    assert_eq!(
+        names,
+        [
+            "sweep/000",
+            "sweep/001",
+            "sweep/002",
+            "refine/0",
+            "refine/1"
+        ]
+    );
+    assert_eq!(
+        plan[3]["needs"],
+        serde_json::json!(["sweep/000", "sweep/001", "sweep/002"])
+    );
+    for name in &names {
+        let o = uwdt(&[
+            "scenario",
+            "calibrate",
+            "--config",
+            g,
+            "--out",
+            s,
+            "--stage",
+            name,
+        ]);
+        assert!(o.status.success(), "{name}: {}", stderr(&o));
+    }
+    let whole = uwdt(&["scenario", "calibrate", "--config", g, "--out", s]);
+    assert!(whole.status.success(), "{}", stderr(&whole));
+    assert_eq!(whole.stdout, one.stdout, "the same ranking printed");
+    assert_eq!(
+        std::fs::read(staged.join("calibration.json")).unwrap(),
+        std::fs::read(&json).unwrap()
+    );
+    let o = uwdt(&["scenario", "calibrate", "--config", g, "--plan"]);
+    assert_bad_input(&o, "need --out");
+}
+
 #[test]
 fn malformed_traces_are_clear_errors() {
     let d = tmp("traces");

@@ -145,3 +145,22 @@ def test_an_out_folder_some_node_cannot_see_is_refused_before_anything_runs(clus
             uc.check_shared(str(tmp_path / "shared"))
     finally:
         ray.shutdown()
+
+
+def test_the_calibration_sweep_on_two_nodes_is_the_one_machine_sweep(cluster, tmp_path):
+    address, env = cluster
+    windows = ", ".join(f"[{8 + 3 * i}.0, {64 + 3 * i}.0]" for i in range(14))
+    grid = tmp_path / "grid.toml"
+    grid.write_text(
+        f'base = "tight"\nwindows = [{windows}]\nlanes = [[0, 1], [0]]\nspeed_rewards = ["speed_index"]\n'
+        'arrivals = ["exit_straight"]\nepisodes = 12\nseed = 1\nrefine_top = 2\nrefine_episodes = 16\nrefine_seed = 2\n'
+    )
+    one = run_uwdt("scenario", "calibrate", "--config", str(grid), "--json", str(tmp_path / "one.json"))
+    p = subprocess.run(
+        [sys.executable, "-m", "uwdt.cluster", "calibrate", "--config", str(grid), "--out", str(tmp_path / "two"),
+         "--address", address],
+        env=env, capture_output=True, text=True, timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    assert (tmp_path / "two" / "calibration.json").read_bytes() == (tmp_path / "one.json").read_bytes()
+    assert one.stdout in p.stdout  # the same ranking printed by the driver

@@ -2,9 +2,13 @@
 
     python -m uwdt.cluster seeds    --config FILE --out DIR [--address ADDR] [--train-cpus N]
     python -m uwdt.cluster pipeline --config FILE --out DIR [--address ADDR]
-    python -m uwdt.cluster calibrate --out FILE.json [--config GRID.toml] [--address ADDR]
+    python -m uwdt.cluster calibrate --out DIR [--config GRID.toml] [--address ADDR]
 
 (`--preset` / `--scenario` instead of `--config`, as the `uwdt` commands take them.)
+
+The calibration sweep runs the same way (`uwdt scenario calibrate --out DIR`, its
+candidates twelve to a stage, then the refined best; the driver prints its ranking and
+writes `calibration.json`).
 
 The study itself plans its stages (`uwdt seeds --plan`: each stage's name, hash, whether it
 is done and the stages it reads) and makes one alone (`uwdt seeds --stage NAME`), so this
@@ -152,7 +156,7 @@ def run(study: Sequence[str], out: str, train_cpus: int = 1) -> Dict[str, str]:
 def main(argv: Optional[Sequence[str]] = None) -> None:
     ap = argparse.ArgumentParser(prog="python -m uwdt.cluster", description=__doc__.split("\n\n")[0])
     ap.add_argument("study", choices=["seeds", "pipeline", "calibrate"])
-    ap.add_argument("--out", required=True, help="the study's folder (calibrate: its JSON file), on a filesystem every node sees")
+    ap.add_argument("--out", required=True, help="the study's folder, on a filesystem every node sees")
     ap.add_argument("--config", help="the study's configuration file (as the uwdt command takes it)")
     ap.add_argument("--preset", help="instead of --config: the preset (quick | paper)")
     ap.add_argument("--scenario", help="with --preset: calibrated | tight")
@@ -164,21 +168,17 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     if a.config and (a.preset or a.scenario):
         ap.error("give --config or --preset/--scenario, not both")
     if a.study == "calibrate":
-        raise SystemExit(calibrate_main(a))
-    study = [a.study, "--out", a.out]
+        if a.preset or a.scenario:
+            ap.error("calibrate takes --config (its grid), not --preset or --scenario")
+        study = ["scenario", "calibrate", "--out", a.out]
+    else:
+        study = [a.study, "--out", a.out]
     for flag, value in (("--config", a.config), ("--preset", a.preset), ("--scenario", a.scenario)):
         if value:
             study += [flag, value]
     ray.init(address=a.address, log_to_driver=True)
     nodes = run(study, a.out, a.train_cpus)
     print(json.dumps({"stages": nodes}), file=sys.stderr)
-
-
-def calibrate_main(a) -> int:
-    raise SystemExit(
-        "python -m uwdt.cluster calibrate: not yet a Ray job (the sweep runs on one machine: "
-        "uwdt scenario calibrate; docs/cluster.md)"
-    )
 
 
 if __name__ == "__main__":

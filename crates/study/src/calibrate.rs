@@ -526,6 +526,132 @@ pub fn run(cfg: &CalibrationConfig, on_candidate: &(dyn Fn() + Sync)) -> Result<
     })
 }
 
+/// Candidates per sweep stage of a staged calibration ([`run_staged`]): stages of a few
+/// seconds each, so that a cluster's tasks are not mostly start-up.
+pub const CANDIDATES_PER_STAGE: usize = 12;
+
+/// The files a staged calibration writes at its folder's top, last.
+pub const OUTPUTS: [&str; 2] = ["calibration.json", "calibration.toml"];
+
+/// [`run`] as a study of stages in the folder `root` (`uwdt scenario calibrate --out
+/// DIR`): `sweep/NNN` scores candidates `NNN·12 …` (12 to a stage), `refine/K` the sweep's
+/// K-th best with randomized lanes on the fresh episodes (it reads every sweep stage), and
+/// a whole run writes `calibration.json` — the same [`Calibration`] as [`run`], whatever
+/// ran where. Resumable, and plannable and runnable one stage at a time like the other
+/// studies ([`Select`]: `python -m uwdt.cluster calibrate`).
+pub fn run_staged(
+    cfg: &CalibrationConfig,
+    root: &std::path::Path,
+    select: &crate::stages::Select,
+    on_candidate: &(dyn Fn() + Sync),
+) -> Result<crate::stages::Outcome> {
+    use crate::stages::{hash_of, Outcome, Select, Stages};
+    cfg.validate()?;
+    let mut st = Stages::open(root, &OUTPUTS, &[])?.selecting(select.clone());
+    if *select != Select::Plan {
+        std::fs::create_dir_all(root).map_err(StudyError::io("cannot create", root))?;
+    }
+    let net = Arc::new(RoadNetwork::roundabout());
+    let base = cfg.base.config();
+    let read = |dir: &std::path::Path| -> Result<Vec<Scored>> {
+        crate::error::read_json(&dir.join("scored.json"), "a calibration stage's scores")
+    };
+    let write = |dir: &std::path::Path, xs: &[Scored]| -> Result<()> {
+        std::fs::create_dir_all(dir).map_err(StudyError::io("cannot create", dir))?;
+        let text = serde_json::to_string(xs).map_err(StudyError::json("calibration scores"))?;
+        crate::error::write(&dir.join("scored.json"), text.as_bytes())
+    };
+    let candidates = cfg.candidates();
+    let mut sweep_dirs = Vec::new();
+    for (k, chunk) in candidates.chunks(CANDIDATES_PER_STAGE).enumerate() {
+        let h = hash_of(&("calibrate-sweep", chunk, &base, cfg.episodes, cfg.seed));
+        let dir = st.run(
+            &format!("sweep/{k:03}"),
+            &h,
+            false,
+            &[],
+            |dir, _| {
+                let mut xs = Vec::new();
+                for c in chunk {
+                    xs.push(score(c.clone(), &base, cfg.episodes, cfg.seed, &net)?);
+                    on_candidate();
+                }
+                write(dir, &xs)
+            },
+            |dir| read(dir).map(|_| ()),
+        )?;
+        sweep_dirs.push(dir);
+    }
+    let ranked_sweep = || -> Result<Vec<Scored>> {
+        let mut all = Vec::new();
+        for d in &sweep_dirs {
+            all.extend(read(d)?);
+        }
+        Ok(ranked(all))
+    };
+    let needs: Vec<&std::path::Path> = sweep_dirs.iter().map(|d| d.as_path()).collect();
+    let refinable = candidates.iter().filter(|c| c.lanes.len() >= 2).count();
+    let mut refine_dirs = Vec::new();
+    for k in 0..cfg.refine_top.min(refinable) {
+        let h = hash_of(&(
+            "calibrate-refine",
+            k,
+            &candidates,
+            &base,
+            (cfg.episodes, cfg.seed),
+            (cfg.refine_episodes, cfg.refine_seed),
+        ));
+        let dir = st.run(
+            &format!("refine/{k}"),
+            &h,
+            false,
+            &needs,
+            |dir, _| {
+                let best = ranked_sweep()?
+                    .into_iter()
+                    .filter(|s| s.candidate.lanes.len() >= 2)
+                    .nth(k)
+                    .expect("as many refinable candidates as refine stages");
+                let x = score(
+                    best.candidate,
+                    &base,
+                    cfg.refine_episodes,
+                    cfg.refine_seed,
+                    &net,
+                )?;
+                on_candidate();
+                write(dir, &[x])
+            },
+            |dir| read(dir).map(|_| ()),
+        )?;
+        refine_dirs.push(dir);
+    }
+    if *select != Select::All {
+        return Ok(st
+            .finish_selection()?
+            .expect("a selection ends with its outcome"));
+    }
+    let mut refined = Vec::new();
+    for d in &refine_dirs {
+        refined.extend(read(d)?);
+    }
+    let cal = Calibration {
+        config: cfg.clone(),
+        candidates: ranked_sweep()?,
+        refined: ranked(refined),
+    };
+    crate::error::write(&root.join("calibration.toml"), cfg.to_toml()?.as_bytes())?;
+    let path = root.join("calibration.json");
+    let text = serde_json::to_string_pretty(&cal).map_err(StudyError::json("the calibration"))?;
+    crate::error::write(&path, text.as_bytes())?;
+    Ok(Outcome::Report(path))
+}
+
+/// The finished calibration of a staged folder (`calibration.json`).
+pub fn read_staged(root: &std::path::Path) -> Result<Calibration> {
+    crate::error::read_json(&root.join("calibration.json"), "a calibration")
+}
+
 /// Work units of a run (for a progress bar): the sweep's candidates and the refined ones.
 pub fn units(cfg: &CalibrationConfig) -> usize {
     cfg.candidate_count() + cfg.refine_top.min(cfg.candidate_count())
