@@ -10,16 +10,11 @@ import numpy as np
 from . import _uwdt
 
 
-class Policy:
-    """A policy: `reset(seed)` at each episode's start, then `act(observation)` for the
-    observation `reset` returned and `act(observation, reward)` after each step, with the
-    reward that step returned (a return-conditioned model counts its return-to-go down
-    with it). `probabilities` and `entropy` describe the last decision (None where the
-    policy does not choose from a distribution: CQL, deterministic scripted ones).
+class _Loaded:
+    """What a loaded policy and a batch of its players share: the native object, its name
+    and algorithm, and `reset(seed)`."""
 
-    Not thread-safe: one thread per policy (a second one gets a RuntimeError)."""
-
-    def __init__(self, inner: "_uwdt.Policy"):
+    def __init__(self, inner):
         self._p = inner
 
     @property
@@ -35,6 +30,16 @@ class Policy:
         if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= seed < 2**64:
             raise ValueError(f"seed: {seed!r}, expected an integer 0 to 2**64 - 1")
         self._p.reset(int(seed))
+
+
+class Policy(_Loaded):
+    """A policy: `reset(seed)` at each episode's start, then `act(observation)` for the
+    observation `reset` returned and `act(observation, reward)` after each step, with the
+    reward that step returned (a return-conditioned model counts its return-to-go down
+    with it). `probabilities` and `entropy` describe the last decision (None where the
+    policy does not choose from a distribution: CQL, deterministic scripted ones).
+
+    Not thread-safe: one thread per policy (a second one gets a RuntimeError)."""
 
     def act(self, observation, reward: Optional[float] = None) -> int:
         try:
@@ -59,7 +64,7 @@ class Policy:
         return f"uwdt.Policy({self.name!r}, {self.algorithm})"
 
 
-class PolicyBatch:
+class PolicyBatch(_Loaded):
     """N players of one policy, one per environment of a batch (`load_policy(run,
     num_envs=N)`), deciding for all N in one call, in parallel threads:
 
@@ -76,25 +81,9 @@ class PolicyBatch:
     plays as `load_policy(run)` reset with `episode_seed(S + i, k)` for its k-th episode,
     whatever the thread count."""
 
-    def __init__(self, inner: "_uwdt.PolicyBatch"):
-        self._p = inner
-
-    @property
-    def name(self) -> str:
-        return self._p.name
-
-    @property
-    def algorithm(self) -> str:
-        return self._p.algorithm
-
     @property
     def num_envs(self) -> int:
         return self._p.num_envs
-
-    def reset(self, seed: int = 0) -> None:
-        if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= seed < 2**64:
-            raise ValueError(f"seed: {seed!r}, expected an integer 0 to 2**64 - 1")
-        self._p.reset(int(seed))
 
     def act(self, observations, rewards=None, starts=None) -> np.ndarray:
         try:
