@@ -40,7 +40,7 @@ import sys
 import uuid
 from typing import Dict, List, Optional, Sequence
 
-from . import _uwdt
+from ._cli import run as run_uwdt
 
 try:
     import ray
@@ -52,10 +52,8 @@ class StageFailed(RuntimeError):
     """A stage's `uwdt` exited with an error of its own (not retried)."""
 
 
-def uwdt(argv: Sequence[str]) -> int:
-    """The `uwdt` program in this process, as the package's command runs it."""
-    os.environ.setdefault("CANDLE_BARRIER_POOL_SPIN_LIMIT", "200")
-    return _uwdt.cli_main(["uwdt", *argv])
+# the `uwdt` program in this process, as the package's command runs it
+uwdt = run_uwdt
 
 
 def _captured(argv: Sequence[str]) -> str:
