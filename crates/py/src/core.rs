@@ -235,6 +235,16 @@ pub struct Episode {
 }
 
 impl Episode {
+    /// The world now as a golden-trace state (`options["state"]`, snapshots).
+    pub fn state(&self) -> StateJson {
+        StateJson::from_world(
+            &self.world,
+            self.seed,
+            self.scenario.clone(),
+            Default::default(),
+        )
+    }
+
     /// A top-down picture of the world now, with the episode's head-up display.
     pub fn frame(&self, scale: f64, title: &str) -> uwdt_render::RgbImage {
         let hud = uwdt_render::Hud {
@@ -301,7 +311,7 @@ impl EnvCore {
     /// This environment as text, for [`EnvCore::restore`].
     pub fn snapshot(&self) -> String {
         let episode = self.episode.as_ref().map(|e| EpisodeSnapshot {
-            state: StateJson::from_world(&e.world, e.seed, e.scenario.clone(), Default::default()),
+            state: e.state(),
             arrived: e.world.arrived,
             distance_travelled: e.world.distance_travelled,
             seed: e.seed,

@@ -23,7 +23,6 @@ use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::sync::{Arc, Mutex, MutexGuard, TryLockError};
-use uwdt_sim::state::StateJson;
 use uwdt_sim::RoadNetwork;
 
 impl From<BadInput> for PyErr {
@@ -303,8 +302,7 @@ impl Simulator {
         let Some(ep) = g.episode.as_ref() else {
             return Err(PyValueError::new_err("state: call reset() first"));
         };
-        let st = StateJson::from_world(&ep.world, ep.seed, ep.scenario.clone(), Default::default());
-        serde_json::to_string(&st).map_err(|e| PyRuntimeError::new_err(e.to_string()))
+        serde_json::to_string(&ep.state()).map_err(|e| PyRuntimeError::new_err(e.to_string()))
     }
 }
 
@@ -482,9 +480,8 @@ impl VecSimulator {
         g.episodes("state")?
             .iter()
             .map(|e| {
-                let st =
-                    StateJson::from_world(&e.world, e.seed, e.scenario.clone(), Default::default());
-                serde_json::to_string(&st).map_err(|e| PyRuntimeError::new_err(e.to_string()))
+                serde_json::to_string(&e.state())
+                    .map_err(|e| PyRuntimeError::new_err(e.to_string()))
             })
             .collect()
     }
