@@ -1,0 +1,59 @@
+#!/bin/bash
+# The wall time of one multi-seed study three ways, on this machine (docs/cluster.md):
+#   bash bench/cluster.sh tiny|quick [REPEATS] [WORK_DIR]
+# `uwdt seeds` alone; `python -m uwdt.cluster seeds` on a local one-node Ray cluster (all
+# the machine's CPUs); on a local two-node one (half the CPUs each). Each run starts from an
+# empty folder; each Ray run's summary.json is compared with the lone run's.
+# `tiny` is python/tests/test_cluster.py's configuration; `quick` the quick preset's study.
+# UWDT_BIN (default target/release/uwdt) is the binary; PYTHON (default python3) a Python
+# with uwdt (built with --release: `maturin develop --release`) and Ray installed.
+set -euo pipefail
+size=${1:?tiny or quick}; repeats=${2:-1}; work=${3:-$(mktemp -d)}
+bin=${UWDT_BIN:-target/release/uwdt}; py=${PYTHON:-python3}
+ray=$(dirname "$(command -v "$py")")/ray; [ -x "$ray" ] || ray=ray
+cpus=$(nproc); half=$((cpus / 2)); [ "$half" -ge 1 ] || half=1
+port=6391; address=127.0.0.1:$port
+mkdir -p "$work"
+if [ -z "${RAY_AUTH_TOKEN_PATH:-}" ]; then
+  export RAY_AUTH_TOKEN_PATH=$work/auth_token
+  "$py" -c "import secrets; print(secrets.token_hex(32), end='')" > "$RAY_AUTH_TOKEN_PATH"
+fi
+config=$work/$size.toml
+"$bin" seeds --print-config > "$config"
+if [ "$size" = tiny ]; then
+  "$py" - "$config" <<'EOF'
+import re, sys
+path = sys.argv[1]
+text = open(path).read()
+for key, value in (("dataset_episodes", "8"), ("entropy_episodes", "3"), ("eval_episodes", "6"),
+        ("train_seeds", "[0, 1]"), ("ratios", "[2.0]"), ("ceilings", "[1.5, 3.0]"),
+        ("budget", "4"), ("conv_channels", "[8, 8, 16]"), ("d_model", "16"), ("context", "8"),
+        ("layers", "2"), ("epochs", "1"), ("batch_size", "4"), ("validation_fraction", "0.2")):
+    text, n = re.subn(rf"^{key} = .*$", f"{key} = {value}", text, flags=re.M)
+    assert n >= 1, key
+text = re.sub(r"(\[\[dataset_recovery\]\]\nepisodes = )\d+", r"\g<1>4", text)
+open(path, "w").write(text)
+EOF
+elif [ "$size" != quick ]; then
+  echo "bench/cluster.sh: size '$size', expected tiny or quick" >&2; exit 2
+fi
+# seconds LOG COMMAND...: COMMAND's wall time, its output into LOG
+seconds() { local log=$1 s e; shift; s=$(date +%s.%N); "$@" > "$log" 2>&1; e=$(date +%s.%N); echo "$e - $s" | bc; }
+same() { cmp -s <(sed "s#$1#D#g" "$1/summary.json") <(sed "s#$2#D#g" "$2/summary.json") && echo yes || echo no; }
+for rep in $(seq "$repeats"); do
+  one=$work/one-$rep
+  t=$(seconds "$one.log" "$bin" seeds --config "$config" --out "$one")
+  echo "$size rep $rep: uwdt seeds alone ($cpus threads) $t s"
+  for nodes in 1 2; do
+    out=$work/ray$nodes-$rep
+    if [ "$nodes" = 1 ]; then
+      "$ray" start --head --port $port --num-cpus "$cpus" --include-dashboard false --disable-usage-stats > /dev/null
+    else
+      "$ray" start --head --port $port --num-cpus "$half" --include-dashboard false --disable-usage-stats > /dev/null
+      "$ray" start --address $address --num-cpus "$half" --disable-usage-stats > /dev/null
+    fi
+    t=$(seconds "$out.log" "$py" -m uwdt.cluster seeds --config "$config" --out "$out" --address $address)
+    echo "$size rep $rep: Ray, $nodes node(s) $t s; summary.json the lone run's: $(same "$one" "$out")"
+    "$ray" stop --force > /dev/null 2>&1
+  done
+done
