@@ -4,7 +4,7 @@
 # `uwdt seeds` alone; `python -m uwdt.cluster seeds` on a local one-node Ray cluster (all
 # the machine's CPUs); on a local two-node one (half the CPUs each). Each run starts from an
 # empty folder; each Ray run's summary.json is compared with the lone run's.
-# `tiny` is python/tests/test_cluster.py's configuration; `quick` the quick preset's study.
+# `tiny` is python/tests/test_cluster.py's configuration (python/tests/tiny_study.py); `quick` the quick preset's study.
 # UWDT_BIN (default target/release/uwdt) is the binary; PYTHON (default python3) a Python
 # with uwdt (built with --release: `maturin develop --release`) and Ray installed.
 set -euo pipefail
@@ -19,22 +19,11 @@ if [ -z "${RAY_AUTH_TOKEN_PATH:-}" ]; then
   "$py" -c "import secrets; print(secrets.token_hex(32), end='')" > "$RAY_AUTH_TOKEN_PATH"
 fi
 config=$work/$size.toml
-"$bin" seeds --print-config > "$config"
 if [ "$size" = tiny ]; then
-  "$py" - "$config" <<'EOF'
-import re, sys
-path = sys.argv[1]
-text = open(path).read()
-for key, value in (("dataset_episodes", "8"), ("entropy_episodes", "3"), ("eval_episodes", "6"),
-        ("train_seeds", "[0, 1]"), ("ratios", "[2.0]"), ("ceilings", "[1.5, 3.0]"),
-        ("budget", "4"), ("conv_channels", "[8, 8, 16]"), ("d_model", "16"), ("context", "8"),
-        ("layers", "2"), ("epochs", "1"), ("batch_size", "4"), ("validation_fraction", "0.2")):
-    text, n = re.subn(rf"^{key} = .*$", f"{key} = {value}", text, flags=re.M)
-    assert n >= 1, key
-text = re.sub(r"(\[\[dataset_recovery\]\]\nepisodes = )\d+", r"\g<1>4", text)
-open(path, "w").write(text)
-EOF
-elif [ "$size" != quick ]; then
+  "$bin" seeds --print-config | "$py" python/tests/tiny_study.py "$config"
+elif [ "$size" = quick ]; then
+  "$bin" seeds --print-config > "$config"
+else
   echo "bench/cluster.sh: size '$size', expected tiny or quick" >&2; exit 2
 fi
 # seconds LOG COMMAND...: COMMAND's wall time, its output into LOG

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import secrets
 import shutil
 import signal
@@ -19,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from conftest import run_uwdt
+from tiny_study import shrink
 
 pytest.importorskip("ray")
 RAY = shutil.which("ray", path=os.path.dirname(sys.executable)) or shutil.which("ray")
@@ -61,18 +61,7 @@ def cluster(tmp_path_factory):
 
 def tiny_seeds(path: Path, epochs: int = 1) -> Path:
     """The quick multi-seed study shrunk to seconds: two training seeds, two UWDT cells."""
-    text = run_uwdt("seeds", "--print-config").stdout
-    for key, value in (
-        ("dataset_episodes", "8"), ("entropy_episodes", "3"), ("eval_episodes", "6"),
-        ("train_seeds", "[0, 1]"), ("ratios", "[2.0]"), ("ceilings", "[1.5, 3.0]"),
-        ("budget", "4"), ("conv_channels", "[8, 8, 16]"), ("d_model", "16"), ("context", "8"),
-        ("layers", "2"), ("epochs", str(epochs)), ("batch_size", "4"), ("validation_fraction", "0.2"),
-    ):
-        text, n = re.subn(rf"^{key} = .*$", f"{key} = {value}", text, flags=re.M)
-        assert n >= 1, key
-    # the recovery set's episodes (the first "episodes =" after its table header)
-    text = re.sub(r"(\[\[dataset_recovery\]\]\nepisodes = )\d+", r"\g<1>4", text)
-    path.write_text(text)
+    path.write_text(shrink(run_uwdt("seeds", "--print-config").stdout, epochs))
     return path
 
 
