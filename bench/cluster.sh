@@ -8,6 +8,7 @@
 # UWDT_BIN (default target/release/uwdt) is the binary; PYTHON (default python3) a Python
 # with uwdt (built with --release: `maturin develop --release`) and Ray installed.
 set -euo pipefail
+cd "$(dirname "$0")/.."  # paths below are the repository's
 size=${1:?tiny or quick}; repeats=${2:-1}; work=${3:-$(mktemp -d)}
 bin=${UWDT_BIN:-target/release/uwdt}; py=${PYTHON:-python3}
 ray=$(dirname "$(command -v "$py")")/ray; [ -x "$ray" ] || ray=ray
