@@ -309,15 +309,16 @@ fn a_staged_calibration_is_the_calibration() {
     let staged = tmp("staged-calibration");
     let _ = std::fs::remove_dir_all(&staged);
     let s = staged.to_str().unwrap();
-    let plan = uwdt(&["scenario", "calibrate", "--config", g, "--out", s, "--plan"]);
-    assert!(plan.status.success(), "{}", stderr(&plan));
-    let plan: serde_json::Value = serde_json::from_slice(&plan.stdout).unwrap();
-    let names: Vec<&str> = plan
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|p| p["name"].as_str().unwrap())
-        .collect();
+    let plan = common::plan(uwdt(&[
+        "scenario",
+        "calibrate",
+        "--config",
+        g,
+        "--out",
+        s,
+        "--plan",
+    ]));
+    let names = common::stage_names(&plan);
     // 28 candidates, 12 to a stage
     assert_eq!(
         names,

@@ -286,18 +286,11 @@ fn a_study_made_one_stage_at_a_time_is_the_same_study() {
     ]));
     let parts = dir.join("parts");
     let p = parts.to_str().unwrap();
-    let plan = |out: &str| -> Vec<serde_json::Value> {
-        let o = ok(uwdt(&["seeds", "--config", c, "--out", out, "--plan"]));
-        serde_json::from_slice::<serde_json::Value>(&o.stdout)
-            .unwrap()
-            .as_array()
-            .unwrap()
-            .clone()
-    };
+    let plan = |out: &str| common::plan(uwdt(&["seeds", "--config", c, "--out", out, "--plan"]));
     let stages = plan(p);
     assert!(!parts.exists(), "--plan makes nothing");
     assert_eq!(stages.len(), 14);
-    let names: Vec<&str> = stages.iter().map(|s| s["name"].as_str().unwrap()).collect();
+    let names = common::stage_names(&stages);
     assert_eq!(&names[..3], ["data", "recovery-0", "seed-3/teacher"]);
     let needs = |name: &str| -> Vec<String> {
         let s = stages.iter().find(|s| s["name"] == name).unwrap();
@@ -379,7 +372,7 @@ fn a_study_made_one_stage_at_a_time_is_the_same_study() {
     // the pipeline plans the same way
     let pipe = dir.join("pipe-config.toml");
     tiny_config(&pipe);
-    let o = ok(uwdt(&[
+    let pplan = common::plan(uwdt(&[
         "pipeline",
         "--config",
         pipe.to_str().unwrap(),
@@ -387,13 +380,7 @@ fn a_study_made_one_stage_at_a_time_is_the_same_study() {
         dir.join("pipe").to_str().unwrap(),
         "--plan",
     ]));
-    let pplan: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    let pnames: Vec<&str> = pplan
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|s| s["name"].as_str().unwrap())
-        .collect();
+    let pnames = common::stage_names(&pplan);
     for n in [
         "data",
         "teacher",
@@ -407,12 +394,7 @@ fn a_study_made_one_stage_at_a_time_is_the_same_study() {
     ] {
         assert!(pnames.contains(&n), "{n} in {pnames:?}");
     }
-    let uwdt_needs = &pplan
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|s| s["name"] == "uwdt")
-        .unwrap()["needs"];
+    let uwdt_needs = &pplan.iter().find(|s| s["name"] == "uwdt").unwrap()["needs"];
     assert_eq!(
         uwdt_needs,
         &serde_json::json!(["data", "recovery-0", "teacher", "entropy"])

@@ -50,3 +50,20 @@ pub fn scratch(suite: &str, name: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&p);
     p
 }
+
+/// The stages a `--plan` run prints (it must succeed), in the study's order.
+pub fn plan(o: Output) -> Vec<serde_json::Value> {
+    let o = ok(o);
+    match serde_json::from_slice(&o.stdout).expect("--plan prints JSON") {
+        serde_json::Value::Array(stages) => stages,
+        other => panic!("--plan printed {other}, expected an array of stages"),
+    }
+}
+
+/// The names of a plan's stages.
+pub fn stage_names(stages: &[serde_json::Value]) -> Vec<&str> {
+    stages
+        .iter()
+        .map(|s| s["name"].as_str().expect("a stage's name"))
+        .collect()
+}
