@@ -208,7 +208,7 @@ def test_policy_batch_bad_input(dt_run):
         p.act(obs, [0.0, 0.0, 0.0])
     with pytest.raises(ValueError, match="starts: .* expected booleans"):
         p.act(obs, [0.0, 0.0], starts=[0, 1])
-    with pytest.raises(ValueError, match="rewards\[1\]: NaN, expected a finite"):
+    with pytest.raises(ValueError, match=r"rewards\[1\]: NaN, expected a finite"):
         p.act(obs, [0.0, float("nan")])
     with pytest.raises(ValueError, match="num_envs"):
         uwdt.load_policy(dt_run, num_envs=0)

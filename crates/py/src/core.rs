@@ -504,6 +504,19 @@ impl EnvCore {
     }
 }
 
+/// Every environment's result, or the error of the lowest-numbered one that failed: rayon's
+/// `collect::<Result<_>>()` returns whichever error a thread meets first, so the message
+/// would name a different environment from run to run.
+pub(crate) fn first_error_in_order<T, E: Send>(
+    results: impl rayon::iter::IndexedParallelIterator<Item = Result<T, E>>,
+) -> Result<Vec<T>, E>
+where
+    T: Send,
+{
+    let all: Vec<Result<T, E>> = results.collect();
+    all.into_iter().collect()
+}
+
 fn check_len(obs: &[f32], n: usize) -> Result<(), BadInput> {
     if obs.len() != n {
         return Err(bad(format!(
@@ -605,25 +618,26 @@ impl VecCore {
         let m = self.obs_len();
         check_len(obs, n * m)?;
         self.pool.install(|| {
-            self.envs
-                .par_iter_mut()
-                .zip(rows(obs, n, m))
-                .enumerate()
-                .map(|(i, (env, row))| {
-                    let seed = seeds.and_then(|s| s[i]);
-                    match states.and_then(|s| s[i].as_ref()) {
-                        Some(state) => {
-                            let mine = ResetOptions {
-                                state: Some(state.clone()),
-                                ..options.clone()
-                            };
-                            env.reset(seed, &mine, row)
-                                .map_err(|e| bad(format!("environment {i}: {}", e.0)))
+            first_error_in_order(
+                self.envs
+                    .par_iter_mut()
+                    .zip(rows(obs, n, m))
+                    .enumerate()
+                    .map(|(i, (env, row))| {
+                        let seed = seeds.and_then(|s| s[i]);
+                        match states.and_then(|s| s[i].as_ref()) {
+                            Some(state) => {
+                                let mine = ResetOptions {
+                                    state: Some(state.clone()),
+                                    ..options.clone()
+                                };
+                                env.reset(seed, &mine, row)
+                                    .map_err(|e| bad(format!("environment {i}: {}", e.0)))
+                            }
+                            None => env.reset(seed, options, row),
                         }
-                        None => env.reset(seed, options, row),
-                    }
-                })
-                .collect()
+                    }),
+            )
         })
     }
 
@@ -657,11 +671,12 @@ impl VecCore {
         // in the order given, whatever the environments' order
         chosen.sort_by_key(|(i, _)| indices.iter().position(|j| j == i));
         self.pool.install(|| {
-            chosen
-                .par_iter_mut()
-                .zip(rows(obs, indices.len(), m))
-                .map(|((_, env), row)| env.reset(None, &none, row))
-                .collect()
+            first_error_in_order(
+                chosen
+                    .par_iter_mut()
+                    .zip(rows(obs, indices.len(), m))
+                    .map(|((_, env), row)| env.reset(None, &none, row)),
+            )
         })
     }
 
@@ -715,33 +730,34 @@ impl VecCore {
         check_len(obs, n * m)?;
         let none = ResetOptions::default();
         self.pool.install(|| {
-            self.envs
-                .par_iter_mut()
-                .zip(rows(obs, n, m))
-                .zip(actions.par_iter())
-                .map(|((env, row), &a)| {
-                    if env.episode.as_ref().is_some_and(|e| e.done) {
-                        let report = env.reset(None, &none, row)?;
-                        Ok(VecStep {
-                            reward: 0.0,
-                            terminated: false,
-                            truncated: false,
-                            reset: true,
-                            report,
-                        })
-                    } else {
-                        let report = env.step(a, row)?;
-                        let s = report.step.as_ref().expect("a step report");
-                        Ok(VecStep {
-                            reward: s.reward,
-                            terminated: s.terminated,
-                            truncated: s.truncated,
-                            reset: false,
-                            report,
-                        })
-                    }
-                })
-                .collect()
+            first_error_in_order(
+                self.envs
+                    .par_iter_mut()
+                    .zip(rows(obs, n, m))
+                    .zip(actions.par_iter())
+                    .map(|((env, row), &a)| {
+                        if env.episode.as_ref().is_some_and(|e| e.done) {
+                            let report = env.reset(None, &none, row)?;
+                            Ok(VecStep {
+                                reward: 0.0,
+                                terminated: false,
+                                truncated: false,
+                                reset: true,
+                                report,
+                            })
+                        } else {
+                            let report = env.step(a, row)?;
+                            let s = report.step.as_ref().expect("a step report");
+                            Ok(VecStep {
+                                reward: s.reward,
+                                terminated: s.terminated,
+                                truncated: s.truncated,
+                                reset: false,
+                                report,
+                            })
+                        }
+                    }),
+            )
         })
     }
 }

@@ -390,29 +390,30 @@ impl PolicyBatch {
         let state = &mut *g;
         let actions = py.detach(|| {
             use rayon::prelude::*;
-            state
-                .players
-                .par_iter_mut()
-                .zip(state.runs.par_iter_mut())
-                .enumerate()
-                .map(|(i, (player, run))| {
-                    let reward = if begin[i] {
-                        player.begin(uwdt_policy::rollout::episode_seed(run.0, run.1));
-                        run.1 += 1;
-                        None
-                    } else {
-                        rewards.as_ref().map(|r| r[i])
-                    };
-                    let obs = Observation {
-                        shape: row.clone(),
-                        data: data[i * m..(i + 1) * m].to_vec(),
-                    };
-                    player
-                        .decide(&obs, reward)
-                        .map(|d| d.action.id() as i64)
-                        .map_err(|e| BadInput(format!("environment {i}: {}", e.0)))
-                })
-                .collect::<Result<Vec<i64>, BadInput>>()
+            crate::core::first_error_in_order(
+                state
+                    .players
+                    .par_iter_mut()
+                    .zip(state.runs.par_iter_mut())
+                    .enumerate()
+                    .map(|(i, (player, run))| {
+                        let reward = if begin[i] {
+                            player.begin(uwdt_policy::rollout::episode_seed(run.0, run.1));
+                            run.1 += 1;
+                            None
+                        } else {
+                            rewards.as_ref().map(|r| r[i])
+                        };
+                        let obs = Observation {
+                            shape: row.clone(),
+                            data: data[i * m..(i + 1) * m].to_vec(),
+                        };
+                        player
+                            .decide(&obs, reward)
+                            .map(|d| d.action.id() as i64)
+                            .map_err(|e| BadInput(format!("environment {i}: {}", e.0)))
+                    }),
+            )
         })?;
         state.starting.iter_mut().for_each(|s| *s = false);
         Ok(numpy::PyArray1::from_vec(py, actions))
