@@ -5,6 +5,14 @@
 //! the `uwdt` binary (`src/main.rs`) and the `uwdt` command that `pip install .` puts in a
 //! virtual environment (the Python package's native module calls [`run`]; `crates/py`).
 
+// The allocator of both doors (the binary, and the Python package's native module, which
+// links this crate). glibc's malloc returns a large freed tensor buffer to the kernel, so the next
+// training batch faults it in again page by page, each fault flushing the other core's TLB:
+// a fifth of a paper-scale student's time went to the kernel (docs/performance.md, "The
+// allocator"). mimalloc keeps freed memory for reuse.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// `println!` for the program's output: a closed pipe (`uwdt … | head`) ends the program
 /// quietly, as Unix tools do; any other failure (a full disk) is an error naming standard
 /// output, exit code 2 — never a panic.
