@@ -8,7 +8,7 @@
 // The allocator of both doors (the binary, and the Python package's native module, which
 // links this crate). glibc's malloc returns a large freed tensor buffer to the kernel, so the next
 // training batch faults it in again page by page, each fault flushing the other core's TLB:
-// a fifth of a paper-scale student's time went to the kernel (docs/performance.md, "The
+// up to a fifth of a paper-scale student's CPU time went to the kernel (docs/performance.md, "The
 // allocator"). mimalloc keeps freed memory for reuse.
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
