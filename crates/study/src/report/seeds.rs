@@ -72,7 +72,7 @@ pub(crate) fn write(
     wall_time(&mut md, st, threads);
     let (verdicts, exit_verdicts) = means(&mut md, &networks, &rows);
     by_density(&mut md, &networks, &rows);
-    md.push_str("\nThe paper (one run, 80 episodes): DT 6.0 % collisions / 94.0 % reach-exit, UWDT 1.25 % / 98.75 %.\n\n");
+    md.push_str("\nThe paper (one run; it gives no episode count, its ± columns fit 400): DT 6.0 % collisions / 94.0 % reach-exit, UWDT 1.25 % / 98.75 %.\n\n");
     what_this_says(&mut md, cfg, &networks, &verdicts, &exit_verdicts);
     per_seed(&mut md, &rows);
     entropies(&mut md, root, cfg)?;
