@@ -105,8 +105,8 @@ fn source(config: &Option<PathBuf>) -> String {
 pub struct SeedsArgs {
     /// Scale: the pipeline preset whose dataset, training and entropy settings it takes:
     /// `quick` (1,000 episodes, about an hour on 2 cores) or `paper` (the pipeline's
-    /// paper data and training, the ablation on seed 0 only: 4.5 to 8.5 hours on 2 cores, from
-    /// its nine trainings so far).
+    /// paper data and training, the ablation on seed 0 only: about 5 hours on 2 cores with
+    /// nothing beside it, its 11 trainings taking 1,390 to 1,630 s each in `calibrated`).
     #[arg(long, default_value = "quick", value_parser = Preset::NAMES)]
     preset: String,
     /// The scenario: `calibrated` (the default) or `tight`.
