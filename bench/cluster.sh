@@ -9,9 +9,10 @@
 # with uwdt (built with --release: `maturin develop --release`) and Ray installed.
 # MODES (default "alone ray1 ray2") picks the runs, so a long study can be measured over
 # several sittings in one WORK_DIR: a Ray run is compared with the lone run of its repeat
-# there, made now or earlier. A run whose folder already has a summary.json is not redone;
-# every run's wall time is also kept in WORK_DIR/RUN.secs. A run that fails stops the script
-# with its log named (and no local Ray cluster left running).
+# there, made now or earlier (without one, the two-node run with the one-node run). A run
+# whose folder already has a summary.json is not redone; every run's wall time is also
+# kept in WORK_DIR/RUN.secs. A run that fails stops the script with its log named (and no
+# local Ray cluster left running).
 set -euo pipefail
 cd "$(dirname "$0")/.."  # paths below are the repository's
 size=${1:?tiny or quick}; repeats=${2:-1}; work=${3:-$(mktemp -d)}
@@ -51,7 +52,7 @@ fresh() {
   [ -f "$1/summary.json" ] && return 1
   if [ -e "$1" ]; then echo "bench/cluster.sh: $1 is an interrupted run (no summary.json): remove it to measure that run again" >&2; exit 2; fi
 }
-same() { [ -f "$1/summary.json" ] || { echo "no lone run in $1 to compare"; return; }; cmp -s <(sed "s#$1#D#g" "$1/summary.json") <(sed "s#$2#D#g" "$2/summary.json") && echo yes || echo no; }
+same() { [ -f "$1/summary.json" ] || { echo "no run in $1 to compare"; return; }; cmp -s <(sed "s#$1#D#g" "$1/summary.json") <(sed "s#$2#D#g" "$2/summary.json") && echo yes || echo no; }
 for rep in $(seq "$repeats"); do
   one=$work/one-$rep
   if wanted alone && fresh "$one"; then
@@ -71,7 +72,11 @@ for rep in $(seq "$repeats"); do
     fi
     t=$(seconds "$out.log" "$py" -m uwdt.cluster seeds --config "$config" --out "$out" --address $address)
     echo "$t" > "$out.secs"
-    echo "$size rep $rep: Ray, $nodes node(s) $t s; summary.json the lone run's: $(same "$one" "$out")"
+    if [ -f "$one/summary.json" ] || [ "$nodes" = 1 ]; then
+      echo "$size rep $rep: Ray, $nodes node(s) $t s; summary.json the lone run's: $(same "$one" "$out")"
+    else  # no lone run here: the one-node Ray run's, if made
+      echo "$size rep $rep: Ray, $nodes node(s) $t s; summary.json the one-node Ray run's: $(same "$work/ray1-$rep" "$out")"
+    fi
     "$ray" stop --force > /dev/null 2>&1
   done
 done
