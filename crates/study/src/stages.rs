@@ -34,15 +34,36 @@ pub fn hash_of(v: &impl Serialize) -> String {
 struct StageMark {
     stage: String,
     hash: String,
+    /// The wall time of the sitting that finished the stage.
     seconds: f64,
+    /// That sitting resumed an unfinished attempt, so `seconds` is not the stage's whole
+    /// time (absent in marks written before it was recorded: false).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    resumed: bool,
 }
 
 /// A finished (or skipped) stage, for the report.
 pub struct StageTime {
     pub name: String,
+    /// The wall time of the sitting that finished it.
     pub seconds: f64,
     /// Made by an earlier run and reused.
     pub reused: bool,
+    /// Finished by a sitting that resumed an unfinished attempt: `seconds` leaves out the
+    /// time the earlier sittings spent.
+    pub resumed: bool,
+}
+
+impl StageTime {
+    /// What the reports print beside a stage's time.
+    pub fn remark(&self) -> &'static str {
+        match (self.reused, self.resumed) {
+            (false, false) => "",
+            (true, false) => "from an earlier run",
+            (false, true) => "resumed: the finishing sitting's time only",
+            (true, true) => "from an earlier run, resumed there: the finishing sitting's time only",
+        }
+    }
 }
 
 /// Which of a study's stages one invocation makes.
@@ -228,6 +249,7 @@ impl Stages {
                     name: name.into(),
                     seconds: m.seconds,
                     reused: true,
+                    resumed: m.resumed,
                 });
                 return Ok(dir);
             }
@@ -285,6 +307,7 @@ impl Stages {
             stage: name.into(),
             hash: hash.into(),
             seconds,
+            resumed: resume,
         })
         .map_err(StudyError::json("a stage record"))?;
         crate::error::write(&mark, text.as_bytes())?;
@@ -296,6 +319,7 @@ impl Stages {
             name: name.into(),
             seconds,
             reused: false,
+            resumed: resume,
         });
         Ok(dir)
     }
@@ -663,6 +687,21 @@ mod tests {
         assert_eq!(seen, Some(false));
         // a stage that cannot resume starts from an empty folder
         assert!(!root.join("n/partial").exists());
+        // the resumed stage's time is marked as its finishing sitting's only, in its
+        // record too, so a later run's report says so; a fresh stage's record is unchanged
+        assert!(st.done[0].resumed && !st.done[1].resumed);
+        assert!(!std::fs::read_to_string(root.join("n/stage.json"))
+            .unwrap()
+            .contains("resumed"));
+        let mut later = Stages::new(&root);
+        later
+            .run("r", "h", true, &[], |d, _| make(d), check)
+            .unwrap();
+        assert!(later.done[0].reused && later.done[0].resumed);
+        assert_eq!(
+            later.done[0].remark(),
+            "from an earlier run, resumed there: the finishing sitting's time only"
+        );
         let _ = std::fs::remove_dir_all(&root);
     }
 

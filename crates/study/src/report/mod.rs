@@ -144,13 +144,7 @@ fn header(md: &mut String, cfg: &StudyConfig, st: &Stages, threads: usize) {
     }
     md.push_str("\n## Stages\n\n| stage | wall time [s] | |\n|---|---|---|\n");
     for s in &st.done {
-        let _ = writeln!(
-            md,
-            "| {} | {:.0} | {} |",
-            s.name,
-            s.seconds,
-            if s.reused { "from an earlier run" } else { "" }
-        );
+        let _ = writeln!(md, "| {} | {:.0} | {} |", s.name, s.seconds, s.remark());
     }
     let total: f64 = st.done.iter().map(|s| s.seconds).sum();
     let _ = writeln!(

@@ -217,9 +217,11 @@ fn wall_time(md: &mut String, st: &Stages, threads: usize) {
             String::new()
         }
     );
-    md.push_str("| stage | wall time [s] |\n|---|---|\n");
+    md.push_str("| stage | wall time [s] | |\n|---|---|---|\n");
     for s in &st.done {
-        let _ = writeln!(md, "| {} | {:.0} |", s.name, s.seconds);
+        // the line above counts the reused stages; a row names only a partial time
+        let note = if s.resumed { s.remark() } else { "" };
+        let _ = writeln!(md, "| {} | {:.0} | {note} |", s.name, s.seconds);
     }
 }
 
