@@ -122,6 +122,26 @@ fn a_tiny_study_runs_every_stage_and_then_skips_them() {
         eval,
         std::fs::read(out.join("eval/uwdt/mixed.json")).unwrap()
     );
+    // a training killed after its last checkpoint but before its stage was marked: the
+    // next run resumes it (nothing is retrained: the model keeps its bytes) and the report
+    // gives the training's own count of its time beside the finishing sitting's
+    let model = std::fs::read(out.join("teacher/model.safetensors")).unwrap();
+    std::fs::remove_file(out.join("teacher/stage.json")).unwrap();
+    let resumed = ok(uwdt(&["pipeline", "--config", c, "--out", o]));
+    assert!(
+        String::from_utf8_lossy(&resumed.stderr).contains("[teacher] resuming"),
+        "{}",
+        String::from_utf8_lossy(&resumed.stderr)
+    );
+    assert_eq!(
+        model,
+        std::fs::read(out.join("teacher/model.safetensors")).unwrap()
+    );
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        report.contains("| resumed: the finishing sitting's time only; its training's own count over every sitting: "),
+        "{report}"
+    );
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["scenario"], "calibrated");

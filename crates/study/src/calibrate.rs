@@ -576,7 +576,7 @@ pub fn run_staged(
                     xs.push(score(c.clone(), &base, cfg.episodes, cfg.seed, &net)?);
                     on_candidate();
                 }
-                write(dir, &xs)
+                write(dir, &xs).map(|()| None)
             },
             |dir| read(dir).map(|_| ()),
         )?;
@@ -620,7 +620,7 @@ pub fn run_staged(
                     &net,
                 )?;
                 on_candidate();
-                write(dir, &[x])
+                write(dir, &[x]).map(|()| None)
             },
             |dir| read(dir).map(|_| ()),
         )?;

@@ -103,8 +103,8 @@ pub fn run(cfg: &StudyConfig, root: &Path, select: &Select) -> Result<Outcome> {
         true,
         &[&data],
         |dir, resume| {
-            learners::train_cql(&cfg.baselines, &data, dir, resume)?;
-            Ok(())
+            let summary = learners::train_cql(&cfg.baselines, &data, dir, resume)?;
+            Ok(Some(summary.seconds))
         },
         verify_run,
     )?;
@@ -115,8 +115,8 @@ pub fn run(cfg: &StudyConfig, root: &Path, select: &Select) -> Result<Outcome> {
         true,
         &[],
         |dir, resume| {
-            learners::train_sac(&cfg.baselines, cfg.scenario.clone(), dir, resume)?;
-            Ok(())
+            let summary = learners::train_sac(&cfg.baselines, cfg.scenario.clone(), dir, resume)?;
+            Ok(Some(summary.seconds))
         },
         verify_run,
     )?;

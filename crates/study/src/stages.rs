@@ -40,6 +40,10 @@ struct StageMark {
     /// time (absent in marks written before it was recorded: false).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     resumed: bool,
+    /// When resumed: the stage's own count of its time over every sitting, where it keeps
+    /// one (a training's checkpointed seconds, its `summary.json`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    seconds_over_sittings: Option<f64>,
 }
 
 /// A finished (or skipped) stage, for the report.
@@ -52,17 +56,32 @@ pub struct StageTime {
     /// Finished by a sitting that resumed an unfinished attempt: `seconds` leaves out the
     /// time the earlier sittings spent.
     pub resumed: bool,
+    /// When resumed, the stage's own count of its time over every sitting, where it keeps
+    /// one (a training run's, as far as its checkpoints counted).
+    pub seconds_over_sittings: Option<f64>,
 }
 
 impl StageTime {
     /// What the reports print beside a stage's time.
-    pub fn remark(&self) -> &'static str {
-        match (self.reused, self.resumed) {
-            (false, false) => "",
-            (true, false) => "from an earlier run",
-            (false, true) => "resumed: the finishing sitting's time only",
-            (true, true) => "from an earlier run, resumed there: the finishing sitting's time only",
+    pub fn remark(&self) -> String {
+        let earlier = if self.reused {
+            "from an earlier run"
+        } else {
+            ""
+        };
+        if !self.resumed {
+            return earlier.into();
         }
+        let whole = match self.seconds_over_sittings {
+            Some(s) => format!("; its training's own count over every sitting: {s:.0} s"),
+            None => String::new(),
+        };
+        let there = if self.reused {
+            ", resumed there"
+        } else {
+            "resumed"
+        };
+        format!("{earlier}{there}: the finishing sitting's time only{whole}")
     }
 }
 
@@ -202,15 +221,18 @@ impl Stages {
 
     /// Runs `stage` into `root/name` unless it is already done with the same `hash` and
     /// its outputs pass `verify`. `work(dir, resume)` gets `resume = true` when an
-    /// unfinished attempt is there and the stage can resume it. `needs` are the folders of
-    /// the stages whose outputs it reads (for the plan; they run before it in any case).
+    /// unfinished attempt is there and the stage can resume it, and returns the stage's own
+    /// count of its seconds over every sitting where it keeps one (a training's), else
+    /// `None`: a killed sitting cannot record its time, a checkpoint can. `needs` are the
+    /// folders of the stages whose outputs it reads (for the plan; they run before it in
+    /// any case).
     pub fn run(
         &mut self,
         name: &str,
         hash: &str,
         resumable: bool,
         needs: &[&Path],
-        work: impl FnOnce(&Path, bool) -> Result<()>,
+        work: impl FnOnce(&Path, bool) -> Result<Option<f64>>,
         verify: impl Fn(&Path) -> Result<()>,
     ) -> Result<PathBuf> {
         let dir = self.root.join(name);
@@ -250,6 +272,7 @@ impl Stages {
                     seconds: m.seconds,
                     reused: true,
                     resumed: m.resumed,
+                    seconds_over_sittings: m.seconds_over_sittings,
                 });
                 return Ok(dir);
             }
@@ -296,7 +319,8 @@ impl Stages {
             stage: name.into(),
             source: Box::new(e),
         };
-        work(&dir, resume).map_err(stage)?;
+        let own_count = work(&dir, resume).map_err(stage)?;
+        let seconds_over_sittings = own_count.filter(|_| resume);
         verify(&dir).map_err(|e| StudyError::Unverified {
             stage: name.into(),
             source: Box::new(e),
@@ -308,6 +332,7 @@ impl Stages {
             hash: hash.into(),
             seconds,
             resumed: resume,
+            seconds_over_sittings,
         })
         .map_err(StudyError::json("a stage record"))?;
         crate::error::write(&mark, text.as_bytes())?;
@@ -320,6 +345,7 @@ impl Stages {
             seconds,
             reused: false,
             resumed: resume,
+            seconds_over_sittings,
         });
         Ok(dir)
     }
@@ -364,7 +390,7 @@ fn dataset_stage(
             let bar = crate::progress::bar(spec.n_shards() as u64, "shards");
             uwdt_dataset::generate(dir, spec, None, net, &|| bar.inc(1))?;
             bar.finish_and_clear();
-            Ok(())
+            Ok(None)
         },
         |dir| {
             uwdt_dataset::Dataset::open(dir)?;
@@ -442,8 +468,8 @@ pub(crate) fn sequence_stage(
         true,
         &needs,
         |dir, resume| {
-            learners::train_sequence(learner, file.clone(), data, also, dir, resume)?;
-            Ok(())
+            let summary = learners::train_sequence(learner, file.clone(), data, also, dir, resume)?;
+            Ok(Some(summary.seconds))
         },
         verify_run,
     )
@@ -479,7 +505,8 @@ pub(crate) fn entropy_stage(
                 },
             )?;
             eprintln!("{}", report.line());
-            Ok(report.write(&entropy_file)?)
+            report.write(&entropy_file)?;
+            Ok(None)
         },
         |_| {
             read_json::<EntropyReport>(&entropy_file, "an entropy report")?;
@@ -574,7 +601,7 @@ pub(crate) fn eval_stage(
                 let text = serde_json::to_string(&f).map_err(StudyError::json("an evaluation"))?;
                 crate::error::write(&dir.join(format!("{group}.json")), text.as_bytes())?;
             }
-            Ok(())
+            Ok(None)
         },
         |dir| {
             for g in groups {
@@ -598,10 +625,10 @@ mod tests {
         d
     }
 
-    fn make(dir: &Path) -> Result<()> {
+    fn make(dir: &Path) -> Result<Option<f64>> {
         std::fs::create_dir_all(dir).unwrap();
         std::fs::write(dir.join("out.txt"), "made").unwrap();
-        Ok(())
+        Ok(None)
     }
 
     fn check(dir: &Path) -> Result<()> {
@@ -665,7 +692,8 @@ mod tests {
             &[],
             |d, resume| {
                 seen = Some(resume);
-                make(d)
+                // a training's own count over its sittings (its checkpointed seconds)
+                make(d).map(|_| Some(1234.0))
             },
             check,
         )
@@ -679,7 +707,7 @@ mod tests {
             &[],
             |d, resume| {
                 seen = Some(resume);
-                make(d)
+                make(d).map(|_| Some(99.0))
             },
             check,
         )
@@ -690,9 +718,14 @@ mod tests {
         // the resumed stage's time is marked as its finishing sitting's only, in its
         // record too, so a later run's report says so; a fresh stage's record is unchanged
         assert!(st.done[0].resumed && !st.done[1].resumed);
-        assert!(!std::fs::read_to_string(root.join("n/stage.json"))
-            .unwrap()
-            .contains("resumed"));
+        assert_eq!(st.done[0].seconds_over_sittings, Some(1234.0));
+        // a fresh stage's own count is its sitting's: not recorded
+        assert_eq!(st.done[1].seconds_over_sittings, None);
+        let fresh = std::fs::read_to_string(root.join("n/stage.json")).unwrap();
+        assert!(
+            !fresh.contains("resumed") && !fresh.contains("sittings"),
+            "{fresh}"
+        );
         let mut later = Stages::new(&root);
         later
             .run("r", "h", true, &[], |d, _| make(d), check)
@@ -700,8 +733,10 @@ mod tests {
         assert!(later.done[0].reused && later.done[0].resumed);
         assert_eq!(
             later.done[0].remark(),
-            "from an earlier run, resumed there: the finishing sitting's time only"
+            "from an earlier run, resumed there: the finishing sitting's time only; \
+             its training's own count over every sitting: 1234 s"
         );
+        assert_eq!(st.done[1].remark(), "");
         let _ = std::fs::remove_dir_all(&root);
     }
 

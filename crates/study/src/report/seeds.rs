@@ -220,7 +220,7 @@ fn wall_time(md: &mut String, st: &Stages, threads: usize) {
     md.push_str("| stage | wall time [s] | |\n|---|---|---|\n");
     for s in &st.done {
         // the line above counts the reused stages; a row names only a partial time
-        let note = if s.resumed { s.remark() } else { "" };
+        let note = if s.resumed { s.remark() } else { String::new() };
         let _ = writeln!(md, "| {} | {:.0} | {note} |", s.name, s.seconds);
     }
 }
