@@ -64,24 +64,16 @@ pub struct StageTime {
 impl StageTime {
     /// What the reports print beside a stage's time.
     pub fn remark(&self) -> String {
-        let earlier = if self.reused {
-            "from an earlier run"
-        } else {
-            ""
+        let partial = match (self.reused, self.resumed) {
+            (false, false) => return String::new(),
+            (true, false) => return "from an earlier run".into(),
+            (false, true) => "resumed: the finishing sitting's time only",
+            (true, true) => "from an earlier run, resumed there: the finishing sitting's time only",
         };
-        if !self.resumed {
-            return earlier.into();
+        match self.seconds_over_sittings {
+            Some(s) => format!("{partial}; its training's own count over every sitting: {s:.0} s"),
+            None => partial.into(),
         }
-        let whole = match self.seconds_over_sittings {
-            Some(s) => format!("; its training's own count over every sitting: {s:.0} s"),
-            None => String::new(),
-        };
-        let there = if self.reused {
-            ", resumed there"
-        } else {
-            "resumed"
-        };
-        format!("{earlier}{there}: the finishing sitting's time only{whole}")
     }
 }
 
